@@ -1,0 +1,32 @@
+"""Human-readable text: what the command line prints."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .arm import Arm
+
+
+def _fmt(values, unit: str = "") -> str:
+    return "(" + ", ".join(f"{v:+.4f}" for v in np.ravel(values)) + ")" + (f" {unit}" if unit else "")
+
+
+def describe_model(arm: Arm, point, elbow: str = "positive") -> str:
+    """FK, IK, statics and dynamics of ``arm`` at the IK solution of ``point``."""
+    q = arm.ik(point, elbow)
+    other = arm.ik(point, "negative" if elbow == "positive" else "positive")
+    qd = np.array([0.5, -0.3])
+    lines = [
+        f"arm: lengths {arm.lengths} m, masses {arm.masses} kg, gravity {arm.gravity} m/s^2, {arm.actuation} actuation",
+        f"reachable annulus: {arm.reach[0]:g} <= r <= {arm.reach[1]:g} m",
+        f"ik{tuple(float(v) for v in point)} {elbow} elbow: q = {_fmt(q, 'rad')}  (other branch {_fmt(other, 'rad')})",
+        f"fk(q) = {_fmt(arm.fk(q), 'm')}",
+        "jacobian J(q) = " + np.array2string(arm.jacobian(q), precision=4),
+        f"holding torques against gravity: {_fmt(arm.gravity_torques(q), 'N m')}",
+        f"torques to push with F = (0, -10) N: {_fmt(arm.static_torques(q, (0.0, -10.0)), 'N m')}",
+        "mass matrix M(q) = " + np.array2string(arm.mass_matrix(q), precision=4),
+        f"at qd = {_fmt(qd, 'rad/s')}: c(q, qd) = {_fmt(arm.bias(q, qd), 'N m')}, "
+        f"energy K + V = {arm.energy(q, qd):.4f} J",
+        f"forward dynamics with zero torque: qdd = {_fmt(arm.forward_dynamics(q, qd, (0, 0)), 'rad/s^2')}",
+    ]
+    return "\n".join(lines)

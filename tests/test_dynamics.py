@@ -1,0 +1,158 @@
+"""The derived dynamics as physics: closed forms, structure, conservation laws."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+
+from armopt import Arm
+from armopt import dynamics
+
+
+def closed_form(arm: Arm, q, qd):
+    """docs/model.md's M, c, G written out independently of the derivation."""
+    (l1, l2), (m1, m2), g = arm.lengths, arm.masses, arm.gravity
+    q1, q2 = q
+    qd1, qd2 = qd
+    s, c = math.sin(q2 - q1), math.cos(q2 - q1)
+    mass = np.array([[(m1 / 3 + m2) * l1**2, m2 * l1 * l2 / 2 * c], [m2 * l1 * l2 / 2 * c, m2 * l2**2 / 3]])
+    bias = np.array([-(m2 * l1 * l2 / 2) * s * qd2**2, (m2 * l1 * l2 / 2) * s * qd1**2])
+    gravity = np.array([(m1 / 2 + m2) * g * l1 * math.cos(q1), m2 * g * l2 / 2 * math.cos(q2)])
+    return mass, bias, gravity
+
+
+arms = st.builds(
+    lambda l1, l2, m1, m2, g, actuation: Arm((l1, l2), (m1, m2), g, actuation),
+    st.floats(0.2, 2.0),
+    st.floats(0.2, 2.0),
+    st.floats(0.1, 10.0),
+    st.floats(0.1, 10.0),
+    st.sampled_from([0.0, 9.81, 1.62]),
+    st.sampled_from(["absolute", "relative"]),
+)
+angles = st.lists(st.floats(-6.5, 6.5), min_size=2, max_size=2)
+rates = st.lists(st.floats(-10, 10), min_size=2, max_size=2)
+
+
+@settings(max_examples=200, deadline=None)
+@given(arms, angles, rates, rates)
+def test_derived_dynamics_match_the_closed_form(arm, q, qd, qdd):
+    mass, bias, gravity = closed_form(arm, q, qd)
+    scale = max(1.0, np.abs(mass).max() * 100)
+    np.testing.assert_allclose(arm.mass_matrix(q), mass, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(arm.bias(q, qd), bias, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(arm.gravity_vector(q), gravity, rtol=0, atol=1e-12 * scale)
+    # Motor torques in the arm's actuation: u = S tau.
+    u = mass @ qdd + bias + gravity
+    if arm.actuation == "absolute":
+        expected = u
+    else:  # u1 = tau_s - tau_e, u2 = tau_e
+        expected = np.array([u[0] + u[1], u[1]])
+    np.testing.assert_allclose(arm.inverse_dynamics(q, qd, qdd), expected, rtol=0, atol=1e-12 * scale)
+
+
+@settings(max_examples=200, deadline=None)
+@given(arms, angles)
+def test_mass_matrix_is_symmetric_positive_definite(arm, q):
+    mass = arm.mass_matrix(q)
+    np.testing.assert_array_equal(mass, mass.T)
+    assert np.linalg.eigvalsh(mass).min() > 0
+
+
+@settings(max_examples=100, deadline=None)
+@given(arms, angles, rates)
+def test_mdot_minus_2c_is_skew_symmetric(arm, q, qd):
+    # With c = C qd and C from the Christoffel symbols, Mdot - 2C is skew. C is
+    # built here from finite differences of M, independently of the derivation.
+    q, qd = np.array(q), np.array(qd)
+    h = 1e-6
+    dM = [(arm.mass_matrix(q + h * e) - arm.mass_matrix(q - h * e)) / (2 * h) for e in np.eye(2)]  # dM/dq_k
+    christoffel = np.zeros((2, 2))
+    for i in range(2):
+        for j in range(2):
+            christoffel[i, j] = sum(0.5 * (dM[k][i, j] + dM[j][i, k] - dM[i][j, k]) * qd[k] for k in range(2))
+    mdot = sum(dM[k] * qd[k] for k in range(2))
+    skew = mdot - 2 * christoffel
+    np.testing.assert_allclose(skew + skew.T, 0.0, atol=1e-6 * max(1.0, np.abs(mdot).max()))
+    np.testing.assert_allclose(christoffel @ qd, arm.bias(q, qd), atol=1e-6 * max(1.0, np.abs(mdot).max()))
+
+
+@settings(max_examples=100, deadline=None)
+@given(arms, angles, rates, rates)
+def test_forward_dynamics_inverts_inverse_dynamics(arm, q, qd, qdd):
+    tau = arm.inverse_dynamics(q, qd, qdd)
+    np.testing.assert_allclose(arm.forward_dynamics(q, qd, tau), qdd, rtol=1e-9, atol=1e-9)
+
+
+def _integrate(arm, x0, tau_of_t, duration):
+    p = arm.parameters
+    S = arm.actuation_matrix
+
+    def rhs(t, x):
+        u = S @ tau_of_t(t)
+        return np.asarray(dynamics.ode(x, u, p)).ravel()
+
+    return solve_ivp(rhs, (0.0, duration), x0, method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)
+
+
+@pytest.mark.parametrize("arm", [Arm(), Arm((1.0, 0.6), (2.0, 0.7), 9.81, "relative"), Arm((0.5, 1.2), (0.3, 1.0), 0.0)])
+def test_unforced_motion_conserves_energy(arm):
+    x0 = np.array([0.3, 2.0, 1.5, -2.0])
+    sol = _integrate(arm, x0, lambda t: np.zeros(2), 5.0)
+    assert sol.success
+    energies = np.array([arm.energy(x[:2], x[2:]) for x in sol.y.T])
+    kinetic = np.array([arm.energies(x[:2], x[2:])[0] for x in sol.y.T])
+    # Relative to the energy that sloshes between K and V, itself of order the total.
+    scale = max(abs(energies[0]), kinetic.max())
+    assert np.abs(energies - energies[0]).max() / scale < 1e-8
+    # The test exercises real motion: the elbow angle, on which M depends, swings.
+    elbow = sol.y[1] - sol.y[0]
+    assert elbow.max() - elbow.min() > 0.5
+
+
+@pytest.mark.parametrize("actuation", ["absolute", "relative"])
+def test_power_balance_with_torque(actuation):
+    # dE/dt = u . qd = (motor torque) . (motor rate), checked by integrating the power.
+    arm = Arm((1.0, 0.8), (1.5, 1.0), 9.81, actuation)
+    tau_of_t = lambda t: np.array([3 * math.sin(2 * t), -2 * math.cos(3 * t) + 1])  # noqa: E731
+    x0 = np.array([-0.5, 0.4, 0.0, 1.0])
+    sol = _integrate(arm, x0, tau_of_t, 3.0)
+    times = np.linspace(0, 3.0, 3001)
+    states = sol.sol(times)
+    power = np.array([arm.generalized_from_motor_torques(tau_of_t(t)) @ x[2:] for t, x in zip(times, states.T)])
+    energies = np.array([arm.energy(x[:2], x[2:]) for x in states.T])
+    # Simpson's rule of the power against the energy change, over the run.
+    from scipy.integrate import simpson
+
+    work = simpson(power, x=times)
+    assert energies[-1] - energies[0] == pytest.approx(work, rel=1e-7, abs=1e-8)
+    # And pointwise: dE/dt by central differences of E along the dense solution.
+    dt = 1e-5
+    for t in (0.5, 1.3, 2.7):
+        e_plus, e_minus = (arm.energy(*np.split(sol.sol(t + s), [2])) for s in (dt, -dt))
+        q_qd = sol.sol(t)
+        assert (e_plus - e_minus) / (2 * dt) == pytest.approx(
+            arm.generalized_from_motor_torques(tau_of_t(t)) @ q_qd[2:], rel=1e-6, abs=1e-7
+        )
+
+
+def test_relative_actuation_power_is_shoulder_plus_elbow():
+    arm = Arm(actuation="relative")
+    tau = np.array([2.0, -0.5])
+    qd = np.array([0.7, 1.9])
+    u = arm.generalized_from_motor_torques(tau)
+    assert u @ qd == pytest.approx(tau[0] * qd[0] + tau[1] * (qd[1] - qd[0]))
+    np.testing.assert_allclose(arm.motor_torques_from_generalized(u), tau)
+
+
+def test_the_seed_notes_t2_is_not_what_we_derive():
+    # The notes' T2 counts link 2's rotational inertia twice (1/3 + 1/4): guard
+    # against anyone "fixing" the model back to it.
+    arm = Arm(gravity=0.0)
+    q = np.array([0.0, 0.0])
+    tau = arm.inverse_dynamics(q, (0, 0), (0.0, 1.0))
+    assert tau[1] == pytest.approx(1 / 3)
+    assert tau[1] != pytest.approx(1 / 3 + 1 / 4)
