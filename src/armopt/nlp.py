@@ -1,0 +1,264 @@
+"""The collocation NLP: built once per structure, solved many times with new data.
+
+A :class:`Structure` is everything that shapes the NLP's graph (method, mesh,
+actuation, free or fixed duration, how many obstacles, whether the elbow is
+bounded, which solver). Everything else is data passed at solve time: the arm's
+parameters, start and goal states, the fixed duration, the cost weights and the
+obstacles go in as NLP parameters ``p``; torque and velocity limits and the
+duration bounds are variable bounds. So a second problem of the same structure
+costs no construction at all (:func:`build` is cached).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import dynamics, transcription
+from .transcription import NU, NX
+
+INF = np.inf
+
+
+@dataclass(frozen=True)
+class Structure:
+    method: str
+    intervals: int
+    degree: int | None
+    actuation: str
+    free_duration: bool
+    obstacles: int
+    elbow_limits: bool
+    solver: str = "ipopt"
+    #: extra solver options, as sorted (key, value) pairs of the solver's own dict
+    options: tuple = ()
+
+
+class Parameters:
+    """Layout of the NLP parameter vector ``p``."""
+
+    def __init__(self, obstacles: int):
+        self.slices = {}
+        offset = 0
+        for name, size in (
+            ("arm", len(dynamics.PARAMETER_NAMES)),
+            ("start", NX),
+            ("goal", NX),
+            ("duration", 1),
+            ("effort_weight", 1),
+            ("time_weight", 1),
+            ("elbow", 2),
+            ("obstacles", 3 * obstacles),
+        ):
+            self.slices[name] = slice(offset, offset + size)
+            offset += size
+        self.size = offset
+
+    def pack(self, **values) -> np.ndarray:
+        p = np.zeros(self.size)
+        for name, value in values.items():
+            p[self.slices[name]] = np.ravel(value)
+        return p
+
+
+@dataclass
+class Built:
+    """A built NLP and the maps between its vectors and the trajectory."""
+
+    structure: Structure
+    scheme: transcription.Scheme
+    parameters: Parameters
+    solver: ca.Function
+    #: index arrays into the decision vector, per block name: shape (N, size)
+    index: dict
+    #: index of the final stage's blocks, per block name: shape (size,)
+    last: dict
+    #: the blocks' descriptions, per name
+    components: dict
+    lbg: np.ndarray
+    ubg: np.ndarray
+    #: the plain effort integral (the scheme's quadrature) of a solution: effort(x, p)
+    effort: ca.Function
+    build_time_s: float
+    nx: int
+
+
+def _solver_options(structure: Structure, equality: list[bool]) -> dict:
+    if structure.solver == "ipopt":
+        return {
+            "print_time": False,
+            "expand": True,
+            "ipopt": {
+                "print_level": 0,
+                "sb": "yes",
+                "tol": 1e-10,
+                "acceptable_tol": 1e-7,
+                "max_iter": 500,
+                "mu_strategy": "adaptive",
+                "hessian_approximation": "exact",
+            },
+        }
+    if structure.solver == "fatrop":
+        return {
+            "print_time": False,
+            "expand": True,
+            "structure_detection": "auto",
+            "equality": equality,
+            "fatrop": {"print_level": 0, "tol": 1e-10, "max_iter": 500},
+        }
+    raise ValueError(f"solver must be ipopt or fatrop, got {structure.solver!r}")
+
+
+def _offsets(components, start=0):
+    offsets, offset = {}, start
+    for c in components:
+        offsets[c.name] = (offset, c.size, c)
+        offset += c.size
+    return offsets, offset
+
+
+@functools.lru_cache(maxsize=64)
+def build(structure: Structure) -> Built:
+    """Build (once per structure) the NLP and its solver.
+
+    One stage's equations are an SX function; the NLP maps it over the stages
+    in MX, so construction and derivatives cost one stage's worth of symbolic
+    work, and the stage-major vectors keep fatrop's stage structure.
+    """
+    started = time.perf_counter()
+    scheme = transcription.get(structure.method, structure.degree)
+    N = structure.intervals
+    free = structure.free_duration
+    layout = Parameters(structure.obstacles)
+    S = ca.DM(dynamics.actuation_matrix(structure.actuation))
+
+    state_parts, control_parts = scheme.stage_state(), scheme.stage_controls()
+    if free:
+        state_parts = state_parts + [transcription.Component("T", "duration", 1)]
+    components = {c.name: c for c in state_parts + control_parts}
+    state_offsets, n_state = _offsets(state_parts)
+    control_offsets, n_stage = _offsets(control_parts, n_state)
+
+    # ---- one stage, symbolic in SX
+    p = ca.SX.sym("p", layout.size)
+    arm = p[layout.slices["arm"]]
+    s = ca.SX.sym("s", n_state)
+    w = ca.SX.sym("w", n_stage - n_state)
+    s_next = ca.SX.sym("s_next", n_state)
+    stage_vars = ca.vertcat(s, w)
+    blocks = {name: stage_vars[o : o + n] for name, (o, n, _) in {**state_offsets, **control_offsets}.items()}
+    duration = blocks["T"][0] if free else p[layout.slices["duration"]][0]
+    h = duration / N
+
+    def dynamics_residual(x, u, a):
+        """``M(q) qdd + c + G - S tau``, docs/model.md eq. (EL), in implicit form."""
+        return dynamics.inverse_dynamics(x[:2], x[2:], a, arm) - ca.mtimes(S, u)
+
+    def path_rows(x):
+        rows = []
+        if structure.elbow_limits:
+            elbow = p[layout.slices["elbow"]]
+            rows += [x[1] - x[0] - elbow[0], elbow[1] - (x[1] - x[0])]
+        if structure.obstacles:
+            tip = dynamics.fk(x[:2], arm)
+            obstacles = p[layout.slices["obstacles"]]
+            for i in range(structure.obstacles):
+                rows.append(ca.sumsqr(tip - obstacles[3 * i : 3 * i + 2]) - obstacles[3 * i + 2] ** 2)
+        return rows
+
+    def point_rows(v, last):
+        equalities, inequalities = [], []
+        for xs, us, as_ in scheme.points(v, last):
+            equalities.append(dynamics_residual(v[xs], v[us], v[as_]))
+            inequalities += path_rows(v[xs])
+        return equalities, inequalities
+
+    # Gap-closing rows first (fatrop walks the diagonal of s_{k+1}), then the
+    # stage's own rows, which read only s_k and w_k.
+    nxt = scheme.next_state(blocks) + ([blocks["T"]] if free else [])
+    gap = s_next - ca.vertcat(*nxt)
+    point_eq, point_ineq = point_rows(blocks, last=False)
+    collocation = ca.vertcat(*[ca.vec(r) for r in scheme.collocation(blocks, h)], *point_eq)
+    inequalities = ca.vertcat(*point_ineq) if point_ineq else ca.SX(0, 1)
+    stage_fn = ca.Function(
+        "stage",
+        [s, w, s_next, p],
+        [gap, collocation, inequalities, scheme.effort(blocks, h)],
+        ["s", "w", "s_next", "p"],
+        ["gap", "collocation", "inequalities", "effort"],
+        {"cse": True},
+    )
+    final_blocks = {name: s[o : o + n] for name, (o, n, _) in state_offsets.items()}
+    final_eq, final_ineq = point_rows(final_blocks, last=True)
+    final_fn = ca.Function(
+        "final",
+        [s, p],
+        [
+            ca.vertcat(*final_eq) if final_eq else ca.SX(0, 1),
+            ca.vertcat(*final_ineq) if final_ineq else ca.SX(0, 1),
+            final_blocks["x"] - p[layout.slices["goal"]],
+        ],
+    )
+    start_fn = ca.Function("start", [s, p], [final_blocks["x"] - p[layout.slices["start"]]])
+
+    # ---- the NLP, in MX over all stages
+    P = ca.MX.sym("p", layout.size)
+    V = ca.MX.sym("V", n_stage, N)
+    s_last = ca.MX.sym("s_last", n_state)
+    S_k, W_k = V[:n_state, :], V[n_state:, :]
+    S_next = ca.horzcat(V[:n_state, 1:], s_last) if N > 1 else s_last
+    gaps, colls, ineqs, efforts = stage_fn.map(N)(S_k, W_k, S_next, P)
+    n_gap, n_coll, n_ineq = n_state, collocation.numel(), inequalities.numel()
+    rows = ca.vertcat(gaps, colls, ineqs)  # one column per stage
+    final_eq, final_ineq, goal = final_fn(s_last, P)
+    g = ca.vertcat(
+        rows[:n_gap, 0],
+        start_fn(V[:n_state, 0], P),
+        rows[n_gap:, 0],
+        ca.vec(rows[:, 1:]),
+        final_eq,
+        final_ineq,
+        goal,
+    )
+    pattern = [0.0] * n_gap + [0.0] * n_coll + [np.inf] * n_ineq
+    upper = np.array(
+        pattern[:n_gap] + [0.0] * NX + pattern[n_gap:] + pattern * (N - 1)
+        + [0.0] * final_eq.numel()
+        + [np.inf] * final_ineq.numel()
+        + [0.0] * NX
+    )
+    lower = np.zeros_like(upper)
+    equality = [bool(u == 0.0) for u in upper]
+
+    objective = p_effort = P[layout.slices["effort_weight"]][0] * ca.sum2(efforts)
+    if free:
+        objective = p_effort + P[layout.slices["time_weight"]][0] * s_last[state_offsets["T"][0]]
+    x = ca.vertcat(ca.vec(V), s_last)
+    effort = ca.Function("effort", [x, P], [ca.sum2(efforts)]).expand()
+    nlp = {"x": x, "p": P, "f": objective, "g": g}
+    options = _solver_options(structure, equality)
+    for key, value in structure.options:
+        options[structure.solver][key] = value
+    solver = ca.nlpsol("armopt", structure.solver, nlp, options)
+
+    # ---- index maps: where each block of each stage sits in the decision vector
+    index = {name: np.array([k * n_stage + o + np.arange(n) for k in range(N)]) for name, (o, n, _) in {**state_offsets, **control_offsets}.items()}
+    last = {name: N * n_stage + o + np.arange(n) for name, (o, n, _) in state_offsets.items()}
+    return Built(
+        structure=structure,
+        scheme=scheme,
+        parameters=layout,
+        solver=solver,
+        index=index,
+        last=last,
+        components=components,
+        lbg=lower,
+        ubg=upper,
+        effort=effort,
+        build_time_s=time.perf_counter() - started,
+        nx=int(x.numel()),
+    )

@@ -1,0 +1,567 @@
+"""Planning: from a :class:`Problem` to a :class:`Plan`, audited.
+
+``solve(problem)`` builds (or reuses) the NLP of the problem's structure, fills
+in its data, solves from one or several initial guesses, and audits the best
+solution: the dynamics defect and the constraints densely between the nodes,
+and an open-loop replay of the torques through an accurate integrator.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+import multiprocessing
+
+import numpy as np
+
+from . import dynamics, nlp
+from .integrate import integrate_torques
+from .problem import Problem
+from .trajectory import PiecewisePolynomial, Trajectory
+
+TWO_PI = 2 * math.pi
+
+IPOPT_STATUS = {
+    "Solve_Succeeded": "optimal",
+    "Solved_To_Acceptable_Level": "acceptable",
+    "Infeasible_Problem_Detected": "infeasible",
+    "Maximum_Iterations_Exceeded": "max-iterations",
+    "Maximum_CpuTime_Exceeded": "time-limit",
+    "Maximum_WallTime_Exceeded": "time-limit",
+    "Restoration_Failed": "restoration-failed",
+    "Search_Direction_Becomes_Too_Small": "step-too-small",
+    "Diverging_Iterates": "diverging",
+    "Invalid_Number_Detected": "invalid-number",
+    "Not_Enough_Degrees_Of_Freedom": "too-few-degrees-of-freedom",
+    "User_Requested_Stop": "stopped",
+    "Error_In_Step_Computation": "step-failed",
+}
+UNIFIED_STATUS = {
+    "SOLVER_RET_SUCCESS": "optimal",
+    "SOLVER_RET_LIMITED": "max-iterations",
+    "SOLVER_RET_INFEASIBLE": "infeasible",
+    "SOLVER_RET_NAN": "invalid-number",
+}
+SUCCESS = ("optimal", "acceptable")
+
+
+# ---------------------------------------------------------------------- results
+@dataclass
+class Audit:
+    """What the plan does between the nodes, checked densely.
+
+    ``max_defect``: largest ``|xdot_interp - f(x, tau)|`` over the samples
+    [rad/s for the angle rows, rad/s^2 for the rate rows]; ``violations``: the
+    worst excess of each constraint [N m, rad/s, rad, m] (<= 0 is satisfied);
+    ``replay_error``: largest angle error at the goal [rad] when the plan's
+    torques are replayed open loop from the start state; ``replay_velocity_error``
+    likewise [rad/s].
+    """
+
+    max_defect: float
+    violations: dict
+    replay_error: float
+    replay_velocity_error: float
+    samples_per_interval: int
+
+    @property
+    def max_violation(self) -> float:
+        return max(self.violations.values(), default=0.0)
+
+
+@dataclass
+class StartOutcome:
+    """One initial guess of a multi-start and what it converged to."""
+
+    label: str
+    status: str
+    cost: float
+    duration: float
+    iterations: int
+    solve_time_s: float
+
+
+@dataclass
+class Plan:
+    """The answer to a :class:`Problem`: status, the trajectory and the audit.
+
+    Arrays are at the mesh nodes ``t`` (shape (N + 1,)): ``q``, ``qd`` shape
+    (N + 1, 2) [rad, rad/s], ``tau`` motor torques in the arm's actuation
+    (N + 1, 2) [N m]. ``trajectory`` is the scheme's own interpolant, for any time.
+    A failed solve keeps its status and its last iterate.
+    """
+
+    problem: Problem
+    status: str
+    success: bool
+    message: str
+    cost: float
+    effort: float
+    duration: float
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    trajectory: Trajectory
+    iterations: int
+    build_time_s: float
+    solve_time_s: float
+    solver: str
+    method: str
+    intervals: int
+    degree: int | None
+    audit: Audit | None = None
+    starts: list = field(default_factory=list)
+    best_start: str = ""
+    fallback: str | None = None
+    winding: int = 0
+
+    @property
+    def max_defect(self) -> float:
+        return self.audit.max_defect if self.audit else float("nan")
+
+    @property
+    def replay_error(self) -> float:
+        return self.audit.replay_error if self.audit else float("nan")
+
+    @property
+    def goal_state(self) -> np.ndarray:
+        return np.concatenate([self.q[-1], self.qd[-1]])
+
+    def distinct_optima(self, tolerance: float = 1e-6) -> list[StartOutcome]:
+        """The converged starts with different costs, best first."""
+        found: list[StartOutcome] = []
+        for outcome in sorted((s for s in self.starts if s.status in SUCCESS), key=lambda s: s.cost):
+            if all(abs(outcome.cost - f.cost) > tolerance * max(1.0, abs(f.cost)) for f in found):
+                found.append(outcome)
+        return found
+
+
+# ---------------------------------------------------------------------- structure and data
+def structure_of(problem: Problem, solver: str | None = None, options: tuple = ()) -> nlp.Structure:
+    tr = problem.transcription
+    return nlp.Structure(
+        method=tr.method,
+        intervals=tr.intervals,
+        degree=tr.degree if tr.method == "radau" else None,
+        actuation=problem.arm.actuation,
+        free_duration=problem.duration.free,
+        obstacles=len(problem.obstacles),
+        elbow_limits=problem.limits.elbow is not None,
+        solver=solver or tr.solver,
+        options=options,
+    )
+
+
+def _goal_state(problem: Problem, winding: int) -> np.ndarray:
+    goal = problem.goal.state.copy()
+    goal[:2] += TWO_PI * winding
+    return goal
+
+
+def base_winding(problem: Problem) -> int:
+    """For a goal given as a point, the turn of the goal angles nearest the start.
+
+    IK returns q1 in (-pi, pi]; the same configuration is reached at q + 2 pi k,
+    and the planner starts from the k that moves the joints least.
+    """
+    if problem.goal.xy is None:
+        return 0
+    delta = np.array(problem.goal.q) - np.array(problem.start.q)
+    return int(-np.round(np.mean(delta) / TWO_PI))
+
+
+def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: float) -> np.ndarray:
+    obstacles = [v for o in problem.obstacles for v in (*o.center, o.radius)]
+    return built.parameters.pack(
+        arm=problem.arm.parameters,
+        start=problem.start.state,
+        goal=_goal_state(problem, winding),
+        duration=duration,
+        effort_weight=problem.cost.effort,
+        time_weight=problem.cost.time,
+        elbow=problem.limits.elbow if problem.limits.elbow is not None else (0.0, 0.0),
+        obstacles=obstacles,
+    )
+
+
+def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    lbx, ubx = np.full(built.nx, -np.inf), np.full(built.nx, np.inf)
+    limits = problem.limits
+    blocks = [(c, built.index[name]) for name, c in built.components.items()] + [
+        (built.components[name], idx[None, :]) for name, idx in built.last.items()
+    ]
+    for component, idx in blocks:
+        if component.copy:
+            continue  # bounded where it lives, in the next stage
+        if component.kind == "state" and limits.velocity is not None:
+            v = np.array(limits.velocity)
+            lbx[idx[:, 2:]], ubx[idx[:, 2:]] = -v, v
+        elif component.kind == "torque" and limits.torque is not None:
+            tau = np.array(limits.torque)
+            lbx[idx], ubx[idx] = -tau, tau
+        elif component.kind == "duration":
+            lbx[idx], ubx[idx] = problem.duration.min, problem.duration.max
+    return lbx, ubx
+
+
+# ---------------------------------------------------------------------- initial guesses
+@dataclass(frozen=True)
+class Guess:
+    """A joint-space guess: quintic from start to goal (turned ``winding`` times),
+    plus ``bump`` [rad] times a smooth bump that vanishes with its rates at both ends."""
+
+    label: str
+    duration: float
+    winding: int = 0
+    bump: tuple[float, float] = (0.0, 0.0)
+
+
+def _quintic(q0, v0, q1, v1, duration, t):
+    """Per-joint quintic with the given end angles and rates and zero end accelerations."""
+    T = duration
+    s = np.asarray(t)[:, None] / T
+    d = q1 - q0
+    # Coefficients in s for position (rates scaled by T).
+    a0, a1 = q0, v0 * T
+    a3 = 10 * d - (6 * v0 + 4 * v1) * T
+    a4 = -15 * d + (8 * v0 + 7 * v1) * T
+    a5 = 6 * d - (3 * v0 + 3 * v1) * T
+    q = a0 + a1 * s + a3 * s**3 + a4 * s**4 + a5 * s**5
+    qd = (a1 + 3 * a3 * s**2 + 4 * a4 * s**3 + 5 * a5 * s**4) / T
+    qdd = (6 * a3 * s + 12 * a4 * s**2 + 20 * a5 * s**3) / T**2
+    return q, qd, qdd
+
+
+def guess_motion(problem: Problem, guess: Guess, t: np.ndarray):
+    """Angles, rates and accelerations of a guess at times ``t``: each shape (len(t), 2)."""
+    start, goal = problem.start.state, _goal_state(problem, guess.winding)
+    q, qd, qdd = _quintic(start[:2], start[2:], goal[:2], goal[2:], guess.duration, t)
+    if any(guess.bump):
+        s = np.asarray(t)[:, None] / guess.duration
+        T = guess.duration
+        b = np.array(guess.bump)
+        q = q + b * 64 * s**3 * (1 - s) ** 3
+        qd = qd + b * 64 * (3 * s**2 * (1 - s) ** 3 - 3 * s**3 * (1 - s) ** 2) / T
+        qdd = qdd + b * 64 * (6 * s * (1 - s) ** 3 - 18 * s**2 * (1 - s) ** 2 + 6 * s**3 * (1 - s)) / T**2
+    return q, qd, qdd
+
+
+def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndarray:
+    """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
+    guess satisfies the dynamics and only the cost is left to improve."""
+    N = built.structure.intervals
+    T = guess.duration
+    x0 = np.zeros(built.nx)
+    arm = problem.arm
+    S_inv = np.linalg.inv(arm.actuation_matrix)
+    blocks = [(c, built.index[name], np.arange(N) / N) for name, c in built.components.items()]
+    blocks += [(built.components[name], idx[None, :], np.array([1.0])) for name, idx in built.last.items()]
+    for component, idx, t_nodes in blocks:
+        t = (t_nodes + component.offset / N) * T
+        if component.kind == "duration":
+            x0[idx] = T
+            continue
+        q, qd, qdd = guess_motion(problem, guess, t)
+        if component.kind == "state":
+            x0[idx] = np.hstack([q, qd])
+        elif component.kind == "accel":
+            x0[idx] = qdd
+        elif component.kind == "torque":
+            x0[idx] = _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
+    return x0
+
+
+_ID_MAPS: dict = {}
+
+
+def _inverse_dynamics(arm, q, qd, qdd) -> np.ndarray:
+    """Generalized forces along a sampled motion, shape (n, 2)."""
+    n = len(q)
+    fn = _ID_MAPS.get(n)
+    if fn is None:
+        import casadi as ca
+
+        qs, qds, qdds, p = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("p", 5)
+        single = ca.Function("id", [qs, qds, qdds, p], [dynamics.inverse_dynamics(qs, qds, qdds, p)])
+        fn = _ID_MAPS[n] = single.map(n)
+    return np.asarray(fn(q.T, qd.T, qdd.T, arm.parameters)).T
+
+
+def _ee_path(problem: Problem, guess: Guess, samples: int = 60) -> np.ndarray:
+    t = np.linspace(0, guess.duration, samples)
+    q, _, _ = guess_motion(problem, guess, t)
+    l1, l2 = problem.arm.lengths
+    return np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
+
+
+def _clearance(problem: Problem, path: np.ndarray) -> float:
+    return min((np.hypot(*(path - o.center).T).min() - o.radius for o in problem.obstacles), default=np.inf)
+
+
+def _side(path: np.ndarray, centre) -> float:
+    """Total angle the path turns around ``centre``: its sign tells the side passed."""
+    angles = np.unwrap(np.arctan2(path[:, 1] - centre[1], path[:, 0] - centre[0]))
+    return angles[-1] - angles[0]
+
+
+def _obstacle_guesses(problem: Problem, duration: float, winding: int) -> list[Guess]:
+    """For each obstacle and each side of it, the smallest joint-space bump whose
+    end-effector path clears every obstacle with a margin and passes on that side."""
+    margin = 0.05 * sum(problem.arm.lengths)
+    directions = [np.array([math.cos(a), math.sin(a)]) for a in np.linspace(0, TWO_PI, 16, endpoint=False)]
+    magnitudes = np.linspace(0.2, 3.0, 15)
+    candidates = [Guess("straight", duration, winding)]
+    candidates += [Guess("bump", duration, winding, tuple(m * d)) for m in magnitudes for d in directions]
+    scored = []
+    for candidate in candidates:
+        path = _ee_path(problem, candidate)
+        if _clearance(problem, path) >= margin:
+            scored.append((float(np.hypot(*candidate.bump)), candidate, path))
+    guesses = []
+    for i, obstacle in enumerate(problem.obstacles):
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            options = [(size, c) for size, c, path in scored if np.sign(_side(path, obstacle.center)) == sign]
+            if options:
+                _, best = min(options, key=lambda item: item[0])
+                label = f"obstacle {i} {side}"
+                if best not in [g for g in guesses]:
+                    guesses.append(Guess(label, best.duration, best.winding, best.bump))
+    if not guesses:  # nothing clears: fall back on the straight guess
+        guesses.append(Guess("straight", duration, winding))
+    return guesses
+
+
+def default_starts(problem: Problem) -> int:
+    """How many starts ``solve`` tries by default: several where local optima abound."""
+    return 6 if (problem.duration.free or problem.obstacles) else 1
+
+
+def candidate_guesses(problem: Problem, starts: int | None = None) -> list[Guess]:
+    """The multi-start's guesses in order of preference, at most ``starts`` of them."""
+    count = default_starts(problem) if starts is None else max(1, int(starts))
+    k0 = base_winding(problem)
+    if problem.duration.free:
+        d = problem.duration
+        durations = [d.guess] + [float(v) for v in np.geomspace(d.min, d.max, 4) if not math.isclose(v, d.guess)]
+    else:
+        durations = [problem.duration.value]
+    windings = [k0]
+    if problem.goal.xy is not None:
+        # The same goal one turn the other way: a swing through the other side.
+        delta = np.mean(np.array(problem.goal.q) + TWO_PI * k0 - np.array(problem.start.q))
+        windings.append(k0 - 1 if delta > 0 else k0 + 1)
+    # Durations outer, turns inner: a small budget still sees both turns.
+    guesses: list[Guess] = []
+    for duration in durations:
+        for winding in windings:
+            label = f"T={duration:.3g}s" + (f", turn {winding - k0:+d}" if winding != k0 else "")
+            if problem.obstacles:
+                family = [Guess(f"{label}, {g.label}", duration, winding, g.bump) for g in _obstacle_guesses(problem, duration, winding)]
+            else:
+                family = [Guess(label, duration, winding)]
+            guesses += [g for g in family if g not in guesses]
+    return guesses[:count]
+
+
+# ---------------------------------------------------------------------- solving
+@dataclass
+class _Outcome:
+    x: np.ndarray
+    f: float
+    status: str
+    message: str
+    iterations: int
+    solve_time_s: float
+
+
+def _status(solver_name: str, stats: dict) -> tuple[str, str]:
+    raw = str(stats.get("return_status", ""))
+    if solver_name == "ipopt":
+        status = IPOPT_STATUS.get(raw, "error")
+    else:
+        status = UNIFIED_STATUS.get(str(stats.get("unified_return_status", "")), "error")
+        if status == "error" and stats.get("success"):
+            status = "optimal"
+    return status, f"{solver_name}: {raw}"
+
+
+def _run(built: nlp.Built, p, lbx, ubx, x0) -> _Outcome:
+    started = time.perf_counter()
+    try:
+        solution = built.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
+    except RuntimeError as error:  # a solver that throws (e.g. NaN in a function) returns its guess
+        return _Outcome(np.asarray(x0), float("nan"), "error", f"{built.structure.solver}: {error}".splitlines()[0], 0, time.perf_counter() - started)
+    elapsed = time.perf_counter() - started
+    stats = built.solver.stats()
+    status, message = _status(built.structure.solver, stats)
+    x = np.asarray(solution["x"]).ravel()
+    f = float(solution["f"])
+    if not np.all(np.isfinite(x)) or not math.isfinite(f):
+        status, message = "invalid-number", message + " (non-finite iterate)"
+    return _Outcome(x, f, status, message, int(stats.get("iter_count", 0)), elapsed)
+
+
+def _worker_run(args):
+    structure, p, lbx, ubx, x0 = args
+    return _run(nlp.build(structure), p, lbx, ubx, x0)
+
+
+def _solve_starts(built, problem, guesses, lbx, ubx, workers):
+    jobs = []
+    for guess in guesses:
+        duration = guess.duration if problem.duration.free else problem.duration.value
+        p = _parameters(built, problem, guess.winding, duration)
+        jobs.append((built.structure, p, lbx, ubx, _initial_vector(built, problem, guess)))
+    if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
+        # Forked workers inherit the built solver: no construction in them.
+        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork")) as pool:
+            return list(pool.map(_worker_run, jobs))
+    return [_run(built, *job[1:]) for job in jobs]
+
+
+def _trajectory(built: nlp.Built, x: np.ndarray, duration: float) -> Trajectory:
+    N = built.structure.intervals
+    values = {name: x[idx] for name, idx in built.index.items()}
+    h = np.full(N, duration / N)
+    x_coeffs, u_coeffs = built.scheme.interpolant(values, h)
+    breaks = np.linspace(0.0, duration, N + 1)
+    return Trajectory(PiecewisePolynomial(breaks, x_coeffs), PiecewisePolynomial(breaks, u_coeffs))
+
+
+def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, samples_per_interval: int = 10) -> Audit:
+    """Check a trajectory densely between the nodes and replay its torques (see :class:`Audit`)."""
+    arm = plan_problem.arm
+    t = trajectory.sample(samples_per_interval)
+    x, xdot, tau = trajectory.state(t), trajectory.state_rate(t), trajectory.torque(t)
+    u = tau @ arm.actuation_matrix.T
+    f = np.asarray(dynamics.ode.map(len(t))(x.T, u.T, arm.parameters)).T
+    defect = float(np.abs(xdot - f).max())
+    limits = plan_problem.limits
+    violations = {}
+    if limits.torque is not None:
+        violations["torque"] = float((np.abs(tau) - np.array(limits.torque)).max())
+    if limits.velocity is not None:
+        violations["velocity"] = float((np.abs(x[:, 2:]) - np.array(limits.velocity)).max())
+    if limits.elbow is not None:
+        theta = x[:, 1] - x[:, 0]
+        violations["elbow"] = float(max((limits.elbow[0] - theta).max(), (theta - limits.elbow[1]).max()))
+    if plan_problem.obstacles:
+        l1, l2 = arm.lengths
+        tip = np.stack([l1 * np.cos(x[:, 0]) + l2 * np.cos(x[:, 1]), l1 * np.sin(x[:, 0]) + l2 * np.sin(x[:, 1])], axis=1)
+        violations["obstacle"] = float(max((o.radius - np.hypot(*(tip - o.center).T)).max() for o in plan_problem.obstacles))
+    # Open-loop replay through RK4 at a step far below the mesh's.
+    N = len(trajectory.state_poly.breaks) - 1
+    steps = max(400, 8 * N)
+    times = np.linspace(0.0, trajectory.duration, steps + 1)
+    replay = integrate_torques(arm, x[0], times, trajectory.torque, substeps=1)
+    end = replay[-1]
+    return Audit(
+        max_defect=defect,
+        violations=violations,
+        replay_error=float(np.abs(end[:2] - goal[:2]).max()),
+        replay_velocity_error=float(np.abs(end[2:] - goal[2:]).max()),
+        samples_per_interval=samples_per_interval,
+    )
+
+
+def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallback=None) -> Plan:
+    x = outcome.x
+    if problem.duration.free:
+        duration = float(x[built.last["T"]][0])
+    else:
+        duration = float(problem.duration.value)
+    trajectory = _trajectory(built, x, duration)
+    N = built.structure.intervals
+    t = np.linspace(0.0, duration, N + 1)
+    states = trajectory.state(t)
+    tau = trajectory.torque(t)
+    # The scheme's own quadrature of the effort, as in the objective.
+    effort = float(built.effort(x, _parameters(built, problem, guess.winding, duration)))
+    success = outcome.status in SUCCESS
+    plan = Plan(
+        problem=problem,
+        status=outcome.status,
+        success=success,
+        message=outcome.message,
+        cost=outcome.f,
+        effort=float(effort),
+        duration=duration,
+        t=t,
+        q=states[:, :2],
+        qd=states[:, 2:],
+        tau=tau,
+        trajectory=trajectory,
+        iterations=outcome.iterations,
+        build_time_s=build_time,
+        solve_time_s=solve_time,
+        solver=built.structure.solver,
+        method=built.structure.method,
+        intervals=N,
+        degree=built.structure.degree,
+        starts=starts,
+        best_start=guess.label,
+        fallback=fallback,
+        winding=guess.winding - base_winding(problem),
+    )
+    if np.all(np.isfinite(x)):
+        plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
+    return plan
+
+
+def solve(
+    problem: Problem,
+    *,
+    solver: str | None = None,
+    starts: int | None = None,
+    workers: int | None = None,
+    guess: Guess | None = None,
+    solver_options: dict | None = None,
+) -> Plan:
+    """Plan ``problem``; returns a :class:`Plan` (never raises for a failed solve).
+
+    ``solver``: ``ipopt`` or ``fatrop`` (default: the problem's). ``starts``: how
+    many initial guesses to try (default :func:`default_starts`); the best
+    converged one is kept and all are listed in ``plan.starts``. ``workers``:
+    processes for the starts (default: the cores, at most the starts).
+    ``guess``: one explicit initial guess instead. ``solver_options``: extra
+    options for the solver itself (IPOPT's or fatrop's own). With fatrop, a
+    start that fails is solved again with IPOPT, and ``plan.fallback`` says so.
+    """
+    options = tuple(sorted((solver_options or {}).items()))
+    structure = structure_of(problem, solver, options)
+    cached = nlp.build.cache_info().currsize
+    built = nlp.build(structure)
+    build_time = built.build_time_s if nlp.build.cache_info().currsize > cached else 0.0
+    lbx, ubx = _bounds(built, problem)
+    guesses = [guess] if guess is not None else candidate_guesses(problem, starts)
+    if workers is None:
+        workers = min(len(guesses), os.cpu_count() or 1)
+    outcomes = _solve_starts(built, problem, guesses, lbx, ubx, workers)
+
+    fallback = None
+    if structure.solver == "fatrop" and not any(o.status in SUCCESS for o in outcomes):
+        ipopt_structure = structure_of(problem, "ipopt")
+        ipopt_built = nlp.build(ipopt_structure)
+        ipopt_lbx, ipopt_ubx = _bounds(ipopt_built, problem)
+        fallback = f"fatrop did not converge ({outcomes[0].message}); solved again with ipopt"
+        outcomes = _solve_starts(ipopt_built, problem, guesses, ipopt_lbx, ipopt_ubx, workers)
+        built = ipopt_built
+
+    starts_info = []
+    for g, o in zip(guesses, outcomes):
+        if problem.duration.free:
+            duration = float(o.x[built.last["T"]][0])
+        else:
+            duration = float(problem.duration.value)
+        starts_info.append(StartOutcome(g.label, o.status, o.f, duration, o.iterations, o.solve_time_s))
+    ranked = sorted(
+        range(len(outcomes)),
+        key=lambda i: (outcomes[i].status not in SUCCESS, outcomes[i].f if math.isfinite(outcomes[i].f) else np.inf),
+    )
+    best = ranked[0]
+    total_solve = sum(o.solve_time_s for o in outcomes)
+    return _plan(built, problem, outcomes[best], guesses[best], build_time, outcomes[best].solve_time_s if len(outcomes) == 1 else total_solve, starts_info, fallback)

@@ -1,0 +1,270 @@
+r"""Direct collocation transcriptions of the arm's optimal control problem.
+
+A transcription is a strategy chosen by name (:func:`get`): ``trapezoidal``,
+``hermite-simpson`` or ``radau``. Each one says, for one mesh interval of
+length ``h`` (normalised time ``s`` in [0, 1]), which variables the interval
+owns, which collocation equations tie them to the dynamics ``xdot = f(x, u)``
+(docs/transcription.md), how the effort ``\int tau^T tau dt`` is integrated, and how
+its solution is interpolated between the nodes.
+
+The NLP is laid out **stage-wise** so that fatrop's structure detection can
+exploit it (and IPOPT does not mind): stage ``k`` holds its stage state ``s_k``
+(the node state ``x_k``, for trapezoidal and Hermite-Simpson also the node
+torque ``tau_k``, and a free duration ``T_k``), then the stage's other variables
+``w_k`` (midpoint or collocation states and torques, and a copy of the next
+stage state), and the stage's constraints come in stage order, ending with the
+explicit gap-closing equality ``s_{k+1} = next(s_k, w_k)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import dynamics
+
+NX, NU = 4, 2  # state [q1, q2, qd1, qd2], motor torques [tau1, tau2]
+
+
+@dataclass(frozen=True)
+class Component:
+    """A block of variables inside a stage. ``kind`` is ``state`` (x, 4 entries),
+    ``torque`` (tau, 2), ``accel`` (qdd, 2) or ``duration``; ``offset`` is its
+    normalised time in the interval (0 at the node, 1 at the next node);
+    ``copy`` marks a copy of a block of the next stage, tied to it by the
+    gap-closing equality."""
+
+    name: str
+    kind: str
+    size: int
+    offset: float = 0.0
+    copy: bool = False
+
+
+def _rate(x, a):
+    """``xdot = (qd, qdd)``: linear in the variables, the dynamics live elsewhere."""
+    return ca.vertcat(x[2:4], a)
+
+
+class Scheme:
+    """Base class of the collocation schemes (the strategy interface).
+
+    The dynamics enter in implicit form: each collocation point ``(x, tau, qdd)``
+    carries the residual ``M(q) qdd + c(q, qd) + G(q) - S tau = 0`` (added by the
+    NLP builder), and the scheme's own equations are linear in the states and
+    accelerations. This keeps the Hessian of the Lagrangian small and cheap.
+    """
+
+    name: str = ""
+    #: Order of accuracy of the state (and cost) as the mesh is refined.
+    order: int = 0
+
+    def __init__(self, degree: int | None = None):
+        self.degree = degree
+
+    def stage_state(self) -> list[Component]:
+        """Blocks of the stage state ``s_k`` (before the duration, if free)."""
+        raise NotImplementedError
+
+    def stage_controls(self) -> list[Component]:
+        """Blocks of the stage's other variables ``w_k``."""
+        raise NotImplementedError
+
+    def collocation(self, v, h) -> list:
+        """Equality residuals of one interval (all == 0); ``v`` maps block names to symbols."""
+        raise NotImplementedError
+
+    def effort(self, v, h):
+        """The interval's quadrature of the integral of ``tau^T tau`` dt."""
+        raise NotImplementedError
+
+    def next_state(self, v) -> list:
+        """The next stage state's blocks as expressions of this stage's variables."""
+        raise NotImplementedError
+
+    def points(self, v, last: bool) -> list[tuple[str, str, str]]:
+        """The collocation points the stage owns, as names of (state, torque, accel) blocks.
+
+        The dynamics residual and the path constraints (elbow, obstacles) hold there.
+        """
+        raise NotImplementedError
+
+    def interpolant(self, values: dict, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Monomial coefficients in ``s`` of x(s) and tau(s) on each interval.
+
+        ``values`` maps block names to arrays of shape (N, size) and ``h`` holds
+        the interval lengths (N,). Returns ``(x_coeffs, u_coeffs)`` of shapes
+        (N, deg_x + 1, 4) and (N, deg_u + 1, 2), lowest power first.
+        """
+        raise NotImplementedError
+
+
+def _lagrange_to_monomial(nodes: np.ndarray) -> np.ndarray:
+    """Matrix ``A`` with ``coeffs = A @ values`` for the polynomial through ``nodes``."""
+    return np.linalg.inv(np.vander(nodes, increasing=True))
+
+
+_NODE = [Component("x", "state", NX), Component("u", "torque", NU), Component("a", "accel", NU)]
+_NEXT = [
+    Component("xn", "state", NX, 1.0, copy=True),
+    Component("un", "torque", NU, 1.0, copy=True),
+    Component("an", "accel", NU, 1.0, copy=True),
+]
+
+
+class Trapezoidal(Scheme):
+    """Trapezoidal collocation: ``x_{k+1} = x_k + h/2 (f_k + f_{k+1})``, torques
+    linear in time, effort by the trapezoid rule. Second order."""
+
+    name = "trapezoidal"
+    order = 2
+
+    def stage_state(self):
+        return list(_NODE)
+
+    def stage_controls(self):
+        return list(_NEXT)
+
+    def collocation(self, v, h):
+        return [v["xn"] - v["x"] - h / 2 * (_rate(v["x"], v["a"]) + _rate(v["xn"], v["an"]))]
+
+    def effort(self, v, h):
+        return h / 2 * (ca.sumsqr(v["u"]) + ca.sumsqr(v["un"]))
+
+    def next_state(self, v):
+        return [v["xn"], v["un"], v["an"]]
+
+    def points(self, v, last):
+        return [("x", "u", "a")]
+
+    def interpolant(self, values, h):
+        x0, x1 = values["x"], values["xn"]
+        f0 = np.hstack([x0[:, 2:], values["a"]]) * h[:, None]
+        f1 = np.hstack([x1[:, 2:], values["an"]]) * h[:, None]
+        # x(s) = x0 + s f0 + s^2/2 (f1 - f0): its slope is linear, as the scheme assumes.
+        x_coeffs = np.stack([x0, f0, (f1 - f0) / 2], axis=1)
+        u_coeffs = np.stack([values["u"], values["un"] - values["u"]], axis=1)
+        return x_coeffs, u_coeffs
+
+
+class HermiteSimpson(Scheme):
+    """Hermite-Simpson collocation in separated form, with midpoint states and
+    torques: ``x_m = (x_k + x_{k+1})/2 + h/8 (f_k - f_{k+1})``,
+    ``x_{k+1} = x_k + h/6 (f_k + 4 f_m + f_{k+1})``; torques quadratic in time,
+    effort by Simpson's rule. Fourth order."""
+
+    name = "hermite-simpson"
+    order = 4
+
+    def stage_state(self):
+        return list(_NODE)
+
+    def stage_controls(self):
+        return [
+            Component("xm", "state", NX, 0.5),
+            Component("um", "torque", NU, 0.5),
+            Component("am", "accel", NU, 0.5),
+        ] + _NEXT
+
+    def collocation(self, v, h):
+        fk, fm, fn = _rate(v["x"], v["a"]), _rate(v["xm"], v["am"]), _rate(v["xn"], v["an"])
+        return [
+            v["xm"] - (v["x"] + v["xn"]) / 2 - h / 8 * (fk - fn),
+            v["xn"] - v["x"] - h / 6 * (fk + 4 * fm + fn),
+        ]
+
+    def effort(self, v, h):
+        return h / 6 * (ca.sumsqr(v["u"]) + 4 * ca.sumsqr(v["um"]) + ca.sumsqr(v["un"]))
+
+    def next_state(self, v):
+        return [v["xn"], v["un"], v["an"]]
+
+    def points(self, v, last):
+        return [("x", "u", "a")] if last else [("x", "u", "a"), ("xm", "um", "am")]
+
+    def interpolant(self, values, h):
+        x0, x1 = values["x"], values["xn"]
+        f0 = np.hstack([x0[:, 2:], values["a"]]) * h[:, None]
+        f1 = np.hstack([x1[:, 2:], values["an"]]) * h[:, None]
+        # The cubic Hermite through (x0, f0) and (x1, f1); its midpoint is x_m.
+        x_coeffs = np.stack([x0, f0, 3 * (x1 - x0) - 2 * f0 - f1, 2 * (x0 - x1) + f0 + f1], axis=1)
+        basis = _lagrange_to_monomial(np.array([0.0, 0.5, 1.0]))
+        u_values = np.stack([values["u"], values["um"], values["un"]], axis=1)
+        return x_coeffs, np.einsum("ij,njk->nik", basis, u_values)
+
+
+class Radau(Scheme):
+    """Legendre-Gauss-Radau orthogonal collocation of degree ``d``: the state is
+    the polynomial of degree ``d`` through the node and ``d`` Radau points (the
+    last one is the next node), the dynamics hold at the Radau points, the
+    torques are the polynomial of degree ``d - 1`` through them, and the effort
+    is Radau quadrature (exact for that polynomial). Order ``2d - 1``."""
+
+    name = "radau"
+
+    def __init__(self, degree: int | None = 3):
+        super().__init__(3 if degree is None else int(degree))
+        d = self.degree
+        self.order = 2 * d - 1
+        self.points_s = np.asarray(ca.collocation_points(d, "radau"))
+        nodes = np.concatenate([[0.0], self.points_s])
+        self.state_basis = _lagrange_to_monomial(nodes)  # coeffs = basis @ values
+        powers = np.arange(d + 1)
+        # derivative[j, r] = dL_r/ds at the j-th Radau point
+        slope = np.array([[i * s ** (i - 1) if i else 0.0 for i in powers] for s in self.points_s])
+        self.derivative = slope @ self.state_basis
+        self.control_basis = _lagrange_to_monomial(self.points_s)
+        # Quadrature weights: integrals over [0, 1] of the Lagrange basis through the points.
+        self.weights = (1.0 / np.arange(1, d + 1)) @ self.control_basis
+
+    def stage_state(self):
+        return [Component("x", "state", NX)]
+
+    def stage_controls(self):
+        d = range(1, self.degree + 1)
+        s = self.points_s
+        return (
+            [Component(f"X{j}", "state", NX, s[j - 1]) for j in d]
+            + [Component(f"U{j}", "torque", NU, s[j - 1]) for j in d]
+            + [Component(f"A{j}", "accel", NU, s[j - 1]) for j in d]
+        )
+
+    def collocation(self, v, h):
+        d = self.degree
+        states = [v["x"]] + [v[f"X{j}"] for j in range(1, d + 1)]
+        return [
+            sum(self.derivative[j, r] * states[r] for r in range(d + 1)) - h * _rate(states[j + 1], v[f"A{j + 1}"])
+            for j in range(d)
+        ]
+
+    def effort(self, v, h):
+        return h * sum(w * ca.sumsqr(v[f"U{j + 1}"]) for j, w in enumerate(self.weights))
+
+    def next_state(self, v):
+        return [v[f"X{self.degree}"]]
+
+    def points(self, v, last):
+        return [] if last else [(f"X{j}", f"U{j}", f"A{j}") for j in range(1, self.degree + 1)]
+
+    def interpolant(self, values, h):
+        d = self.degree
+        x_values = np.stack([values["x"]] + [values[f"X{j}"] for j in range(1, d + 1)], axis=1)
+        u_values = np.stack([values[f"U{j}"] for j in range(1, d + 1)], axis=1)
+        x_coeffs = np.einsum("ij,njk->nik", self.state_basis, x_values)
+        u_coeffs = np.einsum("ij,njk->nik", self.control_basis, u_values)
+        return x_coeffs, u_coeffs
+
+
+SCHEMES = {cls.name: cls for cls in (Trapezoidal, HermiteSimpson, Radau)}
+METHODS = tuple(SCHEMES)
+
+
+def get(method: str, degree: int | None = None) -> Scheme:
+    """The transcription strategy called ``method``."""
+    try:
+        cls = SCHEMES[method]
+    except KeyError:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}") from None
+    return cls(degree) if cls is Radau else cls()
