@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from . import __version__
 from .errors import ArmoptError
@@ -18,6 +19,59 @@ def _cmd_model(args) -> int:
     arm = Arm(lengths=tuple(args.lengths), masses=tuple(args.masses), gravity=args.gravity, actuation=args.actuation)
     print(describe_model(arm, args.point, args.elbow))
     return EXIT_OK
+
+
+def _load_all(paths) -> tuple[list, int]:
+    """Problems from files; an unreadable one is reported and skipped (exit code 2)."""
+    from .problem import load_problem
+
+    problems, code = [], EXIT_OK
+    for path in paths:
+        try:
+            problems.append(load_problem(path))
+        except ArmoptError as error:
+            print(f"armopt: error: {error}", file=sys.stderr)
+            code = EXIT_INPUT
+    return problems, code
+
+
+def _plan_and_write(problem, args):
+    from .planner import solve
+    from .results import write_plan
+
+    plan = solve(problem, solver=args.solver, starts=args.starts)
+    folder = Path(args.out) / problem.name
+    write_plan(plan, folder)
+    if not args.no_figures:
+        from .plots import plot_plan
+
+        plot_plan(plan, folder)
+    return plan, folder
+
+
+def _cmd_solve(args) -> int:
+    from .report import describe_plan
+
+    problems, code = _load_all(args.files)
+    for problem in problems:
+        plan, folder = _plan_and_write(problem, args)
+        print(describe_plan(plan, folder))
+        if not plan.success:
+            code = max(code, EXIT_FAILED)
+    return code
+
+
+def _add_plan_options(parser):
+    parser.add_argument("files", nargs="+", metavar="FILE", help="problem files (YAML)")
+    parser.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
+    parser.add_argument("--solver", choices=["ipopt", "fatrop"], help="NLP solver (default: the problem's, else ipopt)")
+    parser.add_argument(
+        "--starts",
+        type=int,
+        metavar="K",
+        help="initial guesses to try (default: 6 for free duration or obstacles, else 1; 1 turns multi-start off)",
+    )
+    parser.add_argument("--no-figures", action="store_true", help="write no figures")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,6 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--point", type=float, nargs=2, default=[1.2, -0.6], metavar=("X", "Y"), help="[m]")
     model.add_argument("--elbow", choices=["positive", "negative"], default="positive")
     model.set_defaults(func=_cmd_model)
+
+    solve = commands.add_parser("solve", help="plan each problem and write summary.json, trajectory.csv, figures")
+    _add_plan_options(solve)
+    solve.set_defaults(func=_cmd_solve)
     return parser
 
 

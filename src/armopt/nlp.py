@@ -33,6 +33,8 @@ class Structure:
     free_duration: bool
     obstacles: int
     elbow_limits: bool
+    torque_limits: bool = False
+    velocity_limits: bool = False
     solver: str = "ipopt"
     #: extra solver options, as sorted (key, value) pairs of the solver's own dict
     options: tuple = ()
@@ -52,6 +54,8 @@ class Parameters:
             ("effort_weight", 1),
             ("time_weight", 1),
             ("elbow", 2),
+            ("torque_limit", NU),
+            ("velocity_limit", 2),
             ("obstacles", 3 * obstacles),
         ):
             self.slices[name] = slice(offset, offset + size)
@@ -83,6 +87,11 @@ class Built:
     ubg: np.ndarray
     #: the plain effort integral (the scheme's quadrature) of a solution: effort(x, p)
     effort: ca.Function
+    #: monomial coefficients of the interpolants, all stages: (S_k, W_k, p) -> (4 x N(dx+1), 2 x N(du+1))
+    coefficients: ca.Function
+    #: the stage-major matrix layout: n_state rows of s_k on top of w_k, N columns
+    n_state: int
+    n_stage: int
     build_time_s: float
     nx: int
 
@@ -182,6 +191,20 @@ def build(structure: Structure) -> Built:
     nxt = scheme.next_state(blocks) + ([blocks["T"]] if free else [])
     gap = s_next - ca.vertcat(*nxt)
     point_eq, point_ineq = point_rows(blocks, last=False)
+    # Dense limits: a polynomial lies within the hull of its Bernstein
+    # coefficients, so bounding those (linear in the variables) keeps the
+    # torque and velocity within their limits everywhere between the nodes.
+    x_coefficients = scheme.state_coefficients(blocks, h)
+    u_coefficients = scheme.torque_coefficients(blocks)
+    if structure.torque_limits:
+        limit = p[layout.slices["torque_limit"]]
+        first = 1 if scheme.torque_at_node else 0
+        for b in transcription.bernstein(u_coefficients)[first:-1]:
+            point_ineq += [limit - b, limit + b]
+    if structure.velocity_limits:
+        limit = p[layout.slices["velocity_limit"]]
+        for b in transcription.bernstein([c[2:] for c in x_coefficients])[1:-1]:
+            point_ineq += [limit - b, limit + b]
     collocation = ca.vertcat(*[ca.vec(r) for r in scheme.collocation(blocks, h)], *point_eq)
     inequalities = ca.vertcat(*point_ineq) if point_ineq else ca.SX(0, 1)
     stage_fn = ca.Function(
@@ -192,6 +215,9 @@ def build(structure: Structure) -> Built:
         ["gap", "collocation", "inequalities", "effort"],
         {"cse": True},
     )
+    coefficients_fn = ca.Function(
+        "coefficients", [s, w, p], [ca.horzcat(*x_coefficients), ca.horzcat(*u_coefficients)]
+    ).map(N)
     final_blocks = {name: s[o : o + n] for name, (o, n, _) in state_offsets.items()}
     final_eq, final_ineq = point_rows(final_blocks, last=True)
     final_fn = ca.Function(
@@ -259,6 +285,9 @@ def build(structure: Structure) -> Built:
         lbg=lower,
         ubg=upper,
         effort=effort,
+        coefficients=coefficients_fn,
         build_time_s=time.perf_counter() - started,
         nx=int(x.numel()),
+        n_state=n_state,
+        n_stage=n_stage,
     )

@@ -151,6 +151,8 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         free_duration=problem.duration.free,
         obstacles=len(problem.obstacles),
         elbow_limits=problem.limits.elbow is not None,
+        torque_limits=problem.limits.torque is not None,
+        velocity_limits=problem.limits.velocity is not None,
         solver=solver or tr.solver,
         options=options,
     )
@@ -184,6 +186,8 @@ def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: floa
         effort_weight=problem.cost.effort,
         time_weight=problem.cost.time,
         elbow=problem.limits.elbow if problem.limits.elbow is not None else (0.0, 0.0),
+        torque_limit=problem.limits.torque if problem.limits.torque is not None else (0.0, 0.0),
+        velocity_limit=problem.limits.velocity if problem.limits.velocity is not None else (0.0, 0.0),
         obstacles=obstacles,
     )
 
@@ -423,11 +427,13 @@ def _solve_starts(built, problem, guesses, lbx, ubx, workers):
     return [_run(built, *job[1:]) for job in jobs]
 
 
-def _trajectory(built: nlp.Built, x: np.ndarray, duration: float) -> Trajectory:
+def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float) -> Trajectory:
+    """The scheme's own polynomials, evaluated from the same symbolic coefficients the NLP uses."""
     N = built.structure.intervals
-    values = {name: x[idx] for name, idx in built.index.items()}
-    h = np.full(N, duration / N)
-    x_coeffs, u_coeffs = built.scheme.interpolant(values, h)
+    V = x[: built.n_stage * N].reshape(N, built.n_stage).T
+    x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], p))
+    x_coeffs = x_coeffs.reshape(4, N, -1).transpose(1, 2, 0)
+    u_coeffs = u_coeffs.reshape(2, N, -1).transpose(1, 2, 0)
     breaks = np.linspace(0.0, duration, N + 1)
     return Trajectory(PiecewisePolynomial(breaks, x_coeffs), PiecewisePolynomial(breaks, u_coeffs))
 
@@ -474,13 +480,14 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
         duration = float(x[built.last["T"]][0])
     else:
         duration = float(problem.duration.value)
-    trajectory = _trajectory(built, x, duration)
+    p = _parameters(built, problem, guess.winding, duration)
+    trajectory = _trajectory(built, x, p, duration)
     N = built.structure.intervals
     t = np.linspace(0.0, duration, N + 1)
     states = trajectory.state(t)
     tau = trajectory.torque(t)
     # The scheme's own quadrature of the effort, as in the objective.
-    effort = float(built.effort(x, _parameters(built, problem, guess.winding, duration)))
+    effort = float(built.effort(x, p))
     success = outcome.status in SUCCESS
     plan = Plan(
         problem=problem,

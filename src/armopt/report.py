@@ -30,3 +30,39 @@ def describe_model(arm: Arm, point, elbow: str = "positive") -> str:
         f"forward dynamics with zero torque: qdd = {_fmt(arm.forward_dynamics(q, qd, (0, 0)), 'rad/s^2')}",
     ]
     return "\n".join(lines)
+
+
+def _g(value, digits=4) -> str:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "-"
+    return f"{value:.{digits}g}"
+
+
+def describe_plan(plan, folder=None) -> str:
+    """A short human summary of a plan and its audit."""
+    audit = plan.audit
+    lines = [
+        f"{plan.problem.name}: {plan.status} ({plan.message})",
+        f"  cost {_g(plan.cost, 8)}   effort {_g(plan.effort, 8)} N^2 m^2 s   duration {_g(plan.duration)} s",
+        f"  {plan.method} N={plan.intervals}{f' degree {plan.degree}' if plan.degree else ''}, {plan.solver}: "
+        f"{plan.iterations} iterations, solve {plan.solve_time_s * 1e3:.1f} ms, build {plan.build_time_s * 1e3:.0f} ms",
+    ]
+    if plan.fallback:
+        lines.append(f"  fallback: {plan.fallback}")
+    if len(plan.starts) > 1:
+        optima = plan.distinct_optima()
+        lines.append(
+            f"  multi-start: {len(plan.starts)} guesses, {sum(s.status in ('optimal', 'acceptable') for s in plan.starts)} converged, "
+            f"{len(optima)} distinct optima; best from '{plan.best_start}'"
+        )
+        for s in optima[:4]:
+            lines.append(f"    cost {_g(s.cost, 8)}  T {_g(s.duration)} s  from '{s.label}'")
+    if audit:
+        worst = ", ".join(f"{k} {_g(v, 3)}" for k, v in audit.violations.items()) or "none"
+        lines.append(
+            f"  audit: max defect {_g(audit.max_defect, 3)}, replay error at goal {_g(audit.replay_error, 3)} rad, "
+            f"worst constraint excess: {worst}"
+        )
+    if folder is not None:
+        lines.append(f"  wrote {folder}/")
+    return "\n".join(lines)

@@ -91,14 +91,35 @@ class Scheme:
         """
         raise NotImplementedError
 
-    def interpolant(self, values: dict, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Monomial coefficients in ``s`` of x(s) and tau(s) on each interval.
+    #: whether the torque at the interval's start (s = 0) is itself a variable
+    torque_at_node = True
 
-        ``values`` maps block names to arrays of shape (N, size) and ``h`` holds
-        the interval lengths (N,). Returns ``(x_coeffs, u_coeffs)`` of shapes
-        (N, deg_x + 1, 4) and (N, deg_u + 1, 2), lowest power first.
-        """
+    def state_coefficients(self, v, h) -> list:
+        """Monomial coefficients in ``s`` of the interval's state polynomial x(s),
+        lowest power first (each a 4-vector); linear in the stage's variables."""
         raise NotImplementedError
+
+    def torque_coefficients(self, v) -> list:
+        """Monomial coefficients in ``s`` of the interval's torque polynomial tau(s)."""
+        raise NotImplementedError
+
+
+def _lagrange_coefficients(nodes, values) -> list:
+    """Monomial coefficients of the polynomial through ``(nodes[i], values[i])``."""
+    basis = np.linalg.inv(np.vander(np.asarray(nodes, dtype=float), increasing=True))
+    return [sum(basis[i, r] * values[r] for r in range(len(values))) for i in range(len(values))]
+
+
+def bernstein(coefficients: list) -> list:
+    """Bernstein coefficients on [0, 1] of a polynomial given by monomial ones.
+
+    The polynomial lies in the convex hull of its Bernstein coefficients, so
+    bounding them bounds the polynomial everywhere on the interval.
+    """
+    from math import comb
+
+    n = len(coefficients) - 1
+    return [sum(comb(k, i) / comb(n, i) * coefficients[i] for i in range(k + 1)) for k in range(n + 1)]
 
 
 def _lagrange_to_monomial(nodes: np.ndarray) -> np.ndarray:
@@ -139,14 +160,13 @@ class Trapezoidal(Scheme):
     def points(self, v, last):
         return [("x", "u", "a")]
 
-    def interpolant(self, values, h):
-        x0, x1 = values["x"], values["xn"]
-        f0 = np.hstack([x0[:, 2:], values["a"]]) * h[:, None]
-        f1 = np.hstack([x1[:, 2:], values["an"]]) * h[:, None]
+    def state_coefficients(self, v, h):
+        f0, f1 = h * _rate(v["x"], v["a"]), h * _rate(v["xn"], v["an"])
         # x(s) = x0 + s f0 + s^2/2 (f1 - f0): its slope is linear, as the scheme assumes.
-        x_coeffs = np.stack([x0, f0, (f1 - f0) / 2], axis=1)
-        u_coeffs = np.stack([values["u"], values["un"] - values["u"]], axis=1)
-        return x_coeffs, u_coeffs
+        return [v["x"], f0, (f1 - f0) / 2]
+
+    def torque_coefficients(self, v):
+        return [v["u"], v["un"] - v["u"]]
 
 
 class HermiteSimpson(Scheme):
@@ -184,15 +204,14 @@ class HermiteSimpson(Scheme):
     def points(self, v, last):
         return [("x", "u", "a")] if last else [("x", "u", "a"), ("xm", "um", "am")]
 
-    def interpolant(self, values, h):
-        x0, x1 = values["x"], values["xn"]
-        f0 = np.hstack([x0[:, 2:], values["a"]]) * h[:, None]
-        f1 = np.hstack([x1[:, 2:], values["an"]]) * h[:, None]
+    def state_coefficients(self, v, h):
+        x0, x1 = v["x"], v["xn"]
+        f0, f1 = h * _rate(x0, v["a"]), h * _rate(x1, v["an"])
         # The cubic Hermite through (x0, f0) and (x1, f1); its midpoint is x_m.
-        x_coeffs = np.stack([x0, f0, 3 * (x1 - x0) - 2 * f0 - f1, 2 * (x0 - x1) + f0 + f1], axis=1)
-        basis = _lagrange_to_monomial(np.array([0.0, 0.5, 1.0]))
-        u_values = np.stack([values["u"], values["um"], values["un"]], axis=1)
-        return x_coeffs, np.einsum("ij,njk->nik", basis, u_values)
+        return [x0, f0, 3 * (x1 - x0) - 2 * f0 - f1, 2 * (x0 - x1) + f0 + f1]
+
+    def torque_coefficients(self, v):
+        return _lagrange_coefficients([0.0, 0.5, 1.0], [v["u"], v["um"], v["un"]])
 
 
 class Radau(Scheme):
@@ -248,13 +267,14 @@ class Radau(Scheme):
     def points(self, v, last):
         return [] if last else [(f"X{j}", f"U{j}", f"A{j}") for j in range(1, self.degree + 1)]
 
-    def interpolant(self, values, h):
+    torque_at_node = False
+
+    def state_coefficients(self, v, h):
         d = self.degree
-        x_values = np.stack([values["x"]] + [values[f"X{j}"] for j in range(1, d + 1)], axis=1)
-        u_values = np.stack([values[f"U{j}"] for j in range(1, d + 1)], axis=1)
-        x_coeffs = np.einsum("ij,njk->nik", self.state_basis, x_values)
-        u_coeffs = np.einsum("ij,njk->nik", self.control_basis, u_values)
-        return x_coeffs, u_coeffs
+        return _lagrange_coefficients(np.concatenate([[0.0], self.points_s]), [v["x"]] + [v[f"X{j}"] for j in range(1, d + 1)])
+
+    def torque_coefficients(self, v):
+        return _lagrange_coefficients(self.points_s, [v[f"U{j}"] for j in range(1, self.degree + 1)])
 
 
 SCHEMES = {cls.name: cls for cls in (Trapezoidal, HermiteSimpson, Radau)}

@@ -1,0 +1,11 @@
+# Free duration: effort plus a price on time. A multi-start over durations and
+# both swing directions finds the better of several local optima.
+name: free_duration
+arm: {lengths: [1.0, 1.0], masses: [1.0, 1.0], gravity: 9.81}
+start: {xy: [1.2, -0.6]}
+goal: {xy: [-0.4, 1.3]}
+duration: {free: true, min: 0.3, max: 4.0, guess: 1.0}
+cost: {effort: 1.0, time: 20.0}
+limits:
+  torque: [25, 25]
+transcription: {method: hermite-simpson, intervals: 100}

@@ -1,0 +1,121 @@
+"""Result files: ``summary.json``, ``trajectory.csv`` and friends, written atomically.
+
+Every file is written to a temporary name in its folder and renamed into place,
+so a crash never leaves a half-written file. Non-finite numbers are written as
+JSON ``null`` (and empty CSV cells): never ``NaN``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .planner import Plan
+
+
+def _clean(value):
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _clean(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w", newline="") as stream:
+            stream.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        try:
+            os.unlink(temporary)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_json(path: Path, data) -> None:
+    write_text_atomic(path, json.dumps(_clean(data), indent=2, allow_nan=False) + "\n")
+
+
+def csv_text(header: list[str], rows) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    for row in rows:
+        writer.writerow(["" if isinstance(v, float) and not math.isfinite(v) else (f"{v:.12g}" if isinstance(v, float) else v) for v in row])
+    return buffer.getvalue()
+
+
+def summary(plan: Plan) -> dict:
+    """The fields of ``summary.json`` (docs/interface: name, status, success, cost, ...)."""
+    problem = plan.problem
+    audit = plan.audit
+    return {
+        "name": problem.name,
+        "source": problem.source,
+        "status": plan.status,
+        "success": plan.success,
+        "message": plan.message,
+        "cost": plan.cost,
+        "effort": plan.effort,
+        "duration": plan.duration,
+        "solve_time_s": plan.solve_time_s,
+        "build_time_s": plan.build_time_s,
+        "iterations": plan.iterations,
+        "solver": plan.solver,
+        "fallback": plan.fallback,
+        "method": plan.method,
+        "intervals": plan.intervals,
+        "degree": plan.degree,
+        "actuation": problem.arm.actuation,
+        "max_defect": audit.max_defect if audit else None,
+        "max_violation": audit.max_violation if audit else None,
+        "violations": audit.violations if audit else {},
+        "replay_error": audit.replay_error if audit else None,
+        "replay_velocity_error": audit.replay_velocity_error if audit else None,
+        "peak_torque": np.abs(plan.trajectory.torque(plan.trajectory.sample(10))).max(axis=0).tolist(),
+        "start_q": plan.q[0].tolist(),
+        "goal_q": plan.q[-1].tolist(),
+        "turn": plan.winding,
+        "best_start": plan.best_start,
+        "starts": [vars(s) for s in plan.starts],
+        "distinct_optima": len(plan.distinct_optima()),
+    }
+
+
+def trajectory_rows(plan: Plan):
+    ee = np.array([plan.problem.arm.fk(q) for q in plan.q])
+    for i, t in enumerate(plan.t):
+        yield [float(t), *map(float, plan.q[i]), *map(float, plan.qd[i]), *map(float, plan.tau[i]), *map(float, ee[i])]
+
+
+TRAJECTORY_HEADER = ["t", "q1", "q2", "qd1", "qd2", "tau1", "tau2", "x", "y"]
+
+
+def write_plan(plan: Plan, folder: Path) -> dict:
+    """Write ``summary.json`` and ``trajectory.csv`` of ``plan`` into ``folder``; returns the summary."""
+    folder = Path(folder)
+    data = summary(plan)
+    write_text_atomic(folder / "trajectory.csv", csv_text(TRAJECTORY_HEADER, trajectory_rows(plan)))
+    write_json(folder / "summary.json", data)
+    return data
