@@ -5,4 +5,4 @@ start: {xy: [1.2, -0.6]}
 goal: {xy: [-0.4, 1.3]}
 duration: 1.2
 obstacles:
-  - {center: [0.55, 0.75], radius: 0.3}
+  - {center: [0.3, 0.45], radius: 0.2}

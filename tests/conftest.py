@@ -1,3 +1,41 @@
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+import copy  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+from armopt.problem import parse_problem  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PROBLEMS = sorted((ROOT / "problems").glob("*.yaml"))
+
+BASIC = {
+    "name": "basic",
+    "arm": {"lengths": [1.0, 1.0], "masses": [1.0, 1.0], "gravity": 9.81},
+    "start": {"xy": [1.2, -0.6]},
+    "goal": {"xy": [-0.4, 1.3]},
+    "duration": 1.0,
+}
+
+
+def merge(base: dict, changes: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def make_problem(**changes):
+    """The basic reach with some keys changed (nested dicts merge)."""
+    return parse_problem(merge(BASIC, changes), source="<test>", default_name="basic")
+
+
+@pytest.fixture
+def basic():
+    return make_problem()

@@ -118,6 +118,8 @@ class Plan:
     best_start: str = ""
     fallback: str | None = None
     winding: int = 0
+    #: how much the obstacles were inflated [m] to clear them between the nodes
+    obstacle_margins: list | None = None
 
     @property
     def max_defect(self) -> float:
@@ -176,8 +178,10 @@ def base_winding(problem: Problem) -> int:
     return int(-np.round(np.mean(delta) / TWO_PI))
 
 
-def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: float) -> np.ndarray:
-    obstacles = [v for o in problem.obstacles for v in (*o.center, o.radius)]
+def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: float, margins=None) -> np.ndarray:
+    """The NLP's data. ``margins`` [m] inflate the obstacles' radii (see :func:`solve`)."""
+    margins = np.zeros(len(problem.obstacles)) if margins is None else margins
+    obstacles = [v for o, m in zip(problem.obstacles, margins) for v in (*o.center, o.radius + m)]
     return built.parameters.pack(
         arm=problem.arm.parameters,
         start=problem.start.state,
@@ -350,7 +354,10 @@ def candidate_guesses(problem: Problem, starts: int | None = None) -> list[Guess
     k0 = base_winding(problem)
     if problem.duration.free:
         d = problem.duration
-        durations = [d.guess] + [float(v) for v in np.geomspace(d.min, d.max, 4) if not math.isclose(v, d.guess)]
+        # The guess, then a short and a long one a quarter of the way in from
+        # each end of the (logarithmic) range.
+        spread = [float(v) for v in np.geomspace(d.min, d.max, 5)[[3, 1]]]
+        durations = [d.guess] + [v for v in spread if not math.isclose(v, d.guess, rel_tol=0.05)]
     else:
         durations = [problem.duration.value]
     windings = [k0]
@@ -409,22 +416,40 @@ def _run(built: nlp.Built, p, lbx, ubx, x0) -> _Outcome:
     return _Outcome(x, f, status, message, int(stats.get("iter_count", 0)), elapsed)
 
 
+def _run_start(built: nlp.Built, p, lbx, ubx, x0, fixed_duration: float | None) -> _Outcome:
+    """One start. With a free duration, first solve with the duration held at
+    the guess, then free it from there: the fixed-duration problem is far better
+    behaved, and its optimum is a much better guess than a quintic."""
+    if fixed_duration is None:
+        return _run(built, p, lbx, ubx, x0)
+    T = built.last["T"]
+    held_lbx, held_ubx = lbx.copy(), ubx.copy()
+    every_T = np.concatenate([built.index["T"].ravel(), T])
+    held_lbx[every_T] = held_ubx[every_T] = fixed_duration
+    first = _run(built, p, held_lbx, held_ubx, x0)
+    second = _run(built, p, lbx, ubx, first.x if first.status in SUCCESS else x0)
+    second.iterations += first.iterations
+    second.solve_time_s += first.solve_time_s
+    return second
+
+
 def _worker_run(args):
-    structure, p, lbx, ubx, x0 = args
-    return _run(nlp.build(structure), p, lbx, ubx, x0)
+    structure, *rest = args
+    return _run_start(nlp.build(structure), *rest)
 
 
-def _solve_starts(built, problem, guesses, lbx, ubx, workers):
+def _solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None):
     jobs = []
     for guess in guesses:
         duration = guess.duration if problem.duration.free else problem.duration.value
-        p = _parameters(built, problem, guess.winding, duration)
-        jobs.append((built.structure, p, lbx, ubx, _initial_vector(built, problem, guess)))
+        p = _parameters(built, problem, guess.winding, duration, margins)
+        held = guess.duration if problem.duration.free else None
+        jobs.append((built.structure, p, lbx, ubx, _initial_vector(built, problem, guess), held))
     if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
         # Forked workers inherit the built solver: no construction in them.
         with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork")) as pool:
             return list(pool.map(_worker_run, jobs))
-    return [_run(built, *job[1:]) for job in jobs]
+    return [_run_start(built, *job[1:]) for job in jobs]
 
 
 def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float) -> Trajectory:
@@ -570,5 +595,39 @@ def solve(
         key=lambda i: (outcomes[i].status not in SUCCESS, outcomes[i].f if math.isfinite(outcomes[i].f) else np.inf),
     )
     best = ranked[0]
-    total_solve = sum(o.solve_time_s for o in outcomes)
-    return _plan(built, problem, outcomes[best], guesses[best], build_time, outcomes[best].solve_time_s if len(outcomes) == 1 else total_solve, starts_info, fallback)
+    outcome, chosen = outcomes[best], guesses[best]
+    solve_time = sum(o.solve_time_s for o in outcomes)
+    margins = None
+    if problem.obstacles and outcome.status in SUCCESS:
+        outcome, margins, extra = _clear_obstacles_densely(built, problem, chosen, outcome, lbx, ubx)
+        solve_time += extra
+    plan = _plan(built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
+    plan.obstacle_margins = None if margins is None else [float(m) for m in margins]
+    return plan
+
+
+def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: int = 6):
+    """Keep-out holds at the collocation points; between them the path may cut
+    a corner. Measure the worst cut of each obstacle along the interpolant and
+    re-solve, warm-started, with that obstacle's radius inflated by more than
+    the cut, until the path clears every obstacle densely."""
+    margins = np.zeros(len(problem.obstacles))
+    extra_time = 0.0
+    l1, l2 = problem.arm.lengths
+    for _ in range(rounds):
+        duration = float(outcome.x[built.last["T"]][0]) if problem.duration.free else float(problem.duration.value)
+        p = _parameters(built, problem, guess.winding, duration, margins)
+        trajectory = _trajectory(built, outcome.x, p, duration)
+        q = trajectory.state(trajectory.sample(20))[:, :2]
+        tip = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
+        cuts = np.array([o.radius - np.hypot(*(tip - o.center).T).min() for o in problem.obstacles])
+        if np.all(cuts <= 0):
+            break
+        margins = margins + np.where(cuts > 0, 1.5 * cuts + 1e-6 * sum(problem.arm.lengths), 0.0)
+        p = _parameters(built, problem, guess.winding, duration, margins)
+        refined = _run(built, p, lbx, ubx, outcome.x)
+        extra_time += refined.solve_time_s
+        if refined.status not in SUCCESS:
+            break
+        outcome = refined
+    return outcome, margins, extra_time

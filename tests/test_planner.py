@@ -1,0 +1,189 @@
+"""The planner as optimal control: convergence order, optimality, symmetry, limits."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import armopt
+from armopt import dynamics, nlp
+from armopt.integrate import integrate_torques
+from armopt.planner import solve
+
+from conftest import PROBLEMS, make_problem
+
+SCHEMES = [("trapezoidal", None, 2), ("hermite-simpson", None, 4), ("radau", 3, 5)]
+
+
+@pytest.fixture(scope="module")
+def converged_cost():
+    """The basic reach's cost from a fine Radau mesh (error ~1e-10 relative)."""
+    plan = solve(make_problem(transcription={"method": "radau", "intervals": 120, "degree": 4}))
+    assert plan.success
+    return plan.cost
+
+
+def _cost(method, degree, intervals):
+    tr = {"method": method, "intervals": intervals}
+    if degree:
+        tr["degree"] = degree
+    plan = solve(make_problem(transcription=tr))
+    assert plan.success, plan.message
+    return plan
+
+
+@pytest.mark.parametrize("method, degree, order", SCHEMES)
+def test_cost_converges_at_the_schemes_order(method, degree, order, converged_cost):
+    meshes = [10, 20, 40]
+    errors = [abs(_cost(method, degree, n).cost - converged_cost) for n in meshes]
+    observed = [math.log2(errors[i] / errors[i + 1]) for i in range(len(errors) - 1)]
+    assert all(abs(o - order) < 0.6 for o in observed), (errors, observed)
+
+
+def test_accuracy_targets(converged_cost):
+    hs = _cost("hermite-simpson", None, 50)
+    assert abs(hs.cost - converged_cost) / converged_cost < 1e-5
+    assert hs.replay_error < 1e-3
+    radau = _cost("radau", 3, 25)
+    assert abs(radau.cost - converged_cost) / converged_cost < 1e-6
+
+
+def test_nodes_and_interpolant_agree_with_the_nlp_variables(basic):
+    plan = solve(basic)
+    built = nlp.build(armopt.planner.structure_of(basic))
+    # The plan's start and goal are the problem's states.
+    np.testing.assert_allclose(plan.q[0], basic.start.q, atol=1e-9)
+    np.testing.assert_allclose(plan.q[-1], basic.goal.q, atol=1e-9)
+    np.testing.assert_allclose(plan.qd[[0, -1]], 0.0, atol=1e-9)
+    # Hermite-Simpson's cubic passes through its own midpoint states.
+    mid = plan.trajectory.state(plan.t[:-1] + plan.duration / plan.intervals / 2)
+    assert built.index["xm"].shape == (plan.intervals, 4)
+    # ... which satisfy the dynamics: the defect at the collocation points is ~0.
+    u = plan.trajectory.torque(plan.t[:-1] + plan.duration / plan.intervals / 2) @ basic.arm.actuation_matrix.T
+    rate = plan.trajectory.state_rate(plan.t[:-1] + plan.duration / plan.intervals / 2)
+    f = np.asarray(dynamics.ode.map(plan.intervals)(mid.T, u.T, basic.arm.parameters)).T
+    np.testing.assert_allclose(rate, f, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "transcription, tolerance",
+    [
+        ({"method": "hermite-simpson", "intervals": 50}, 1e-6),  # Simpson: O(h^4) on the quartic tau^2
+        ({"method": "radau", "intervals": 20, "degree": 3}, 1e-10),  # Radau quadrature: exact for it
+    ],
+)
+def test_the_effort_is_the_integral_of_the_squared_torques(transcription, tolerance):
+    plan = solve(make_problem(transcription=transcription))
+    # Gauss-Legendre with 5 points on each interval: exact for the torque
+    # polynomials squared (degree <= 8), and independent of the schemes' rules.
+    nodes, weights = np.polynomial.legendre.leggauss(5)
+    breaks = plan.trajectory.state_poly.breaks
+    h = np.diff(breaks)
+    t = (breaks[:-1, None] + h[:, None] * (nodes[None, :] + 1) / 2).ravel()
+    integrand = np.sum(plan.trajectory.torque(t) ** 2, axis=1).reshape(len(h), -1)
+    exact = float(np.sum(integrand @ weights * h / 2))
+    assert plan.effort == pytest.approx(exact, rel=tolerance)
+    assert plan.cost == pytest.approx(plan.effort)
+
+
+def test_reverse_reach_costs_the_same(basic):
+    # Frictionless dynamics are symmetric under time reversal: u(T - t) serves the reverse motion.
+    forward = solve(basic)
+    backward = solve(make_problem(start={"xy": [-0.4, 1.3]}, goal={"xy": [1.2, -0.6]}))
+    assert backward.cost == pytest.approx(forward.cost, rel=1e-8)
+    np.testing.assert_allclose(backward.tau[::-1], forward.tau, atol=1e-6)
+
+
+def test_free_duration_is_no_worse_than_any_fixed_duration():
+    weight = 20.0
+    free = solve(
+        make_problem(duration={"free": True, "min": 0.5, "max": 3.0, "guess": 1.0}, cost={"effort": 1.0, "time": weight})
+    )
+    assert free.success
+    assert 0.5 - 1e-9 <= free.duration <= 3.0 + 1e-9
+    for T in (0.6, 1.0, free.duration, 2.0, 2.9):
+        fixed = solve(make_problem(duration=T), starts=2)
+        assert fixed.success
+        assert free.cost <= fixed.effort + weight * T + 1e-6 * free.cost, T
+    # Distinct local optima were found and reported; the best is kept.
+    assert free.cost == min(s.cost for s in free.starts if s.status == "optimal")
+
+
+def test_an_active_torque_limit_holds_densely():
+    limit = 11.0
+    unlimited = solve(make_problem())
+    assert np.abs(unlimited.tau).max() > limit + 1  # the limit binds
+    plan = solve(make_problem(limits={"torque": [limit, limit]}))
+    assert plan.success
+    t = plan.trajectory.sample(50)
+    peak = np.abs(plan.trajectory.torque(t)).max()
+    assert peak <= limit * (1 + 1e-7)
+    assert peak >= limit * (1 - 1e-4)  # active
+    assert plan.audit.violations["torque"] <= 1e-6
+    assert plan.cost > unlimited.cost
+
+
+@pytest.mark.parametrize("method", ["hermite-simpson", "radau"])
+def test_velocity_limits_hold_densely(method):
+    plan = solve(make_problem(limits={"velocity": [4.0, 4.0]}, transcription={"method": method, "intervals": 30}))
+    assert plan.success
+    t = plan.trajectory.sample(50)
+    assert np.abs(plan.trajectory.state(t)[:, 2:]).max() <= 4.0 * (1 + 1e-7)
+
+
+def test_an_obstacle_is_cleared_densely():
+    obstacle = {"center": [0.3, 0.45], "radius": 0.2}
+    straight = solve(make_problem(duration=1.2))
+    t = straight.trajectory.sample(20)
+    tips = np.array([straight.problem.arm.fk(q) for q in straight.trajectory.state(t)[:, :2]])
+    assert np.hypot(*(tips - obstacle["center"]).T).min() < obstacle["radius"]  # it was in the way
+    plan = solve(make_problem(duration=1.2, obstacles=[obstacle]))
+    assert plan.success
+    tips = np.array([plan.problem.arm.fk(q) for q in plan.trajectory.state(plan.trajectory.sample(50))[:, :2]])
+    assert np.hypot(*(tips - obstacle["center"]).T).min() >= obstacle["radius"] * (1 - 1e-6)
+    # both sides were tried
+    assert any("left" in s.label for s in plan.starts) and any("right" in s.label for s in plan.starts)
+
+
+def test_an_infeasible_problem_comes_back_as_such():
+    plan = solve(make_problem(limits={"torque": [1.0, 1.0]}))
+    assert not plan.success
+    assert plan.status in ("infeasible", "restoration-failed", "max-iterations", "step-too-small")
+    assert np.all(np.isfinite(plan.q))  # the last iterate is kept
+
+
+def test_repeated_solves_reuse_the_structure(basic):
+    first = solve(basic)
+    moved = make_problem(goal={"xy": [-0.9, 0.9]}, arm={"masses": [1.3, 0.8]}, duration=1.3)
+    second = solve(moved)
+    assert second.build_time_s == 0.0
+    assert second.success and second.cost != pytest.approx(first.cost)
+    # ... and the reused NLP gives what a fresh one would.
+    nlp.build.cache_clear()
+    fresh = solve(moved)
+    assert fresh.build_time_s > 0
+    assert fresh.cost == pytest.approx(second.cost, rel=1e-10)
+
+
+def test_replay_integrator_matches_an_independent_adaptive_one(basic):
+    plan = solve(basic)
+    arm = basic.arm
+    times = np.linspace(0, plan.duration, 801)
+    ours = integrate_torques(arm, [*basic.start.q, 0, 0], times, plan.trajectory.torque)
+
+    def rhs(t, x):
+        return np.asarray(dynamics.ode(x, arm.actuation_matrix @ plan.trajectory.torque([t])[0], arm.parameters)).ravel()
+
+    reference = solve_ivp(rhs, (0, plan.duration), [*basic.start.q, 0, 0], method="DOP853", rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(ours[-1], reference.y[:, -1], atol=1e-7)
+
+
+@pytest.mark.parametrize("path", PROBLEMS, ids=[p.stem for p in PROBLEMS])
+def test_every_bundled_problem_solves_and_passes_its_audit(path):
+    problem = armopt.load_problem(path)
+    plan = solve(problem)
+    assert plan.success, plan.message
+    assert plan.audit.max_violation <= 1e-6 * (1 + max(problem.limits.torque or (1.0,)))
+    assert plan.replay_error < 2e-2
+    assert np.all(np.isfinite(plan.tau))
