@@ -117,7 +117,9 @@ def _solver_options(structure: Structure, equality: list[bool]) -> dict:
             "expand": True,
             "structure_detection": "auto",
             "equality": equality,
-            "fatrop": {"print_level": 0, "tol": 1e-10, "max_iter": 500},
+            # fatrop stalls short of 1e-10 on problems with active bounds; 1e-8 reaches
+            # the same optimum as IPOPT at 1e-10 to ~1e-9 relative.
+            "fatrop": {"print_level": 0, "tol": 1e-8, "max_iter": 500},
         }
     raise ValueError(f"solver must be ipopt or fatrop, got {structure.solver!r}")
 

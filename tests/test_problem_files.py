@@ -1,0 +1,141 @@
+"""The problem file format: strict loading, one-line errors that name file and key."""
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+import armopt
+from armopt import ProblemError
+
+from conftest import ROOT
+
+GOOD = """
+arm: {lengths: [1.0, 1.0], masses: [1.0, 1.0]}
+start: {xy: [1.2, -0.6]}
+goal: {xy: [-0.4, 1.3]}
+duration: 1.0
+"""
+
+
+def write(tmp_path, text, name="p.yaml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_a_good_file_loads_with_documented_defaults(tmp_path):
+    problem = armopt.load_problem(write(tmp_path, GOOD, "my_reach.yaml"))
+    assert problem.name == "my_reach"
+    assert problem.arm.gravity == 9.81 and problem.arm.actuation == "absolute"
+    assert problem.transcription.method == "hermite-simpson" and problem.transcription.intervals == 50
+    assert problem.cost.effort == 1.0 and problem.cost.time == 0.0
+    assert problem.start.velocity == (0.0, 0.0) and problem.start.elbow == "positive"
+    assert problem.arm.fk(problem.goal.q) == pytest.approx([-0.4, 1.3])
+
+
+def test_joint_angle_endpoints_and_free_duration(tmp_path):
+    text = GOOD.replace("start: {xy: [1.2, -0.6]}", "start: {q: [-1.3, 0.37], velocity: [0.1, 0.0]}").replace(
+        "duration: 1.0", "duration: {free: true, min: 0.3, max: 4.0}"
+    )
+    problem = armopt.load_problem(write(tmp_path, text))
+    assert problem.start.q == (-1.3, 0.37) and problem.start.xy is None
+    assert problem.duration.free and problem.duration.guess == pytest.approx((0.3 * 4.0) ** 0.5)
+
+
+BAD = [
+    ("arm: {lengths: [1.0, 1.0], masses: [1.0, 1.0]}\nstart: {xy: [1.2, -0.6]}\ngoal: {xy: [3.0, 0.0]}\nduration: 1.0",
+     "goal.xy: point (3, 0) is outside the reachable annulus 0 <= r <= 2"),
+    (GOOD + "colour: red\n", "colour: unknown key"),
+    (GOOD.replace("start: {xy: [1.2, -0.6]}", "start: {xy: [1.2, -0.6], elbow: up}"), "start.elbow: expected one of positive, negative, got 'up'"),
+    (GOOD.replace("lengths: [1.0, 1.0]", "lengths: [1.0]"), "arm.lengths: expected a list of 2 numbers, got 1"),
+    (GOOD.replace("lengths: [1.0, 1.0]", "lengths: [1.0, -1.0]"), "arm.lengths[1]: must be > 0"),
+    (GOOD.replace("masses: [1.0, 1.0]", "masses: [1.0, .nan]"), "arm.masses[1]: expected a finite number"),
+    (GOOD.replace("masses: [1.0, 1.0]", "masses: [1.0, one]"), "arm.masses[1]: expected a number, got a string 'one'"),
+    (GOOD.replace("duration: 1.0", "duration: -1"), "duration: must be > 0"),
+    (GOOD.replace("duration: 1.0", ""), "duration: missing required key"),
+    (GOOD + "transcription: {method: euler}\n", "transcription.method: expected one of trapezoidal, hermite-simpson, radau"),
+    (GOOD + "transcription: {intervals: 2.5}\n", "transcription.intervals: expected a whole number"),
+    (GOOD + "transcription: {method: trapezoidal, degree: 3}\n", "transcription.degree: degree goes with method: radau only"),
+    (GOOD + "limits: {torque: [10, 0]}\n", "limits.torque[1]: must be > 0"),
+    (GOOD + "limits: {elbow: [2.0, 1.0]}\n", "limits.elbow: lower bound 2 is above upper bound 1"),
+    (GOOD + "limits: {elbow: [2.0, 3.0]}\n", "start.xy: elbow angle q2 - q1"),
+    (GOOD + "obstacles: [{center: [1.2, -0.6], radius: 0.1}]\n", "start.xy: the end effector at (1.2, -0.6) lies inside obstacles[0]"),
+    (GOOD + "obstacles: [{center: [0, 1]}]\n", "obstacles[0].radius: missing required key"),
+    (GOOD + "cost: {time: 1.0}\n", "cost.time: a time weight needs a free duration"),
+    (GOOD.replace("duration: 1.0", "duration: {free: true, min: 2, max: 1}"), "duration.max: must be >= duration.min"),
+    (GOOD + "tracking: {controllers: [{kind: pid}]}\n", "tracking.controllers[0].kind: expected one of virtual-spring"),
+    (GOOD + "tracking: {controllers: [{kind: joint-pd, stiffness: 3}]}\n", "tracking.controllers[0].stiffness: unknown key"),
+    ("arm: [1, 2]\n", "arm: expected a mapping, got a list"),
+    ("- 1\n- 2\n", "(top level): expected a mapping, got a list"),
+    ("arm: {lengths: [1, 1]\n", "invalid YAML"),
+    (GOOD.replace("start: {xy: [1.2, -0.6]}", "start: {xy: [1.2, -0.6], q: [0, 0]}"), "start: give exactly one of xy"),
+]
+
+
+@pytest.mark.parametrize("text, expected", BAD, ids=[e.split(":")[0] for _, e in BAD])
+def test_bad_input_is_one_line_naming_file_and_key(tmp_path, text, expected):
+    path = write(tmp_path, text)
+    with pytest.raises(ProblemError) as info:
+        armopt.load_problem(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ")
+    assert expected in message
+    assert "\n" not in message
+
+
+def test_missing_file():
+    with pytest.raises(ProblemError, match="no such file"):
+        armopt.load_problem("does/not/exist.yaml")
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "armopt", *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=600
+    )
+
+
+@pytest.mark.parametrize("text, expected", BAD[:6], ids=[e.split(":")[0] for _, e in BAD[:6]])
+def test_cli_reports_input_errors_in_one_line_with_exit_code_2(tmp_path, text, expected):
+    path = write(tmp_path, text)
+    result = run_cli("solve", path, "--out", tmp_path / "out")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0] and "Traceback" not in result.stderr
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_cli_solves_writes_files_and_goes_on_past_a_bad_file(tmp_path):
+    good = write(tmp_path, GOOD, "good.yaml")
+    bad = write(tmp_path, GOOD + "colour: red\n", "bad.yaml")
+    result = run_cli("solve", bad, good, "--out", tmp_path / "out")
+    assert result.returncode == 2  # an input error wins over success
+    folder = tmp_path / "out" / "good"
+    import csv
+    import json
+
+    summary = json.loads((folder / "summary.json").read_text())
+    for key in ("name", "status", "success", "cost", "effort", "duration", "solve_time_s", "iterations", "method", "intervals", "max_defect", "replay_error"):
+        assert key in summary
+    assert summary["status"] == "optimal" and summary["success"] is True
+    rows = list(csv.DictReader((folder / "trajectory.csv").open()))
+    assert len(rows) == 51 and {"t", "q1", "q2", "qd1", "qd2", "tau1", "tau2"} <= set(rows[0])
+    assert (folder / "joints.png").stat().st_size > 10000 and (folder / "workspace.png").exists()
+
+
+def test_cli_exit_code_1_for_an_infeasible_problem_with_files_written(tmp_path):
+    path = write(tmp_path, GOOD + "limits: {torque: [1.0, 1.0]}\n", "weak.yaml")
+    result = run_cli("solve", path, "--out", tmp_path / "out", "--no-figures")
+    assert result.returncode == 1
+    import json
+
+    summary = json.loads((tmp_path / "out" / "weak" / "summary.json").read_text())
+    assert summary["success"] is False and summary["status"] != "optimal"
+    assert "NaN" not in (tmp_path / "out" / "weak" / "summary.json").read_text()
+
+
+def test_help_and_version():
+    assert run_cli("--version").stdout.startswith("armopt ")
+    help_text = run_cli("--help").stdout
+    assert "solve" in help_text
