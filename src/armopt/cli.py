@@ -61,6 +61,14 @@ def _cmd_solve(args) -> int:
     return code
 
 
+def _cmd_bench(args) -> int:
+    from .bench import run
+
+    print(run(Path(args.out), quick=args.quick))
+    print(f"wrote {args.out}/bench.md and {args.out}/convergence.png")
+    return EXIT_OK
+
+
 def _add_plan_options(parser):
     parser.add_argument("files", nargs="+", metavar="FILE", help="problem files (YAML)")
     parser.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
@@ -94,6 +102,11 @@ def build_parser() -> argparse.ArgumentParser:
     solve = commands.add_parser("solve", help="plan each problem and write summary.json, trajectory.csv, figures")
     _add_plan_options(solve)
     solve.set_defaults(func=_cmd_solve)
+
+    bench = commands.add_parser("bench", help="measure accuracy and speed of the planner on this machine")
+    bench.add_argument("--out", default="results/bench", metavar="DIR", help="where to write bench.md (default: results/bench)")
+    bench.add_argument("--quick", action="store_true", help="fewer meshes and repeats")
+    bench.set_defaults(func=_cmd_bench)
     return parser
 
 

@@ -1,0 +1,231 @@
+"""``armopt bench``: accuracy and speed of the planner, measured on this machine.
+
+Every figure it prints is measured in the same run, including a reference: a
+bare, careful CasADi script of the same reach (Hermite-Simpson, separated form,
+explicit dynamics, one SX NLP), so the comparison is on the same machine.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import dynamics, nlp
+from .planner import solve
+from .problem import parse_problem
+
+BASIC = {
+    "name": "bench",
+    "arm": {"lengths": [1.0, 1.0], "masses": [1.0, 1.0], "gravity": 9.81},
+    "start": {"xy": [1.2, -0.6]},
+    "goal": {"xy": [-0.4, 1.3]},
+    "duration": 1.0,
+}
+
+
+def problem(method="hermite-simpson", intervals=50, degree=None, solver="ipopt", **changes):
+    data = dict(BASIC, **changes)
+    tr = {"method": method, "intervals": intervals, "solver": solver}
+    if degree:
+        tr["degree"] = degree
+    data["transcription"] = tr
+    return parse_problem(data, source="<bench>")
+
+
+def _best_of(fn, repeats):
+    times = []
+    result = None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - started)
+    return min(times), result
+
+
+def bare_script(intervals=50):
+    """The reference: what a careful user writes by hand. Returns (build_s, solve_s, cost)."""
+    started = time.perf_counter()
+    N, T = intervals, 1.0
+    h = T / N
+    from .arm import Arm
+
+    arm = Arm()
+    p = arm.parameters
+    qs, qg = arm.ik((1.2, -0.6)), arm.ik((-0.4, 1.3))
+    X, U = ca.SX.sym("X", 4, N + 1), ca.SX.sym("U", 2, N + 1)
+    Xm, Um = ca.SX.sym("Xm", 4, N), ca.SX.sym("Um", 2, N)
+    F = [dynamics.ode(X[:, k], U[:, k], p) for k in range(N + 1)]
+    g, J = [], 0
+    for k in range(N):
+        fm = dynamics.ode(Xm[:, k], Um[:, k], p)
+        g.append(Xm[:, k] - (X[:, k] + X[:, k + 1]) / 2 - h / 8 * (F[k] - F[k + 1]))
+        g.append(X[:, k + 1] - X[:, k] - h / 6 * (F[k] + 4 * fm + F[k + 1]))
+        J += h / 6 * (ca.sumsqr(U[:, k]) + 4 * ca.sumsqr(Um[:, k]) + ca.sumsqr(U[:, k + 1]))
+    g += [X[:, 0] - ca.DM([*qs, 0, 0]), X[:, N] - ca.DM([*qg, 0, 0])]
+    x = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um))
+    solver = ca.nlpsol("bare", "ipopt", {"x": x, "f": J, "g": ca.vertcat(*g)}, {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes"}})
+    build = time.perf_counter() - started
+    solve_s, solution = _best_of(lambda: solver(x0=0, lbg=0, ubg=0), 7)
+    return build, solve_s, float(solution["f"])
+
+
+def accuracy(meshes=(10, 20, 40, 80, 160)):
+    reference = solve(problem("radau", 160, 4)).cost
+    rows = []
+    for method, degree in (("trapezoidal", None), ("hermite-simpson", None), ("radau", 3)):
+        for N in meshes:
+            plan = solve(problem(method, N, degree))
+            rows.append(
+                {
+                    "method": method + (f"-{degree}" if degree else ""),
+                    "intervals": N,
+                    "cost": plan.cost,
+                    "relative_error": abs(plan.cost - reference) / reference,
+                    "replay_error": plan.replay_error,
+                    "solve_ms": plan.solve_time_s * 1e3,
+                }
+            )
+    return reference, rows
+
+
+def speed(repeats=7):
+    out = {}
+    for solver in ("ipopt", "fatrop"):
+        nlp.build.cache_clear()
+        started = time.perf_counter()
+        first = solve(problem(solver=solver))
+        out[f"{solver}_first_call_s"] = time.perf_counter() - started
+        out[f"{solver}_build_s"] = first.build_time_s
+        out[f"{solver}_solve_s"], plan = _best_of(lambda s=solver: solve(problem(solver=s)).solve_time_s, repeats)
+        out[f"{solver}_solve_s"] = min(solve(problem(solver=solver)).solve_time_s for _ in range(repeats))
+        moved = problem(solver=solver, goal={"xy": [-0.9, 0.9]}, duration=1.3)
+        resolve = solve(moved)
+        out[f"{solver}_resolve_build_s"] = resolve.build_time_s
+        out[f"{solver}_iterations"] = first.iterations
+        out[f"{solver}_cost"] = first.cost
+    build, bare_solve, bare_cost = bare_script()
+    out.update(bare_build_s=build, bare_solve_s=bare_solve, bare_cost=bare_cost)
+    return out
+
+
+def scaling(meshes=(25, 50, 100, 200, 400), repeats=3):
+    rows = []
+    for N in meshes:
+        row = {"intervals": N}
+        for solver in ("ipopt", "fatrop"):
+            pr = problem(solver=solver, intervals=N)
+            first = solve(pr)
+            row[f"{solver}_build_s"] = first.build_time_s
+            row[f"{solver}_solve_s"] = min([first.solve_time_s] + [solve(pr).solve_time_s for _ in range(repeats - 1)])
+            row[f"{solver}_iterations"] = first.iterations
+        rows.append(row)
+    return rows
+
+
+def cli_breakdown(problem_file="problems/reach.yaml"):
+    """Wall time of ``armopt solve`` and its phases, each in a fresh process."""
+    code = (
+        "import time; t0 = time.perf_counter(); import armopt, armopt.results, armopt.plots; t1 = time.perf_counter();"
+        f"p = armopt.load_problem({problem_file!r}); t2 = time.perf_counter();"
+        "plan = armopt.solve(p); t3 = time.perf_counter();"
+        "import tempfile, pathlib; d = pathlib.Path(tempfile.mkdtemp());"
+        "armopt.results.write_plan(plan, d); t4 = time.perf_counter(); armopt.plots.plot_plan(plan, d); t5 = time.perf_counter();"
+        "print(t1 - t0, t2 - t1, plan.build_time_s, plan.solve_time_s, t3 - t2 - plan.build_time_s - plan.solve_time_s, t4 - t3, t5 - t4)"
+    )
+    started = time.perf_counter()
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    total = time.perf_counter() - started
+    names = ("imports", "load", "build", "solve", "guess+audit", "write", "figures")
+    values = dict(zip(names, map(float, result.stdout.split())))
+    values["process total"] = total
+    return values
+
+
+def _fmt_table(header, rows):
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(rows_i) + " |" for rows_i in rows]
+    return "\n".join(lines)
+
+
+def plot_accuracy(rows, path: Path):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9, 4))
+    axes = fig.subplots(1, 2)
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == method]
+        N = [r["intervals"] for r in mine]
+        axes[0].loglog(N, [max(r["relative_error"], 1e-16) for r in mine], "o-", label=method)
+        axes[1].loglog(N, [r["replay_error"] for r in mine], "o-", label=method)
+    for order, style in ((2, ":"), (4, "--"), (5, "-.")):
+        N = np.array([10, 160])
+        axes[0].loglog(N, 1e-1 * (N / 10.0) ** -order, style, color="0.6", lw=0.8, label=f"slope -{order}")
+    axes[0].set_ylabel("relative cost error")
+    axes[1].set_ylabel("replay error at goal [rad]")
+    for ax in axes:
+        ax.set_xlabel("intervals N")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    fig.suptitle("Mesh refinement on the basic reach (reference: Radau degree 4, N = 160)", fontsize=10)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+
+
+def run(out: Path, quick: bool = False) -> str:
+    out = Path(out)
+    sections = []
+    reference, rows = accuracy((10, 20, 40) if quick else (10, 20, 40, 80, 160))
+    plot_accuracy(rows, out / "convergence.png")
+    sections.append(f"### Accuracy (reference cost {reference:.10f})\n")
+    sections.append(
+        _fmt_table(
+            ["method", "N", "cost", "relative error", "replay error [rad]", "solve [ms]"],
+            [[r["method"], str(r["intervals"]), f"{r['cost']:.10f}", f"{r['relative_error']:.2e}", f"{r['replay_error']:.2e}", f"{r['solve_ms']:.1f}"] for r in rows],
+        )
+    )
+    s = speed(3 if quick else 7)
+    sections.append("\n### Speed, Hermite-Simpson N = 50 (best of repeats)\n")
+    sections.append(
+        _fmt_table(
+            ["", "build [ms]", "solve [ms]", "iterations", "re-solve with new data: build [ms]"],
+            [
+                ["armopt, IPOPT", f"{s['ipopt_build_s'] * 1e3:.0f}", f"{s['ipopt_solve_s'] * 1e3:.1f}", str(s["ipopt_iterations"]), f"{s['ipopt_resolve_build_s'] * 1e3:.0f}"],
+                ["armopt, fatrop", f"{s['fatrop_build_s'] * 1e3:.0f}", f"{s['fatrop_solve_s'] * 1e3:.1f}", str(s["fatrop_iterations"]), f"{s['fatrop_resolve_build_s'] * 1e3:.0f}"],
+                ["bare CasADi script (IPOPT)", f"{s['bare_build_s'] * 1e3:.0f}", f"{s['bare_solve_s'] * 1e3:.1f}", "", ""],
+            ],
+        )
+    )
+    sections.append(f"\nfatrop speed-up over IPOPT: {s['ipopt_solve_s'] / s['fatrop_solve_s']:.2f}x; "
+                    f"costs: armopt {s['ipopt_cost']:.10f}, fatrop {s['fatrop_cost']:.10f}, bare {s['bare_cost']:.10f}")
+    scale = scaling((25, 50, 100) if quick else (25, 50, 100, 200, 400), 2 if quick else 3)
+    sections.append("\n### Scaling with N (solve time per interval should stay flat)\n")
+    sections.append(
+        _fmt_table(
+            ["N", "IPOPT solve [ms]", "per interval [us]", "fatrop solve [ms]", "per interval [us]", "speed-up", "iterations (I/f)", "build [ms] (I/f)"],
+            [
+                [
+                    str(r["intervals"]),
+                    f"{r['ipopt_solve_s'] * 1e3:.1f}",
+                    f"{r['ipopt_solve_s'] / r['intervals'] * 1e6:.0f}",
+                    f"{r['fatrop_solve_s'] * 1e3:.1f}",
+                    f"{r['fatrop_solve_s'] / r['intervals'] * 1e6:.0f}",
+                    f"{r['ipopt_solve_s'] / r['fatrop_solve_s']:.2f}x",
+                    f"{r['ipopt_iterations']}/{r['fatrop_iterations']}",
+                    f"{r['ipopt_build_s'] * 1e3:.0f}/{r['fatrop_build_s'] * 1e3:.0f}",
+                ]
+                for r in scale
+            ],
+        )
+    )
+    b = cli_breakdown()
+    sections.append("\n### `armopt solve problems/reach.yaml`, phase by phase [ms]\n")
+    sections.append(_fmt_table(list(b), [[f"{v * 1e3:.0f}" for v in b.values()]]))
+    text = "\n".join(sections) + "\n"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.md").write_text(text)
+    return text
