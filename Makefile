@@ -14,7 +14,8 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/armopt model
+	$(BIN)/armopt track problems/reach.yaml --out results --animate
+	@echo "figures: results/reach/*.png, animation: results/reach/animation.gif"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

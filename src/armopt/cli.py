@@ -55,9 +55,43 @@ def _cmd_solve(args) -> int:
     problems, code = _load_all(args.files)
     for problem in problems:
         plan, folder = _plan_and_write(problem, args)
+        if args.animate:
+            from .plots import animate
+
+            animate(plan, folder / "animation.gif")
         print(describe_plan(plan, folder))
         if not plan.success:
             code = max(code, EXIT_FAILED)
+    return code
+
+
+def _cmd_track(args) -> int:
+    from .report import describe_plan, describe_tracking
+    from .results import write_json
+    from .tracking import track
+
+    problems, code = _load_all(args.files)
+    for problem in problems:
+        plan, folder = _plan_and_write(problem, args)
+        print(describe_plan(plan, folder))
+        if not plan.success:
+            code = max(code, EXIT_FAILED)
+            print("  not tracked: the plan did not converge")
+            continue
+        results = track(plan, rate_hz=args.rate)
+        for r in results:
+            for warning in r.warnings:
+                print(f"  warning: {r.label}: {warning}", file=sys.stderr)
+        write_json(folder / "tracking.json", [r.to_dict() for r in results])
+        if not args.no_figures:
+            from .plots import plot_tracking
+
+            plot_tracking(plan, results, folder)
+        if args.animate:
+            from .plots import animate
+
+            animate(plan, folder / "animation.gif", results)
+        print(describe_tracking(results))
     return code
 
 
@@ -80,6 +114,7 @@ def _add_plan_options(parser):
         help="initial guesses to try (default: 6 for free duration or obstacles, else 1; 1 turns multi-start off)",
     )
     parser.add_argument("--no-figures", action="store_true", help="write no figures")
+    parser.add_argument("--animate", action="store_true", help="also write animation.gif of the arm following the plan")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -102,6 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
     solve = commands.add_parser("solve", help="plan each problem and write summary.json, trajectory.csv, figures")
     _add_plan_options(solve)
     solve.set_defaults(func=_cmd_solve)
+
+    track = commands.add_parser(
+        "track", help="plan, then replay the plan under each controller in closed loop; writes tracking.json"
+    )
+    _add_plan_options(track)
+    track.add_argument("--rate", type=float, metavar="HZ", help="control rate [Hz] (default: tracking.rate_hz, else 1000)")
+    track.set_defaults(func=_cmd_track)
 
     bench = commands.add_parser("bench", help="measure accuracy and speed of the planner on this machine")
     bench.add_argument("--out", default="results/bench", metavar="DIR", help="where to write bench.md (default: results/bench)")

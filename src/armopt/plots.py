@@ -123,3 +123,84 @@ def plot_workspace(plan: Plan, path: Path, snapshots: int = 6) -> Path:
 def plot_plan(plan: Plan, folder: Path) -> list[Path]:
     folder = Path(folder)
     return [plot_joints(plan, folder / "joints.png"), plot_workspace(plan, folder / "workspace.png")]
+
+
+def plot_tracking(plan: Plan, results, folder: Path) -> list[Path]:
+    """Desired and actual end-effector paths, error and torques against time, per controller."""
+    folder = Path(folder)
+    problem = plan.problem
+    fig = Figure(figsize=(6.5, 6.5))
+    ax = fig.subplots()
+    draw_workspace(ax, problem)
+    desired = results[0].desired_xy
+    ax.plot(desired[:, 0], desired[:, 1], color="k", lw=3, alpha=0.25, label="plan")
+    for i, r in enumerate(results):
+        ok = np.isfinite(r.actual_xy).all(axis=1)
+        ax.plot(r.actual_xy[ok, 0], r.actual_xy[ok, 1], color=COLOURS[i % len(COLOURS)], lw=1.2, label=f"{r.label}: rms {r.rms_error_m * 1e3:.3g} mm")
+    ax.legend(loc="lower left", fontsize=7)
+    ax.set_title(f"{problem.name}: end-effector paths in closed loop", fontsize=10)
+    paths = [_save(fig, folder / "tracking_paths.png")]
+
+    fig = Figure(figsize=(7.5, 6.5))
+    axes = fig.subplots(2, 1, sharex=True)
+    for i, r in enumerate(results):
+        colour = COLOURS[i % len(COLOURS)]
+        t = r.run.t[1:]
+        error = np.hypot(*(r.actual_xy - r.desired_xy).T)
+        axes[0].semilogy(t, np.maximum(error * 1e3, 1e-6), color=colour, lw=1, label=r.label)
+        axes[1].plot(r.run.t[:-1], r.run.tau[:, 0], color=colour, lw=1)
+        axes[1].plot(r.run.t[:-1], r.run.tau[:, 1], color=colour, lw=1, ls="--")
+    for ax in axes:
+        ax.axvline(plan.duration, color="0.5", lw=0.8, ls=":")
+        ax.grid(alpha=0.3)
+    _limit_lines(axes[1], problem.limits.torque)
+    spec = problem.tracking
+    if spec and spec.disturbance:
+        for ax in axes:
+            ax.axvspan(spec.disturbance.start, spec.disturbance.start + spec.disturbance.duration, color="tab:red", alpha=0.15)
+    axes[0].set_ylabel("end-effector error [mm]")
+    axes[0].legend(fontsize=7)
+    axes[1].set_ylabel(f"motor torque [N m]\n(solid: 1, dashed: 2; {problem.arm.actuation})")
+    axes[1].set_xlabel("time [s] (dotted: end of plan)")
+    paths.append(_save(fig, folder / "tracking_error.png"))
+    return paths
+
+
+def animate(plan: Plan, path: Path, results=None, frames: int = 60) -> Path:
+    """A GIF of the arm following the plan: the planned arm faint, the simulated one
+    (of the first controller, if given) solid."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    problem = plan.problem
+    fig = Figure(figsize=(5, 5))
+    ax = fig.subplots()
+    draw_workspace(ax, problem)
+    end = plan.duration if not results else results[0].run.t[-1]
+    times = np.linspace(0, end, frames)
+    (planned,) = ax.plot([], [], "-o", color="0.6", alpha=0.5, lw=4, ms=5, label="plan")
+    (actual,) = ax.plot([], [], "-o", color="tab:blue", lw=2, ms=4, label=results[0].label if results else None)
+    (trace,) = ax.plot([], [], color="tab:blue", lw=0.8)
+    title = ax.set_title("")
+    ax.legend(loc="lower left", fontsize=7)
+    trail = []
+
+    def update(i):
+        t = times[i]
+        q_plan = plan.trajectory.state([min(t, plan.duration)])[0, :2]
+        pts = arm_points(problem.arm, q_plan)
+        planned.set_data(pts[:, 0], pts[:, 1])
+        if results:
+            run = results[0].run
+            k = min(int(round(t / (run.t[1] - run.t[0]))), len(run.x) - 1)
+            pts = arm_points(problem.arm, run.x[k, :2])
+        actual.set_data(pts[:, 0], pts[:, 1])
+        trail.append(pts[-1])
+        trace.set_data(*np.array(trail).T)
+        title.set_text(f"{problem.name}: t = {t:.2f} s")
+        return planned, actual, trace, title
+
+    animation = FuncAnimation(fig, update, frames=frames, blit=False)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    animation.save(path, writer=PillowWriter(fps=20), dpi=70)
+    return path

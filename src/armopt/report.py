@@ -66,3 +66,16 @@ def describe_plan(plan, folder=None) -> str:
     if folder is not None:
         lines.append(f"  wrote {folder}/")
     return "\n".join(lines)
+
+
+def describe_tracking(results) -> str:
+    """A comparison table of the controllers."""
+    header = f"  {'controller':<44} {'rms [mm]':>9} {'max [mm]':>9} {'final [mm]':>10} {'settle [s]':>10} {'effort':>8} {'sat [s]':>7}"
+    lines = [header]
+    for r in results:
+        settle = "-" if r.settle_time_s is None else f"{r.settle_time_s:.3f}"
+        lines.append(
+            f"  {r.label:<44} {r.rms_error_m * 1e3:9.3g} {r.max_error_m * 1e3:9.3g} {r.final_error_m * 1e3:10.3g} "
+            f"{settle:>10} {r.effort:8.4g} {r.saturated_time_s:7.3g}"
+        )
+    return "\n".join(lines)

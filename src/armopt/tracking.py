@@ -1,0 +1,156 @@
+"""Replaying a plan under each controller in closed loop, and how well it is followed."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import controllers as ctl
+from .planner import Plan
+from .simulate import Run, simulate
+
+#: An end-effector error below this [m] counts as settled.
+SETTLE_TOLERANCE = 1e-3
+
+
+@dataclass
+class TrackingResult:
+    kind: str
+    label: str
+    rms_error_m: float
+    max_error_m: float
+    final_error_m: float
+    settle_time_s: float | None
+    effort: float
+    peak_torque: list
+    saturated_time_s: float
+    warnings: list = field(default_factory=list)
+    run: Run | None = None
+    desired_xy: np.ndarray | None = None
+    actual_xy: np.ndarray | None = None
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": self.kind,
+            "label": self.label,
+            "rms_error_m": self.rms_error_m,
+            "max_error_m": self.max_error_m,
+            "final_error_m": self.final_error_m,
+            "settle_time_s": self.settle_time_s,
+            "effort": self.effort,
+            "peak_torque": self.peak_torque,
+            "saturated_time_s": self.saturated_time_s,
+            "warnings": self.warnings,
+        }
+
+
+def reference(plan: Plan, times: np.ndarray) -> np.ndarray:
+    """Reference rows (n, 12) at ``times``: the plan, then holding the goal."""
+    arm = plan.problem.arm
+    traj = plan.trajectory
+    inside = times <= plan.duration
+    state = traj.state(np.minimum(times, plan.duration))
+    rate = traj.state_rate(np.minimum(times, plan.duration))
+    tau = traj.torque(np.minimum(times, plan.duration))
+    goal = state[-1].copy() if len(state) else None
+    after = ~inside
+    if np.any(after):
+        goal_q = np.concatenate([plan.q[-1], np.zeros(2)])
+        state[after] = goal_q
+        rate[after] = 0.0
+        tau[after] = arm.gravity_torques(plan.q[-1])
+    del goal
+    l1, l2 = arm.lengths
+    q, qd = state[:, :2], state[:, 2:]
+    xy = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
+    xyd = np.stack(
+        [-l1 * np.sin(q[:, 0]) * qd[:, 0] - l2 * np.sin(q[:, 1]) * qd[:, 1], l1 * np.cos(q[:, 0]) * qd[:, 0] + l2 * np.cos(q[:, 1]) * qd[:, 1]],
+        axis=1,
+    )
+    return np.hstack([q, qd, rate[:, 2:], tau, xy, xyd])
+
+
+def controllers_of(plan: Plan) -> list:
+    tracking = plan.problem.tracking
+    if tracking is None or not tracking.controllers:
+        return list(ctl.DEFAULTS)
+    return [ctl.from_spec(spec) for spec in tracking.controllers]
+
+
+def track(plan: Plan, controller_list=None, rate_hz=None, plant=None, disturbance=None, settle=None, noise=None, seed=None) -> list[TrackingResult]:
+    """Replay ``plan`` under each controller; arguments default to the problem's ``tracking``."""
+    problem = plan.problem
+    spec = problem.tracking
+    rate_hz = rate_hz or (spec.rate_hz if spec else 1000.0)
+    settle = settle if settle is not None else (spec.settle if spec else 0.5)
+    noise = noise if noise is not None else (spec.noise if spec else 0.0)
+    seed = seed if seed is not None else (spec.seed if spec else 0)
+    if plant is None:
+        plant = problem.arm.replace(**dict(spec.plant)) if spec and spec.plant else problem.arm
+    disturbance = disturbance if disturbance is not None else (spec.disturbance if spec else None)
+    controller_list = controllers_of(plan) if controller_list is None else controller_list
+
+    dt = 1.0 / rate_hz
+    ticks = int(np.ceil((plan.duration + settle) / dt))
+    times = np.arange(ticks) * dt
+    ref = reference(plan, times)
+    forces = np.zeros((ticks, 2))
+    if disturbance is not None:
+        on = (times >= disturbance.start) & (times < disturbance.start + disturbance.duration)
+        forces[on] = disturbance.force
+    rng = np.random.default_rng(seed)
+    sensor = np.zeros((ticks, 4))
+    if noise > 0:
+        sensor[:, :2] = rng.normal(0.0, noise, (ticks, 2))
+        sensor[:, 2:] = rng.normal(0.0, noise * rate_hz / 10, (ticks, 2))  # differentiated, filtered
+    tau_max = problem.limits.torque
+    x0 = problem.start.state
+    configurations = plan.q[:: max(1, len(plan.q) // 20)]
+    results = []
+    for controller in controller_list:
+        warnings = ctl.stability_limit(controller, problem.arm, configurations, dt)
+        run = simulate(controller, problem.arm, plant, x0, ref, dt, tau_max, forces, sensor)
+        results.append(_metrics(plan, controller, run, times, ref, warnings, tau_max, dt))
+    return results
+
+
+def _metrics(plan, controller, run: Run, times, ref, warnings, tau_max, dt) -> TrackingResult:
+    arm = plan.problem.arm
+    l1, l2 = arm.lengths
+    q = run.x[1:, :2]  # state after each tick, compared with the reference at the next tick time
+    actual = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
+    t_after = times + dt
+    desired = reference(plan, t_after)[:, 8:10]
+    error = np.hypot(*(actual - desired).T)
+    finite = np.all(np.isfinite(run.x))
+    if not finite or error.max() > 10 * sum(arm.lengths):
+        warnings = warnings + ["the closed loop diverged"]
+    error = np.where(np.isfinite(error), error, np.inf)
+    after = t_after > plan.duration
+    settle_time = None
+    if np.any(after):
+        late = error[after]
+        above = np.nonzero(late > SETTLE_TOLERANCE)[0]
+        if len(above) == 0:
+            settle_time = 0.0
+        elif above[-1] < len(late) - 1:
+            settle_time = float(t_after[after][above[-1] + 1] - plan.duration)
+    saturated = 0.0
+    if tau_max is not None:
+        saturated = float(np.sum(np.any(np.abs(run.tau) >= np.array(tau_max) * (1 - 1e-9), axis=1)) * dt)
+    return TrackingResult(
+        kind=controller.kind,
+        label=controller.label(),
+        rms_error_m=float(np.sqrt(np.mean(error**2))) if finite else float("inf"),
+        max_error_m=float(error.max()),
+        final_error_m=float(error[-1]),
+        settle_time_s=settle_time,
+        effort=float(np.sum(run.tau**2) * dt) if finite else float("inf"),
+        peak_torque=np.abs(run.tau).max(axis=0).tolist() if finite else [float("inf")] * 2,
+        saturated_time_s=saturated,
+        warnings=warnings,
+        run=run,
+        desired_xy=desired,
+        actual_xy=actual,
+    )
