@@ -90,6 +90,18 @@ def accuracy(meshes=(10, 20, 40, 80, 160)):
                     "solve_ms": plan.solve_time_s * 1e3,
                 }
             )
+    for method, degree, N in (("hermite-simpson", None, 50), ("radau", 3, 25)):
+        plan = solve(problem(method, N, degree))
+        rows.append(
+            {
+                "method": method + (f"-{degree}" if degree else "") + " (target)",
+                "intervals": N,
+                "cost": plan.cost,
+                "relative_error": abs(plan.cost - reference) / reference,
+                "replay_error": plan.replay_error,
+                "solve_ms": plan.solve_time_s * 1e3,
+            }
+        )
     return reference, rows
 
 
@@ -101,7 +113,6 @@ def speed(repeats=7):
         first = solve(problem(solver=solver))
         out[f"{solver}_first_call_s"] = time.perf_counter() - started
         out[f"{solver}_build_s"] = first.build_time_s
-        out[f"{solver}_solve_s"], plan = _best_of(lambda s=solver: solve(problem(solver=s)).solve_time_s, repeats)
         out[f"{solver}_solve_s"] = min(solve(problem(solver=solver)).solve_time_s for _ in range(repeats))
         moved = problem(solver=solver, goal={"xy": [-0.9, 0.9]}, duration=1.3)
         resolve = solve(moved)
@@ -157,7 +168,7 @@ def plot_accuracy(rows, path: Path):
 
     fig = Figure(figsize=(9, 4))
     axes = fig.subplots(1, 2)
-    for method in dict.fromkeys(r["method"] for r in rows):
+    for method in dict.fromkeys(r["method"] for r in rows if "target" not in r["method"]):
         mine = [r for r in rows if r["method"] == method]
         N = [r["intervals"] for r in mine]
         axes[0].loglog(N, [max(r["relative_error"], 1e-16) for r in mine], "o-", label=method)
