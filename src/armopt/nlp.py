@@ -151,6 +151,12 @@ def build(structure: Structure) -> Built:
     if free:
         state_parts = state_parts + [transcription.Component("T", "duration", 1)]
     components = {c.name: c for c in state_parts + control_parts}
+    # Compact layout (for IPOPT): the blocks that only copy the next stage state
+    # are not variables of their own but the next stage's; no gap rows.
+    # Stage-wise layout (for fatrop): they are variables, tied by gap rows.
+    compact = structure.solver != "fatrop"
+    aliases = dict(zip(scheme.next_state_names(), [c.name for c in state_parts])) if compact else {}
+    control_parts = [c for c in control_parts if c.name not in aliases]
     state_offsets, n_state = _offsets(state_parts)
     control_offsets, n_stage = _offsets(control_parts, n_state)
 
@@ -162,6 +168,9 @@ def build(structure: Structure) -> Built:
     s_next = ca.SX.sym("s_next", n_state)
     stage_vars = ca.vertcat(s, w)
     blocks = {name: stage_vars[o : o + n] for name, (o, n, _) in {**state_offsets, **control_offsets}.items()}
+    for alias, target in aliases.items():
+        o, n, _ = state_offsets[target]
+        blocks[alias] = s_next[o : o + n]
     duration = blocks["T"][0] if free else p[layout.slices["duration"]][0]
     h = duration / N
 
@@ -191,7 +200,9 @@ def build(structure: Structure) -> Built:
     # Gap-closing rows first (fatrop walks the diagonal of s_{k+1}), then the
     # stage's own rows, which read only s_k and w_k.
     nxt = scheme.next_state(blocks) + ([blocks["T"]] if free else [])
-    gap = s_next - ca.vertcat(*nxt)
+    gap = ca.SX(0, 1) if compact else s_next - ca.vertcat(*nxt)
+    if compact and free:
+        gap = s_next[state_offsets["T"][0]] - blocks["T"]  # T_{k+1} = T_k still
     point_eq, point_ineq = point_rows(blocks, last=False)
     # Dense limits: a polynomial lies within the hull of its Bernstein
     # coefficients, so bounding those (linear in the variables) keeps the
@@ -218,7 +229,7 @@ def build(structure: Structure) -> Built:
         {"cse": True},
     )
     coefficients_fn = ca.Function(
-        "coefficients", [s, w, p], [ca.horzcat(*x_coefficients), ca.horzcat(*u_coefficients)]
+        "coefficients", [s, w, s_next, p], [ca.horzcat(*x_coefficients), ca.horzcat(*u_coefficients)]
     ).map(N)
     final_blocks = {name: s[o : o + n] for name, (o, n, _) in state_offsets.items()}
     final_eq, final_ineq = point_rows(final_blocks, last=True)
@@ -240,7 +251,7 @@ def build(structure: Structure) -> Built:
     S_k, W_k = V[:n_state, :], V[n_state:, :]
     S_next = ca.horzcat(V[:n_state, 1:], s_last) if N > 1 else s_last
     gaps, colls, ineqs, efforts = stage_fn.map(N)(S_k, W_k, S_next, P)
-    n_gap, n_coll, n_ineq = n_state, collocation.numel(), inequalities.numel()
+    n_gap, n_coll, n_ineq = gap.numel(), collocation.numel(), inequalities.numel()
     rows = ca.vertcat(gaps, colls, ineqs)  # one column per stage
     final_eq, final_ineq, goal = final_fn(s_last, P)
     g = ca.vertcat(
@@ -276,6 +287,9 @@ def build(structure: Structure) -> Built:
     # ---- index maps: where each block of each stage sits in the decision vector
     index = {name: np.array([k * n_stage + o + np.arange(n) for k in range(N)]) for name, (o, n, _) in {**state_offsets, **control_offsets}.items()}
     last = {name: N * n_stage + o + np.arange(n) for name, (o, n, _) in state_offsets.items()}
+    for alias, target in aliases.items():  # an alias is the next stage's block
+        o, n, _ = state_offsets[target]
+        index[alias] = np.array([(k + 1) * n_stage + o + np.arange(n) for k in range(N)])
     return Built(
         structure=structure,
         scheme=scheme,

@@ -456,7 +456,8 @@ def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float)
     """The scheme's own polynomials, evaluated from the same symbolic coefficients the NLP uses."""
     N = built.structure.intervals
     V = x[: built.n_stage * N].reshape(N, built.n_stage).T
-    x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], p))
+    S_next = np.hstack([V[: built.n_state, 1:], x[built.n_stage * N :, None]])
+    x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], S_next, p))
     x_coeffs = x_coeffs.reshape(4, N, -1).transpose(1, 2, 0)
     u_coeffs = u_coeffs.reshape(2, N, -1).transpose(1, 2, 0)
     breaks = np.linspace(0.0, duration, N + 1)

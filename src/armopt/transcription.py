@@ -80,9 +80,13 @@ class Scheme:
         """The interval's quadrature of the integral of ``tau^T tau`` dt."""
         raise NotImplementedError
 
+    def next_state_names(self) -> list[str]:
+        """The stage blocks that are the next stage state's blocks, in their order."""
+        raise NotImplementedError
+
     def next_state(self, v) -> list:
         """The next stage state's blocks as expressions of this stage's variables."""
-        raise NotImplementedError
+        return [v[name] for name in self.next_state_names()]
 
     def points(self, v, last: bool) -> list[tuple[str, str, str]]:
         """The collocation points the stage owns, as names of (state, torque, accel) blocks.
@@ -154,8 +158,8 @@ class Trapezoidal(Scheme):
     def effort(self, v, h):
         return h / 2 * (ca.sumsqr(v["u"]) + ca.sumsqr(v["un"]))
 
-    def next_state(self, v):
-        return [v["xn"], v["un"], v["an"]]
+    def next_state_names(self):
+        return ["xn", "un", "an"]
 
     def points(self, v, last):
         return [("x", "u", "a")]
@@ -198,8 +202,8 @@ class HermiteSimpson(Scheme):
     def effort(self, v, h):
         return h / 6 * (ca.sumsqr(v["u"]) + 4 * ca.sumsqr(v["um"]) + ca.sumsqr(v["un"]))
 
-    def next_state(self, v):
-        return [v["xn"], v["un"], v["an"]]
+    def next_state_names(self):
+        return ["xn", "un", "an"]
 
     def points(self, v, last):
         return [("x", "u", "a")] if last else [("x", "u", "a"), ("xm", "um", "am")]
@@ -261,8 +265,8 @@ class Radau(Scheme):
     def effort(self, v, h):
         return h * sum(w * ca.sumsqr(v[f"U{j + 1}"]) for j, w in enumerate(self.weights))
 
-    def next_state(self, v):
-        return [v[f"X{self.degree}"]]
+    def next_state_names(self):
+        return [f"X{self.degree}"]
 
     def points(self, v, last):
         return [] if last else [(f"X{j}", f"U{j}", f"A{j}") for j in range(1, self.degree + 1)]
