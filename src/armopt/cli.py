@@ -103,6 +103,39 @@ def _cmd_bench(args) -> int:
     return EXIT_OK
 
 
+def _cmd_batch(args) -> int:
+    from .batch import Options, run_batch
+    from .plots import plot_batch
+
+    options = Options(solver=args.solver, starts=args.starts, track=args.track, warm_start=args.warm_start)
+    figures = False if args.no_figures else (True if args.figures else None)
+    result = run_batch(
+        args.paths, args.out, args.jobs, options, progress=not args.no_progress,
+        scheduler=args.scheduler, dask=args.dask, figures=figures,
+    )
+    c = result.counts
+    rate = (c["solved"] + c["failed"] - c["reused"]) / result.wall_time_s if result.wall_time_s else 0.0
+    print(
+        f"batch: {c['total']} problems: {c['solved']} solved, {c['failed']} failed, {c['input_error']} input errors, "
+        f"{c['reused']} reused from an earlier run; {result.wall_time_s:.1f} s ({rate:.1f} problems/s)"
+        + (" - interrupted" if result.interrupted else "")
+    )
+    views = [] if result.interrupted else plot_batch(args.out)
+    print(f"wrote {args.out}/batch.csv, {args.out}/batch.json" + "".join(f", {v}" for v in views))
+    return 130 if result.interrupted else result.exit_code
+
+
+def _cmd_plot(args) -> int:
+    from .plots import plot_batch
+
+    views = plot_batch(args.folder)
+    if not views:
+        print(f"armopt: nothing to draw in {args.folder}/batch.csv (no goal grid, no duration sweep)", file=sys.stderr)
+        return EXIT_INPUT
+    print("wrote " + ", ".join(map(str, views)))
+    return EXIT_OK
+
+
 def _add_plan_options(parser):
     parser.add_argument("files", nargs="+", metavar="FILE", help="problem files (YAML)")
     parser.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
@@ -144,6 +177,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plan_options(track)
     track.add_argument("--rate", type=float, metavar="HZ", help="control rate [Hz] (default: tracking.rate_hz, else 1000)")
     track.set_defaults(func=_cmd_track)
+
+    batch = commands.add_parser(
+        "batch", help="plan many problems in parallel: files, folders and sweep files; writes batch.csv"
+    )
+    batch.add_argument("paths", nargs="+", metavar="PATH", help="problem files, folders of them, sweep files")
+    batch.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
+    batch.add_argument("-j", "--jobs", type=int, metavar="N", help="worker processes (default: the number of cores)")
+    batch.add_argument("--solver", choices=["ipopt", "fatrop"], help="NLP solver (default: each problem's)")
+    batch.add_argument("--starts", type=int, metavar="K", help="initial guesses per problem (as for solve)")
+    batch.add_argument("--track", action="store_true", help="also replay each plan under the controllers")
+    batch.add_argument("--warm-start", action="store_true", help="start each problem from the previous solution of its worker")
+    batch.add_argument("--figures", action="store_true", help="write each problem's figures (default: only up to 20 problems)")
+    batch.add_argument("--no-figures", action="store_true", help="write no per-problem figures")
+    batch.add_argument("--dask", action="store_true", help="run on a local Dask cluster (needs armopt[dask])")
+    batch.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask scheduler, e.g. tcp://host:8786")
+    batch.add_argument("--no-progress", action="store_true", help="no progress bar")
+    batch.set_defaults(func=_cmd_batch)
+
+    plot = commands.add_parser("plot", help="draw the views of a batch folder (effort map, effort-duration curve)")
+    plot.add_argument("folder", metavar="DIR", help="a folder with batch.csv")
+    plot.set_defaults(func=_cmd_plot)
 
     bench = commands.add_parser("bench", help="measure accuracy and speed of the planner on this machine")
     bench.add_argument("--out", default="results/bench", metavar="DIR", help="where to write bench.md (default: results/bench)")

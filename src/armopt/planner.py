@@ -120,6 +120,9 @@ class Plan:
     winding: int = 0
     #: how much the obstacles were inflated [m] to clear them between the nodes
     obstacle_margins: list | None = None
+    #: the NLP's solution vector and the structure it belongs to (for warm starts)
+    solution: np.ndarray | None = None
+    structure: object = None
 
     @property
     def max_defect(self) -> float:
@@ -553,6 +556,7 @@ def solve(
     workers: int | None = None,
     guess: Guess | None = None,
     solver_options: dict | None = None,
+    warm_start: "Plan | None" = None,
 ) -> Plan:
     """Plan ``problem``; returns a :class:`Plan` (never raises for a failed solve).
 
@@ -563,6 +567,9 @@ def solve(
     ``guess``: one explicit initial guess instead. ``solver_options``: extra
     options for the solver itself (IPOPT's or fatrop's own). With fatrop, a
     start that fails is solved again with IPOPT, and ``plan.fallback`` says so.
+    ``warm_start``: a plan of a neighbouring problem of the same structure whose
+    solution is tried first (fixed-duration or free); if it does not converge,
+    the default guesses run.
     """
     options = tuple(sorted((solver_options or {}).items()))
     structure = structure_of(problem, solver, options)
@@ -570,6 +577,17 @@ def solve(
     built = nlp.build(structure)
     build_time = built.build_time_s if nlp.build.cache_info().currsize > cached else 0.0
     lbx, ubx = _bounds(built, problem)
+    if warm_start is not None and warm_start.structure == built.structure and warm_start.solution is not None:
+        # A neighbour's solution as the one initial guess; the default guesses if it fails.
+        k0 = base_winding(problem)
+        duration = problem.duration.value if not problem.duration.free else float(warm_start.duration)
+        warm = _run(built, _parameters(built, problem, k0, duration), lbx, ubx, warm_start.solution)
+        if warm.status in SUCCESS:
+            label = Guess("warm start", duration, k0)
+            info = [StartOutcome(label.label, warm.status, warm.f, duration, warm.iterations, warm.solve_time_s)]
+            plan = _plan(built, problem, warm, label, build_time, warm.solve_time_s, info)
+            plan.solution, plan.structure = warm.x, built.structure
+            return plan
     guesses = [guess] if guess is not None else candidate_guesses(problem, starts)
     if workers is None:
         workers = min(len(guesses), os.cpu_count() or 1)
@@ -604,6 +622,7 @@ def solve(
         solve_time += extra
     plan = _plan(built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
     plan.obstacle_margins = None if margins is None else [float(m) for m in margins]
+    plan.solution, plan.structure = outcome.x, built.structure
     return plan
 
 

@@ -204,3 +204,113 @@ def animate(plan: Plan, path: Path, results=None, frames: int = 60) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     animation.save(path, writer=PillowWriter(fps=20), dpi=70)
     return path
+
+
+def _read_batch(folder: Path):
+    import csv
+
+    with (Path(folder) / "batch.csv").open() as stream:
+        return list(csv.DictReader(stream))
+
+
+def _float(value):
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def plot_batch(folder: Path) -> list[Path]:
+    """Views of a sweep, from ``batch.csv``: an effort map over the workspace for a
+    grid of goals (per elbow branch and the better of the two), and the
+    effort-duration curve for a sweep of durations."""
+    folder = Path(folder)
+    rows = _read_batch(folder)
+    if not rows:
+        return []
+    import json
+
+    try:
+        swept = set(json.loads((folder / "batch.json").read_text()).get("swept", []))
+    except (OSError, ValueError):
+        swept = set(rows[0].keys())
+    paths = []
+    if {"goal.xy[0]", "goal.xy[1]"} <= swept:
+        paths.append(_effort_map(folder, rows))
+    if "duration" in swept:
+        paths.append(_effort_duration(folder, rows))
+    return paths
+
+
+def _effort_map(folder, rows) -> Path:
+    rows = [r for r in rows if np.isfinite(_float(r.get("goal.xy[0]"))) and np.isfinite(_float(r.get("goal.xy[1]")))]
+    elbows = sorted({r.get("goal.elbow") or "positive" for r in rows})
+    xs = sorted({_float(r["goal.xy[0]"]) for r in rows})
+    ys = sorted({_float(r["goal.xy[1]"]) for r in rows})
+    grids = {}
+    for elbow in elbows:
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for r in rows:
+            if (r.get("goal.elbow") or "positive") != elbow or r.get("success") != "True":
+                continue
+            grid[ys.index(_float(r["goal.xy[1]"])), xs.index(_float(r["goal.xy[0]"]))] = _float(r["effort"])
+        grids[elbow] = grid
+    panels = list(grids.items())
+    if len(grids) > 1:
+        with np.errstate(invalid="ignore"):
+            panels.append(("better of the two", np.fmin(*grids.values())))
+    finite = np.concatenate([g[np.isfinite(g)] for _, g in panels]) if panels else np.array([1.0])
+    low, high = (np.percentile(finite, 2), np.percentile(finite, 98)) if finite.size else (0, 1)
+    fig = Figure(figsize=(5.2 * len(panels), 5.0))
+    axes = np.atleast_1d(fig.subplots(1, len(panels)))
+    # The arm of a solved problem, for the reachable annulus and the start point.
+    first = next((r for r in rows if r.get("success") == "True"), None)
+    summary = None
+    if first is not None:
+        import json
+
+        summary = json.loads((folder / first["name"] / "summary.json").read_text())
+    dx = (xs[1] - xs[0]) if len(xs) > 1 else 0.1
+    dy = (ys[1] - ys[0]) if len(ys) > 1 else 0.1
+    extent = (xs[0] - dx / 2, xs[-1] + dx / 2, ys[0] - dy / 2, ys[-1] + dy / 2)
+    image = None
+    for ax, (title, grid) in zip(axes, panels):
+        image = ax.imshow(grid, origin="lower", extent=extent, cmap="viridis", vmin=low, vmax=high, interpolation="nearest")
+        ax.set_title(f"goal elbow: {title}" if title in ("positive", "negative") else title, fontsize=10)
+        ax.set_xlabel("goal x [m]")
+        ax.set_ylabel("goal y [m]")
+        ax.set_aspect("equal")
+        ax.plot(0, 0, "ks", ms=5)
+        if summary is not None and summary.get("arm"):
+            l1, l2 = summary["arm"]["lengths"]
+            for radius in {abs(l1 - l2), l1 + l2} - {0.0}:
+                ax.add_patch(Circle((0, 0), radius, fill=False, color="w", lw=0.8, ls="--"))
+            ax.plot(*summary["start_xy"], "o", color="tab:red", ms=7, label="start")
+            ax.legend(loc="lower left", fontsize=7)
+    fig.colorbar(image, ax=list(axes), label="minimum effort  [N^2 m^2 s]", shrink=0.85)
+    fig.suptitle(f"Minimum effort to reach each goal ({len(rows)} problems; blank: unreachable or not converged)", fontsize=10)
+    return _save(fig, folder / "effort_map.png")
+
+
+def _effort_duration(folder, rows) -> Path:
+    rows = [r for r in rows if np.isfinite(_float(r.get("duration")))]
+    groups = {}
+    for r in rows:
+        if r.get("success") != "True":
+            continue
+        key = r.get("goal.elbow", "")
+        groups.setdefault(key, []).append((_float(r["duration"]), _float(r["effort"])))
+    fig = Figure(figsize=(6.5, 4.5))
+    ax = fig.subplots()
+    for i, (key, points) in enumerate(sorted(groups.items())):
+        points.sort()
+        d, e = np.array(points).T
+        ax.plot(d, e, "o-", color=COLOURS[i % len(COLOURS)], label=str(key) if key else None)
+    ax.set_xlabel("duration [s]")
+    ax.set_ylabel("effort  [N^2 m^2 s]")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    if any(groups):
+        ax.legend(fontsize=8)
+    ax.set_title("Effort against duration", fontsize=10)
+    return _save(fig, folder / "effort_duration.png")

@@ -91,6 +91,9 @@ def summary(plan: Plan) -> dict:
         "intervals": plan.intervals,
         "degree": plan.degree,
         "actuation": problem.arm.actuation,
+        "arm": {"lengths": list(problem.arm.lengths), "masses": list(problem.arm.masses), "gravity": problem.arm.gravity},
+        "start_xy": problem.arm.fk(plan.q[0]).tolist(),
+        "goal_xy": problem.arm.fk(plan.q[-1]).tolist(),
         "max_defect": audit.max_defect if audit else None,
         "max_violation": audit.max_violation if audit else None,
         "violations": audit.violations if audit else {},
@@ -107,18 +110,23 @@ def summary(plan: Plan) -> dict:
 
 
 def trajectory_rows(plan: Plan):
-    ee = np.array([plan.problem.arm.fk(q) for q in plan.q])
-    for i, t in enumerate(plan.t):
-        yield [float(t), *map(float, plan.q[i]), *map(float, plan.qd[i]), *map(float, plan.tau[i]), *map(float, ee[i])]
+    l1, l2 = plan.problem.arm.lengths
+    q = plan.q
+    ee = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
+    table = np.hstack([plan.t[:, None], plan.q, plan.qd, plan.tau, ee])
+    for row in table.tolist():
+        yield row
 
 
 TRAJECTORY_HEADER = ["t", "q1", "q2", "qd1", "qd2", "tau1", "tau2", "x", "y"]
 
 
-def write_plan(plan: Plan, folder: Path) -> dict:
-    """Write ``summary.json`` and ``trajectory.csv`` of ``plan`` into ``folder``; returns the summary."""
+def write_plan(plan: Plan, folder: Path, extra: dict | None = None) -> dict:
+    """Write ``summary.json`` (with ``extra`` fields) and ``trajectory.csv`` of ``plan``
+    into ``folder``; returns the summary."""
     folder = Path(folder)
     data = summary(plan)
+    data.update(extra or {})
     write_text_atomic(folder / "trajectory.csv", csv_text(TRAJECTORY_HEADER, trajectory_rows(plan)))
     write_json(folder / "summary.json", data)
     return data
