@@ -96,8 +96,12 @@ def _cmd_track(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from .bench import run
+    from .bench import run, run_batch_bench
 
+    if args.batch:
+        print(run_batch_bench(Path(args.out)))
+        print(f"wrote {args.out}/batch_bench.md")
+        return EXIT_OK
     print(run(Path(args.out), quick=args.quick))
     print(f"wrote {args.out}/bench.md and {args.out}/convergence.png")
     return EXIT_OK
@@ -202,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="measure accuracy and speed of the planner on this machine")
     bench.add_argument("--out", default="results/bench", metavar="DIR", help="where to write bench.md (default: results/bench)")
     bench.add_argument("--quick", action="store_true", help="fewer meshes and repeats")
+    bench.add_argument("--batch", action="store_true", help="measure batch throughput instead (400 goals, 1 and 2 workers)")
     bench.set_defaults(func=_cmd_bench)
     return parser
 

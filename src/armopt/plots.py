@@ -261,7 +261,7 @@ def _effort_map(folder, rows) -> Path:
             panels.append(("better of the two", np.fmin(*grids.values())))
     finite = np.concatenate([g[np.isfinite(g)] for _, g in panels]) if panels else np.array([1.0])
     low, high = (np.percentile(finite, 2), np.percentile(finite, 98)) if finite.size else (0, 1)
-    fig = Figure(figsize=(5.2 * len(panels), 5.0))
+    fig = Figure(figsize=(5.0 * len(panels) + 1.0, 5.0), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(panels)))
     # The arm of a solved problem, for the reachable annulus and the start point.
     first = next((r for r in rows if r.get("success") == "True"), None)
@@ -287,7 +287,7 @@ def _effort_map(folder, rows) -> Path:
                 ax.add_patch(Circle((0, 0), radius, fill=False, color="w", lw=0.8, ls="--"))
             ax.plot(*summary["start_xy"], "o", color="tab:red", ms=7, label="start")
             ax.legend(loc="lower left", fontsize=7)
-    fig.colorbar(image, ax=list(axes), label="minimum effort  [N^2 m^2 s]", shrink=0.85)
+    fig.colorbar(image, ax=list(axes), label="minimum effort  [N^2 m^2 s]", shrink=0.8)
     fig.suptitle(f"Minimum effort to reach each goal ({len(rows)} problems; blank: unreachable or not converged)", fontsize=10)
     return _save(fig, folder / "effort_map.png")
 
