@@ -38,6 +38,10 @@ class Structure:
     solver: str = "ipopt"
     #: extra solver options, as sorted (key, value) pairs of the solver's own dict
     options: tuple = ()
+    #: expand the whole NLP to SX and let CasADi differentiate it: about 4x slower
+    #: to build, ~15% faster to solve. Otherwise (IPOPT) the derivatives are one
+    #: stage's SX derivatives mapped over the stages and assembled.
+    expand: bool = False
 
 
 class Parameters:
@@ -130,6 +134,102 @@ def _offsets(components, start=0):
         offsets[c.name] = (offset, c.size, c)
         offset += c.size
     return offsets, offset
+
+
+def _assemble(shape, rows, cols, values, upper_only=False):
+    """A sparse MX of ``shape`` from contributions ``values[i]`` at ``(rows[i], cols[i])``,
+    summed where they coincide (a constant sparse matrix does the scatter)."""
+    rows, cols = np.asarray(rows, dtype=int), np.asarray(cols, dtype=int)
+    keep = rows <= cols if upper_only else np.ones(len(rows), dtype=bool)
+    rows, cols, source = rows[keep], cols[keep], np.nonzero(keep)[0]
+    positions = np.unique(np.stack([cols, rows], axis=1), axis=0)  # column-major order
+    target = {(c, r): j for j, (c, r) in enumerate(map(tuple, positions))}
+    into = np.array([target[(c, r)] for c, r in zip(cols, rows)], dtype=int)
+    scatter = ca.DM(ca.Sparsity.triplet(len(positions), len(values.nz) if hasattr(values, "nz") else values.numel(), into.tolist(), source.tolist()), 1.0)
+    sparsity = ca.Sparsity.triplet(shape[0], shape[1], positions[:, 1].tolist(), positions[:, 0].tolist())
+    return ca.MX(sparsity, ca.mtimes(scatter, values))
+
+
+def _block_entries(sparsity: ca.Sparsity, blocks: int, row_offsets, col_offsets):
+    """Global (row, col) of every nonzero of ``blocks`` horizontally stacked copies of
+    ``sparsity``, the k-th shifted by ``row_offsets[k]`` (a map local row -> global row)
+    and ``col_offsets[k]``."""
+    local_rows, local_cols = (np.asarray(v) for v in sparsity.get_triplet())
+    rows = np.concatenate([row_offsets[k][local_rows] for k in range(blocks)])
+    cols = np.concatenate([col_offsets[k] + local_cols for k in range(blocks)])
+    return rows, cols
+
+
+def _derivatives(x, P, g, objective, stage, final, start_rows, layout_info):
+    """``grad_f``, ``jac_g`` and ``hess_lag`` for IPOPT, assembled from one stage's
+    SX derivatives mapped over the stages, so construction is one stage's symbolic
+    work rather than the whole NLP's."""
+    N, n_state, n_stage, n_rows, row_of, final_row0, free_T, weights = layout_info
+    s, w, s_next, p, rows_expr, effort_expr = stage
+    s_f, rows_final = final
+    z = ca.vertcat(s, w, s_next)
+    n_z = z.numel()
+    lam = ca.SX.sym("lam", n_rows)
+    sigma = ca.SX.sym("sigma")  # lam_f times the effort weight
+    jac_stage = ca.Function("jac_stage", [s, w, s_next, p], [ca.jacobian(rows_expr, z)]).map(N)
+    grad_stage = ca.Function("grad_stage", [s, w, s_next, p], [ca.gradient(effort_expr, z)]).map(N)
+    hess_stage = ca.Function(
+        "hess_stage", [s, w, s_next, p, lam, sigma], [ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)[0]]
+    ).map(N)
+    lam_final = ca.SX.sym("lam_final", rows_final.numel())
+    jac_final = ca.Function("jac_final", [s_f, p], [ca.jacobian(rows_final, s_f)])
+    hess_final = ca.Function("hess_final", [s_f, p, lam_final], [ca.hessian(ca.dot(lam_final, rows_final), s_f)[0]])
+
+    V = x[: N * n_stage].reshape((n_stage, N))
+    s_last = x[N * n_stage :]
+    S_k, W_k = V[:n_state, :], V[n_state:, :]
+    S_next = ca.horzcat(V[:n_state, 1:], s_last) if N > 1 else s_last
+    col_offsets = [k * n_stage for k in range(N)]
+    ng, nx = g.numel(), x.numel()
+
+    # Jacobian: stage blocks (no overlap in rows), the final block, the constant start rows.
+    J_blocks = jac_stage(S_k, W_k, S_next, P)
+    rows, cols = _block_entries(ca.jacobian(rows_expr, z).sparsity(), N, [row_of(k) for k in range(N)], col_offsets)
+    J_final = jac_final(s_last, P)
+    f_rows, f_cols = (np.asarray(v) for v in jac_final.sparsity_out(0).get_triplet())
+    start_r, start_c = start_rows
+    all_rows = np.concatenate([rows, final_row0 + f_rows, start_r])
+    all_cols = np.concatenate([cols, N * n_stage + f_cols, start_c])
+    values = ca.vertcat(J_blocks.nz[:], J_final.nz[:], ca.DM.ones(len(start_r)))
+    jac_g = ca.Function("nlp_jac_g", [x, P], [g, _assemble((ng, nx), all_rows, all_cols, values)], ["x", "p"], ["g", "jac_g_x"])
+
+    # Gradient of the objective: stage blocks overlap where s_next is the next s.
+    w_effort, w_time = weights
+    G_blocks = grad_stage(S_k, W_k, S_next, P) * w_effort
+    g_rows = np.concatenate([col_offsets[k] + np.arange(n_z) for k in range(N)])
+    g_vals = ca.vec(G_blocks)
+    g_cols = np.zeros(len(g_rows), dtype=int)
+    if free_T is not None:
+        g_rows = np.append(g_rows, free_T)
+        g_cols = np.append(g_cols, 0)
+        g_vals = ca.vertcat(g_vals, w_time)
+    grad = ca.densify(_assemble((nx, 1), g_rows, g_cols, g_vals))
+    grad_f = ca.Function("nlp_grad_f", [x, P], [objective, grad], ["x", "p"], ["f", "grad_f_x"])
+
+    # Hessian of the Lagrangian: stage blocks summed where they overlap, upper triangle.
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", ng)
+    stage_rows = np.array([row_of(k) for k in range(N)]).T  # n_rows x N global row indices
+    LAM = ca.reshape(lam_g[stage_rows.T.ravel().tolist()], n_rows, N)
+    H_blocks = hess_stage(S_k, W_k, S_next, P, LAM, lam_f * w_effort)
+    h_sp = ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)[0].sparsity()
+    h_rows, h_cols = _block_entries(h_sp, N, [np.arange(n_z) + c for c in col_offsets], col_offsets)
+    H_final = hess_final(s_last, P, lam_g[final_row0 : final_row0 + rows_final.numel()])
+    hf_rows, hf_cols = (np.asarray(v) for v in hess_final.sparsity_out(0).get_triplet())
+    hess = _assemble(
+        (nx, nx),
+        np.concatenate([h_rows, N * n_stage + hf_rows]),
+        np.concatenate([h_cols, N * n_stage + hf_cols]),
+        ca.vertcat(H_blocks.nz[:], H_final.nz[:]),
+        upper_only=True,
+    )
+    hess_lag = ca.Function("nlp_hess_l", [x, P, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    return {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
 
 
 @functools.lru_cache(maxsize=64)
@@ -282,6 +382,36 @@ def build(structure: Structure) -> Built:
     options = _solver_options(structure, equality)
     for key, value in structure.options:
         options[structure.solver][key] = value
+    if compact and not structure.expand:
+        n_rows = n_gap + n_coll + n_ineq
+        n_rest = n_rows - n_gap
+
+        def row_of(k):
+            local = np.arange(n_rows)
+            if k == 0:
+                return np.where(local < n_gap, local, local + NX)
+            return n_gap + NX + n_rest + (k - 1) * n_rows + local
+
+        final_rows = ca.vertcat(*final_fn(s, p))
+        x_offset = state_offsets["x"][0]
+        options.update(
+            _derivatives(
+                x,
+                P,
+                g,
+                objective,
+                (s, w, s_next, p, ca.vertcat(gap, collocation, inequalities), scheme.effort(blocks, h)),
+                (s, final_rows),
+                (n_gap + np.arange(NX), x_offset + np.arange(NX)),
+                (
+                    N, n_state, n_stage, n_rows, row_of, n_gap + NX + n_rest + (N - 1) * n_rows,
+                    N * n_stage + state_offsets["T"][0] if free else None,
+                    (P[layout.slices["effort_weight"]][0], P[layout.slices["time_weight"]][0]),
+                ),
+            )
+        )
+        options["expand"] = False  # the derivatives above are mapped SX functions already
+
     solver = ca.nlpsol("armopt", structure.solver, nlp, options)
 
     # ---- index maps: where each block of each stage sits in the decision vector

@@ -146,7 +146,7 @@ class Plan:
 
 
 # ---------------------------------------------------------------------- structure and data
-def structure_of(problem: Problem, solver: str | None = None, options: tuple = ()) -> nlp.Structure:
+def structure_of(problem: Problem, solver: str | None = None, options: tuple = (), expand: bool = False) -> nlp.Structure:
     tr = problem.transcription
     return nlp.Structure(
         method=tr.method,
@@ -160,6 +160,7 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         velocity_limits=problem.limits.velocity is not None,
         solver=solver or tr.solver,
         options=options,
+        expand=expand,
     )
 
 
@@ -557,6 +558,7 @@ def solve(
     guess: Guess | None = None,
     solver_options: dict | None = None,
     warm_start: "Plan | None" = None,
+    expand: bool = False,
 ) -> Plan:
     """Plan ``problem``; returns a :class:`Plan` (never raises for a failed solve).
 
@@ -567,12 +569,14 @@ def solve(
     ``guess``: one explicit initial guess instead. ``solver_options``: extra
     options for the solver itself (IPOPT's or fatrop's own). With fatrop, a
     start that fails is solved again with IPOPT, and ``plan.fallback`` says so.
+    ``expand``: build the whole NLP in SX: slower to build, faster to solve, for
+    structures solved many times (``armopt batch`` sets it).
     ``warm_start``: a plan of a neighbouring problem of the same structure whose
     solution is tried first (fixed-duration or free); if it does not converge,
     the default guesses run.
     """
     options = tuple(sorted((solver_options or {}).items()))
-    structure = structure_of(problem, solver, options)
+    structure = structure_of(problem, solver, options, expand)
     cached = nlp.build.cache_info().currsize
     built = nlp.build(structure)
     build_time = built.build_time_s if nlp.build.cache_info().currsize > cached else 0.0
@@ -595,7 +599,7 @@ def solve(
 
     fallback = None
     if structure.solver == "fatrop" and not any(o.status in SUCCESS for o in outcomes):
-        ipopt_structure = structure_of(problem, "ipopt")
+        ipopt_structure = structure_of(problem, "ipopt", expand=expand)
         ipopt_built = nlp.build(ipopt_structure)
         ipopt_lbx, ipopt_ubx = _bounds(ipopt_built, problem)
         fallback = f"fatrop did not converge ({outcomes[0].message}); solved again with ipopt"
