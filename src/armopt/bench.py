@@ -119,6 +119,11 @@ def speed(repeats=7):
         out[f"{solver}_resolve_build_s"] = resolve.build_time_s
         out[f"{solver}_iterations"] = first.iterations
         out[f"{solver}_cost"] = first.cost
+    nlp.build.cache_clear()
+    expanded = solve(problem(), expand=True)
+    out["expanded_build_s"] = expanded.build_time_s
+    out["expanded_solve_s"] = min(solve(problem(), expand=True).solve_time_s for _ in range(repeats))
+    out["expanded_iterations"] = expanded.iterations
     build, bare_solve, bare_cost = bare_script()
     out.update(bare_build_s=build, bare_solve_s=bare_solve, bare_cost=bare_cost)
     return out
@@ -253,6 +258,7 @@ def run(out: Path, quick: bool = False) -> str:
             ["", "build [ms]", "solve [ms]", "iterations", "re-solve with new data: build [ms]"],
             [
                 ["armopt, IPOPT", f"{s['ipopt_build_s'] * 1e3:.0f}", f"{s['ipopt_solve_s'] * 1e3:.1f}", str(s["ipopt_iterations"]), f"{s['ipopt_resolve_build_s'] * 1e3:.0f}"],
+                ["armopt, IPOPT, expanded NLP (batch)", f"{s['expanded_build_s'] * 1e3:.0f}", f"{s['expanded_solve_s'] * 1e3:.1f}", str(s["expanded_iterations"]), "0"],
                 ["armopt, fatrop", f"{s['fatrop_build_s'] * 1e3:.0f}", f"{s['fatrop_solve_s'] * 1e3:.1f}", str(s["fatrop_iterations"]), f"{s['fatrop_resolve_build_s'] * 1e3:.0f}"],
                 ["bare CasADi script (IPOPT)", f"{s['bare_build_s'] * 1e3:.0f}", f"{s['bare_solve_s'] * 1e3:.1f}", "", ""],
             ],

@@ -382,6 +382,7 @@ def build(structure: Structure) -> Built:
     options = _solver_options(structure, equality)
     for key, value in structure.options:
         options[structure.solver][key] = value
+    # fatrop takes no derivative functions of ours: it differentiates the expanded NLP.
     if compact and not structure.expand:
         n_rows = n_gap + n_coll + n_ineq
         n_rest = n_rows - n_gap
