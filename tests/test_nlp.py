@@ -1,0 +1,50 @@
+"""The NLP's hand-assembled derivatives against CasADi's own differentiation."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from armopt import nlp
+from armopt.planner import _bounds, _initial_vector, _parameters, candidate_guesses, structure_of
+
+from conftest import make_problem
+
+CASES = {
+    "hermite-simpson": {},
+    "trapezoidal": {"transcription": {"method": "trapezoidal", "intervals": 7}},
+    "radau": {"transcription": {"method": "radau", "intervals": 5, "degree": 3}},
+    "free+limits": {
+        "duration": {"free": True, "min": 0.5, "max": 2.0},
+        "cost": {"effort": 1.0, "time": 3.0},
+        "limits": {"torque": [30, 30], "velocity": [8, 8], "elbow": [-3.0, 3.0]},
+    },
+    "obstacles, relative": {
+        "arm": {"actuation": "relative"},
+        "obstacles": [{"center": [0.3, 0.45], "radius": 0.2}, {"center": [-1.0, -1.0], "radius": 0.3}],
+        "transcription": {"method": "radau", "intervals": 4, "degree": 2},
+    },
+}
+
+
+@pytest.mark.parametrize("case", CASES, ids=list(CASES))
+def test_assembled_derivatives_equal_casadis(case):
+    changes = dict(CASES[case])
+    changes.setdefault("transcription", {"method": "hermite-simpson", "intervals": 6})
+    problem = make_problem(**changes)
+    structure = structure_of(problem)
+    ours = nlp.build(structure)
+    reference = nlp.build(dataclasses.replace(structure, expand=True))
+    guess = candidate_guesses(problem, 1)[0]
+    rng = np.random.default_rng(3)
+    x = _initial_vector(ours, problem, guess) + 0.1 * rng.normal(size=ours.nx)
+    p = _parameters(ours, problem, guess.winding, guess.duration)
+    lam_g = rng.normal(size=len(ours.lbg))
+    for name, args in (("nlp_grad_f", (x, p)), ("nlp_jac_g", (x, p)), ("nlp_hess_l", (x, p, 0.7, lam_g))):
+        mine = [np.asarray(v.full()) for v in ours.solver.get_function(name).call(list(args))]
+        theirs = [np.asarray(v.full()) for v in reference.solver.get_function(name).call(list(args))]
+        for a, b in zip(mine, theirs):
+            if name == "nlp_hess_l":  # both upper triangles of the same symmetric matrix
+                a, b = np.triu(a + a.T - np.diag(np.diag(a))), np.triu(b + b.T - np.diag(np.diag(b)))
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10 * (1 + np.abs(b).max()), err_msg=name)
+    assert _bounds(ours, problem)[0].shape == (ours.nx,)
