@@ -98,6 +98,17 @@ class Arm:
         """End-effector position (x, y) [m] of absolute angles q [rad] (docs/model.md eq. (FK))."""
         return _column(dynamics.fk(_vector(q, "q"), self.parameters))
 
+    def fk_many(self, q) -> np.ndarray:
+        """End-effector positions of many configurations: q shape (n, 2) -> (n, 2) [m]."""
+        q = np.asarray(q, dtype=float).reshape(-1, 2)
+        return np.asarray(dynamics.fk(q.T, self.parameters)).T.reshape(-1, 2)
+
+    def ee_velocity_many(self, q, qd) -> np.ndarray:
+        """End-effector velocities of many states: shapes (n, 2) -> (n, 2) [m/s]."""
+        q = np.asarray(q, dtype=float).reshape(-1, 2)
+        qd = np.asarray(qd, dtype=float).reshape(-1, 2)
+        return np.asarray(dynamics.ee_velocity(q.T, qd.T, self.parameters)).T.reshape(-1, 2)
+
     def jacobian(self, q: Sequence[float]) -> np.ndarray:
         """2x2 Jacobian ``d(x, y)/d(q1, q2)``, so that ``[xd, yd] = J qd`` (eq. (J))."""
         return np.asarray(dynamics.jacobian(_vector(q, "q"), self.parameters), dtype=float)

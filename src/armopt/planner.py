@@ -306,8 +306,7 @@ def _inverse_dynamics(arm, q, qd, qdd) -> np.ndarray:
 def _ee_path(problem: Problem, guess: Guess, samples: int = 60) -> np.ndarray:
     t = np.linspace(0, guess.duration, samples)
     q, _, _ = guess_motion(problem, guess, t)
-    l1, l2 = problem.arm.lengths
-    return np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
+    return problem.arm.fk_many(q)
 
 
 def _clearance(problem: Problem, path: np.ndarray) -> float:
@@ -486,8 +485,7 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
         theta = x[:, 1] - x[:, 0]
         violations["elbow"] = float(max((limits.elbow[0] - theta).max(), (theta - limits.elbow[1]).max()))
     if plan_problem.obstacles:
-        l1, l2 = arm.lengths
-        tip = np.stack([l1 * np.cos(x[:, 0]) + l2 * np.cos(x[:, 1]), l1 * np.sin(x[:, 0]) + l2 * np.sin(x[:, 1])], axis=1)
+        tip = arm.fk_many(x[:, :2])
         violations["obstacle"] = float(max((o.radius - np.hypot(*(tip - o.center).T)).max() for o in plan_problem.obstacles))
     # Open-loop replay through RK4 at a step far below the mesh's.
     N = len(trajectory.state_poly.breaks) - 1
@@ -637,13 +635,12 @@ def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: i
     the cut, until the path clears every obstacle densely."""
     margins = np.zeros(len(problem.obstacles))
     extra_time = 0.0
-    l1, l2 = problem.arm.lengths
     for _ in range(rounds):
         duration = float(outcome.x[built.last["T"]][0]) if problem.duration.free else float(problem.duration.value)
         p = _parameters(built, problem, guess.winding, duration, margins)
         trajectory = _trajectory(built, outcome.x, p, duration)
         q = trajectory.state(trajectory.sample(20))[:, :2]
-        tip = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
+        tip = problem.arm.fk_many(q[:, :2])
         cuts = np.array([o.radius - np.hypot(*(tip - o.center).T).min() for o in problem.obstacles])
         if np.all(cuts <= 0):
             break

@@ -102,8 +102,7 @@ def plot_workspace(plan: Plan, path: Path, snapshots: int = 6) -> Path:
     traj = plan.trajectory
     t = traj.sample(10)
     q = traj.state(t)[:, :2]
-    l1, l2 = problem.arm.lengths
-    tip = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
+    tip = problem.arm.fk_many(q)
     fig = Figure(figsize=(6.5, 6.5))
     ax = fig.subplots()
     draw_workspace(ax, problem)

@@ -110,9 +110,7 @@ def summary(plan: Plan) -> dict:
 
 
 def trajectory_rows(plan: Plan):
-    l1, l2 = plan.problem.arm.lengths
-    q = plan.q
-    ee = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
+    ee = plan.problem.arm.fk_many(plan.q)
     table = np.hstack([plan.t[:, None], plan.q, plan.qd, plan.tau, ee])
     for row in table.tolist():
         yield row

@@ -61,13 +61,8 @@ def reference(plan: Plan, times: np.ndarray) -> np.ndarray:
         rate[after] = 0.0
         tau[after] = arm.gravity_torques(plan.q[-1])
     del goal
-    l1, l2 = arm.lengths
     q, qd = state[:, :2], state[:, 2:]
-    xy = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
-    xyd = np.stack(
-        [-l1 * np.sin(q[:, 0]) * qd[:, 0] - l2 * np.sin(q[:, 1]) * qd[:, 1], l1 * np.cos(q[:, 0]) * qd[:, 0] + l2 * np.cos(q[:, 1]) * qd[:, 1]],
-        axis=1,
-    )
+    xy, xyd = arm.fk_many(q), arm.ee_velocity_many(q, qd)
     return np.hstack([q, qd, rate[:, 2:], tau, xy, xyd])
 
 
@@ -117,9 +112,8 @@ def track(plan: Plan, controller_list=None, rate_hz=None, plant=None, disturbanc
 
 def _metrics(plan, controller, run: Run, times, ref, warnings, tau_max, dt) -> TrackingResult:
     arm = plan.problem.arm
-    l1, l2 = arm.lengths
-    q = run.x[1:, :2]  # state after each tick, compared with the reference at the next tick time
-    actual = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 1]), l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 1])], axis=1)
+    # the state after each tick, against the reference at the next tick's time
+    actual = arm.fk_many(run.x[1:, :2])
     t_after = times + dt
     desired = reference(plan, t_after)[:, 8:10]
     error = np.hypot(*(actual - desired).T)
