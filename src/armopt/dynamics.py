@@ -71,6 +71,7 @@ def _build():
     q = ca.SX.sym("q", 2)
     qd = ca.SX.sym("qd", 2)
     u = ca.SX.sym("u", 2)
+    acc = ca.SX.sym("qdd", 2)
     p = ca.SX.sym("p", len(PARAMETER_NAMES))
     l1, l2 = p[0], p[1]
 
@@ -107,6 +108,9 @@ def _build():
         "bias": ca.Function("bias", [q, qd, p], [bias], ["q", "qd", "p"], ["c"], opts),
         "gravity": ca.Function("gravity", [q, p], [gravity], ["q", "p"], ["G"], opts),
         "forward_dynamics": ca.Function("forward_dynamics", [q, qd, u, p], [qdd], ["q", "qd", "u", "p"], ["qdd"], opts),
+        "generalized_forces": ca.Function(
+            "generalized_forces", [q, qd, acc, p], [ca.mtimes(mass, acc) + bias + gravity], ["q", "qd", "qdd", "p"], ["u"], opts
+        ),
         "ode": ca.Function("ode", [x, u, p], [ca.vertcat(qd, qdd)], ["x", "u", "p"], ["xdot"], opts),
         "energy": ca.Function(
             "energy", [q, qd, p], [kinetic, potential], ["q", "qd", "p"], ["kinetic", "potential"], opts
@@ -123,6 +127,9 @@ mass_matrix = _F["mass_matrix"]
 bias = _F["bias"]
 gravity = _F["gravity"]
 forward_dynamics = _F["forward_dynamics"]
+#: ``u = M(q) qdd + c(q, qd) + G(q)`` as one Function; like every Function here it
+#: also takes horizontally stacked arguments, evaluating each column.
+generalized_forces = _F["generalized_forces"]
 ode = _F["ode"]
 energy = _F["energy"]
 

@@ -287,20 +287,9 @@ def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndar
     return x0
 
 
-_ID_MAPS: dict = {}
-
-
 def _inverse_dynamics(arm, q, qd, qdd) -> np.ndarray:
-    """Generalized forces along a sampled motion, shape (n, 2)."""
-    n = len(q)
-    fn = _ID_MAPS.get(n)
-    if fn is None:
-        import casadi as ca
-
-        qs, qds, qdds, p = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("p", 5)
-        single = ca.Function("id", [qs, qds, qdds, p], [dynamics.inverse_dynamics(qs, qds, qdds, p)])
-        fn = _ID_MAPS[n] = single.map(n)
-    return np.asarray(fn(q.T, qd.T, qdd.T, arm.parameters)).T
+    """Generalized forces along a sampled motion: (n, 2) arrays in, (n, 2) out."""
+    return np.asarray(dynamics.generalized_forces(q.T, qd.T, qdd.T, arm.parameters)).T
 
 
 def _ee_path(problem: Problem, guess: Guess, samples: int = 60) -> np.ndarray:

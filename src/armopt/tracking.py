@@ -49,18 +49,13 @@ def reference(plan: Plan, times: np.ndarray) -> np.ndarray:
     """Reference rows (n, 12) at ``times``: the plan, then holding the goal."""
     arm = plan.problem.arm
     traj = plan.trajectory
-    inside = times <= plan.duration
-    state = traj.state(np.minimum(times, plan.duration))
-    rate = traj.state_rate(np.minimum(times, plan.duration))
-    tau = traj.torque(np.minimum(times, plan.duration))
-    goal = state[-1].copy() if len(state) else None
-    after = ~inside
-    if np.any(after):
-        goal_q = np.concatenate([plan.q[-1], np.zeros(2)])
-        state[after] = goal_q
+    clipped = np.minimum(times, plan.duration)
+    state, rate, tau = traj.state(clipped), traj.state_rate(clipped), traj.torque(clipped)
+    after = times > plan.duration
+    if np.any(after):  # hold the goal at rest, against gravity
+        state[after] = np.concatenate([plan.q[-1], np.zeros(2)])
         rate[after] = 0.0
         tau[after] = arm.gravity_torques(plan.q[-1])
-    del goal
     q, qd = state[:, :2], state[:, 2:]
     xy, xyd = arm.fk_many(q), arm.ee_velocity_many(q, qd)
     return np.hstack([q, qd, rate[:, 2:], tau, xy, xyd])
