@@ -530,6 +530,8 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
         best_start=guess.label,
         fallback=fallback,
         winding=guess.winding - base_winding(problem),
+        solution=x,
+        structure=built.structure,
     )
     if np.all(np.isfinite(x)):
         plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
@@ -576,9 +578,7 @@ def solve(
         if warm.status in SUCCESS:
             label = Guess("warm start", duration, k0)
             info = [StartOutcome(label.label, warm.status, warm.f, duration, warm.iterations, warm.solve_time_s)]
-            plan = _plan(built, problem, warm, label, build_time, warm.solve_time_s, info)
-            plan.solution, plan.structure = warm.x, built.structure
-            return plan
+            return _plan(built, problem, warm, label, build_time, warm.solve_time_s, info)
     guesses = [guess] if guess is not None else candidate_guesses(problem, starts)
     if workers is None:
         workers = min(len(guesses), os.cpu_count() or 1)
@@ -613,7 +613,6 @@ def solve(
         solve_time += extra
     plan = _plan(built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
     plan.obstacle_margins = None if margins is None else [float(m) for m in margins]
-    plan.solution, plan.structure = outcome.x, built.structure
     return plan
 
 
