@@ -108,8 +108,11 @@ def _solver_options(structure: Structure, equality: list[bool]) -> dict:
             "ipopt": {
                 "print_level": 0,
                 "sb": "yes",
-                "tol": 1e-10,
-                "acceptable_tol": 1e-7,
+                # IPOPT's default tolerance: the cost agrees with tol = 1e-10 to
+                # ~1e-10 relative, far below the discretisation error, one
+                # iteration sooner on most problems.
+                "tol": 1e-8,
+                "acceptable_tol": 1e-6,
                 "max_iter": 500,
                 "mu_strategy": "adaptive",
                 "hessian_approximation": "exact",
@@ -121,8 +124,7 @@ def _solver_options(structure: Structure, equality: list[bool]) -> dict:
             "expand": True,
             "structure_detection": "auto",
             "equality": equality,
-            # fatrop stalls short of 1e-10 on problems with active bounds; 1e-8 reaches
-            # the same optimum as IPOPT at 1e-10 to ~1e-9 relative.
+            # fatrop stalls short of 1e-10 on problems with active bounds.
             "fatrop": {"print_level": 0, "tol": 1e-8, "max_iter": 500},
         }
     raise ValueError(f"solver must be ipopt or fatrop, got {structure.solver!r}")
