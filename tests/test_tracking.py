@@ -145,3 +145,11 @@ def test_cli_track_writes_tracking_json(tmp_path):
         for key in ("kind", "rms_error_m", "max_error_m", "final_error_m", "effort"):
             assert key in entry
     assert entries[0]["rms_error_m"] < 1e-3
+
+
+def test_sensor_noise_is_seeded_and_costs_accuracy(plan):
+    clean = rms(plan, SPRING).rms_error_m
+    noisy = [rms(plan, SPRING, noise=1e-3, seed=s).rms_error_m for s in (1, 1, 2)]
+    assert noisy[0] == noisy[1]  # the same seed, the same run
+    assert noisy[0] != noisy[2]
+    assert min(noisy) > 2 * clean

@@ -462,7 +462,7 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     t = trajectory.sample(samples_per_interval)
     x, xdot, tau = trajectory.state(t), trajectory.state_rate(t), trajectory.torque(t)
     u = tau @ arm.actuation_matrix.T
-    f = np.asarray(dynamics.ode.map(len(t))(x.T, u.T, arm.parameters)).T
+    f = np.asarray(dynamics.ode(x.T, u.T, arm.parameters)).T  # column-wise over the samples
     defect = float(np.abs(xdot - f).max())
     limits = plan_problem.limits
     violations = {}
