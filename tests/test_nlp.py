@@ -19,6 +19,12 @@ CASES = {
         "cost": {"effort": 1.0, "time": 3.0},
         "limits": {"torque": [30, 30], "velocity": [8, 8], "elbow": [-3.0, 3.0]},
     },
+    "explicit hermite-simpson": {"transcription": {"method": "hermite-simpson", "intervals": 6, "dynamics": "explicit"}},
+    "explicit radau, free": {
+        "transcription": {"method": "radau", "intervals": 4, "dynamics": "explicit"},
+        "duration": {"free": True, "min": 0.5, "max": 2.0},
+        "cost": {"effort": 1.0, "time": 3.0},
+    },
     "obstacles, relative": {
         "arm": {"actuation": "relative"},
         "obstacles": [{"center": [0.3, 0.45], "radius": 0.2}, {"center": [-1.0, -1.0], "radius": 0.3}],

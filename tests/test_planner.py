@@ -41,6 +41,15 @@ def test_cost_converges_at_the_schemes_order(method, degree, order, converged_co
     assert all(abs(o - order) < 0.6 for o in observed), (errors, observed)
 
 
+@pytest.mark.parametrize("method", ["trapezoidal", "hermite-simpson", "radau"])
+def test_explicit_dynamics_reach_the_same_optimum(method):
+    implicit = solve(make_problem(transcription={"method": method, "intervals": 20}))
+    explicit = solve(make_problem(transcription={"method": method, "intervals": 20, "dynamics": "explicit"}))
+    assert explicit.success and explicit.cost == pytest.approx(implicit.cost, rel=1e-8)
+    np.testing.assert_allclose(explicit.tau, implicit.tau, atol=1e-4)
+    assert explicit.audit.max_defect == pytest.approx(implicit.audit.max_defect, rel=1e-3, abs=1e-6)
+
+
 def test_accuracy_targets(converged_cost):
     hs = _cost("hermite-simpson", None, 50)
     assert abs(hs.cost - converged_cost) / converged_cost < 1e-5

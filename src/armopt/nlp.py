@@ -42,6 +42,9 @@ class Structure:
     #: to build, ~15% faster to solve. Otherwise (IPOPT) the derivatives are one
     #: stage's SX derivatives mapped over the stages and assembled.
     expand: bool = False
+    #: ``implicit``: accelerations are variables and ``M qdd + c + G = S tau`` holds
+    #: at each point; ``explicit``: ``qdd = M^-1 (S tau - c - G)`` is substituted.
+    dynamics: str = "implicit"
 
 
 class Parameters:
@@ -250,6 +253,10 @@ def build(structure: Structure) -> Built:
     S = ca.DM(dynamics.actuation_matrix(structure.actuation))
 
     state_parts, control_parts = scheme.stage_state(), scheme.stage_controls()
+    explicit = structure.dynamics == "explicit"
+    if explicit:  # accelerations are expressions, not variables
+        state_parts = [c for c in state_parts if c.kind != "accel"]
+        control_parts = [c for c in control_parts if c.kind != "accel"]
     if free:
         state_parts = state_parts + [transcription.Component("T", "duration", 1)]
     components = {c.name: c for c in state_parts + control_parts}
@@ -257,7 +264,9 @@ def build(structure: Structure) -> Built:
     # are not variables of their own but the next stage's; no gap rows.
     # Stage-wise layout (for fatrop): they are variables, tied by gap rows.
     compact = structure.solver != "fatrop"
-    aliases = dict(zip(scheme.next_state_names(), [c.name for c in state_parts])) if compact else {}
+    present = {c.name for c in state_parts + control_parts}
+    next_names = [n for n in scheme.next_state_names() if n in present]
+    aliases = dict(zip(next_names, [c.name for c in state_parts])) if compact else {}
     control_parts = [c for c in control_parts if c.name not in aliases]
     state_offsets, n_state = _offsets(state_parts)
     control_offsets, n_stage = _offsets(control_parts, n_state)
@@ -275,6 +284,14 @@ def build(structure: Structure) -> Built:
         blocks[alias] = s_next[o : o + n]
     duration = blocks["T"][0] if free else p[layout.slices["duration"]][0]
     h = duration / N
+
+    def substitute_accelerations(v):
+        for xs, us, as_ in scheme.triples():
+            if explicit and xs in v and us in v:
+                x = v[xs]
+                v[as_] = dynamics.forward_dynamics(x[:2], x[2:], ca.mtimes(S, v[us]), arm)
+
+    substitute_accelerations(blocks)
 
     def dynamics_residual(x, u, a):
         """``M(q) qdd + c + G - S tau``, docs/model.md eq. (EL), in implicit form."""
@@ -295,13 +312,14 @@ def build(structure: Structure) -> Built:
     def point_rows(v, last):
         equalities, inequalities = [], []
         for xs, us, as_ in scheme.points(v, last):
-            equalities.append(dynamics_residual(v[xs], v[us], v[as_]))
+            if not explicit:
+                equalities.append(dynamics_residual(v[xs], v[us], v[as_]))
             inequalities += path_rows(v[xs])
         return equalities, inequalities
 
     # Gap-closing rows first (fatrop walks the diagonal of s_{k+1}), then the
     # stage's own rows, which read only s_k and w_k.
-    nxt = scheme.next_state(blocks) + ([blocks["T"]] if free else [])
+    nxt = [blocks[n] for n in next_names] + ([blocks["T"]] if free else [])
     gap = ca.SX(0, 1) if compact else s_next - ca.vertcat(*nxt)
     if compact and free:
         gap = s_next[state_offsets["T"][0]] - blocks["T"]  # T_{k+1} = T_k still
@@ -334,6 +352,7 @@ def build(structure: Structure) -> Built:
         "coefficients", [s, w, s_next, p], [ca.horzcat(*x_coefficients), ca.horzcat(*u_coefficients)]
     ).map(N)
     final_blocks = {name: s[o : o + n] for name, (o, n, _) in state_offsets.items()}
+    substitute_accelerations(final_blocks)
     final_eq, final_ineq = point_rows(final_blocks, last=True)
     final_fn = ca.Function(
         "final",

@@ -161,6 +161,7 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         solver=solver or tr.solver,
         options=options,
         expand=expand,
+        dynamics=tr.dynamics,
     )
 
 

@@ -23,6 +23,7 @@ from .errors import ProblemError, UnreachableError
 from .transcription import METHODS
 
 SOLVERS = ("ipopt", "fatrop")
+DYNAMICS = ("implicit", "explicit")
 CONTROLLER_KINDS = ("virtual-spring", "joint-pd", "computed-torque")
 
 
@@ -80,6 +81,7 @@ class Transcription:
     intervals: int = 50
     degree: int | None = None  # radau only; default 3
     solver: str = "ipopt"
+    dynamics: str = "implicit"  # implicit (accelerations as variables) | explicit
 
 
 @dataclass(frozen=True)
@@ -419,7 +421,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     transcription = Transcription()
     r = top.sub("transcription")
     if r is not None:
-        r.known = ("method", "intervals", "degree", "solver")
+        r.known = ("method", "intervals", "degree", "solver", "dynamics")
         method = r.choice("method", METHODS, default="hermite-simpson")
         degree = r.number("degree", minimum=1, maximum=9, integer=True)
         if degree is not None and method != "radau":
@@ -429,6 +431,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
             intervals=r.number("intervals", default=50, minimum=1, maximum=5000, integer=True),
             degree=degree if degree is not None else (3 if method == "radau" else None),
             solver=r.choice("solver", SOLVERS, default="ipopt"),
+            dynamics=r.choice("dynamics", DYNAMICS, default="implicit"),
         )
         r.done()
 

@@ -88,6 +88,10 @@ class Scheme:
         """The next stage state's blocks as expressions of this stage's variables."""
         return [v[name] for name in self.next_state_names()]
 
+    def triples(self) -> list[tuple[str, str, str]]:
+        """Every (state, torque, accel) block triple of a stage, copies included."""
+        raise NotImplementedError
+
     def points(self, v, last: bool) -> list[tuple[str, str, str]]:
         """The collocation points the stage owns, as names of (state, torque, accel) blocks.
 
@@ -161,6 +165,9 @@ class Trapezoidal(Scheme):
     def next_state_names(self):
         return ["xn", "un", "an"]
 
+    def triples(self):
+        return [("x", "u", "a"), ("xn", "un", "an")]
+
     def points(self, v, last):
         return [("x", "u", "a")]
 
@@ -204,6 +211,9 @@ class HermiteSimpson(Scheme):
 
     def next_state_names(self):
         return ["xn", "un", "an"]
+
+    def triples(self):
+        return [("x", "u", "a"), ("xm", "um", "am"), ("xn", "un", "an")]
 
     def points(self, v, last):
         return [("x", "u", "a")] if last else [("x", "u", "a"), ("xm", "um", "am")]
@@ -267,6 +277,9 @@ class Radau(Scheme):
 
     def next_state_names(self):
         return [f"X{self.degree}"]
+
+    def triples(self):
+        return [(f"X{j}", f"U{j}", f"A{j}") for j in range(1, self.degree + 1)]
 
     def points(self, v, last):
         return [] if last else [(f"X{j}", f"U{j}", f"A{j}") for j in range(1, self.degree + 1)]
