@@ -139,3 +139,11 @@ def test_help_and_version():
     assert run_cli("--version").stdout.startswith("armopt ")
     help_text = run_cli("--help").stdout
     assert "solve" in help_text
+
+
+def test_an_unwritable_output_folder_is_one_line_and_exit_code_2(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    result = run_cli("solve", ROOT / "problems" / "reach.yaml", "--out", blocker / "out", "--no-figures")
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr

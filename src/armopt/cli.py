@@ -219,12 +219,15 @@ def main(argv=None) -> int:
         return EXIT_OK
     try:
         return args.func(args)
-    except ArmoptError as error:
+    except (ArmoptError, ValueError) as error:
         print(f"armopt: error: {error}", file=sys.stderr)
         return EXIT_INPUT
-    except ValueError as error:
-        print(f"armopt: error: {error}", file=sys.stderr)
+    except OSError as error:  # e.g. an --out folder that cannot be written
+        print(f"armopt: error: {error.filename or ''}: {error.strerror or error}", file=sys.stderr)
         return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("armopt: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
