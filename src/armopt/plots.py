@@ -14,7 +14,7 @@ from matplotlib.patches import Circle
 
 from .planner import Plan
 
-COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
+COLOURS = tuple(f"tab:{c}" for c in ("blue", "orange", "green", "red", "purple", "brown", "pink", "gray", "olive", "cyan"))
 
 
 def _save(fig: Figure, path: Path) -> Path:
