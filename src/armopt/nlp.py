@@ -268,6 +268,11 @@ def build(structure: Structure) -> Built:
     next_names = [n for n in scheme.next_state_names() if n in present]
     aliases = dict(zip(next_names, [c.name for c in state_parts])) if compact else {}
     control_parts = [c for c in control_parts if c.name not in aliases]
+    # Stage-wise, where the scheme's rule gives the next node explicitly, the next
+    # node is that expression rather than a copy: a narrower stage for fatrop.
+    next_given = not compact and not explicit and type(scheme).next_node is not transcription.Scheme.next_node
+    if next_given:
+        control_parts = [c for c in control_parts if c.name != "xn"]
     state_offsets, n_state = _offsets(state_parts)
     control_offsets, n_stage = _offsets(control_parts, n_state)
 
@@ -284,6 +289,8 @@ def build(structure: Structure) -> Built:
         blocks[alias] = s_next[o : o + n]
     duration = blocks["T"][0] if free else p[layout.slices["duration"]][0]
     h = duration / N
+    if next_given:
+        blocks["xn"] = scheme.next_node(blocks, h)
 
     def substitute_accelerations(v):
         for xs, us, as_ in scheme.triples():
@@ -338,7 +345,7 @@ def build(structure: Structure) -> Built:
         limit = p[layout.slices["velocity_limit"]]
         for b in transcription.bernstein([c[2:] for c in x_coefficients])[1:-1]:
             point_ineq += [limit - b, limit + b]
-    collocation = ca.vertcat(*[ca.vec(r) for r in scheme.collocation(blocks, h)], *point_eq)
+    collocation = ca.vertcat(*[ca.vec(r) for r in scheme.collocation(blocks, h, next_given)], *point_eq)
     inequalities = ca.vertcat(*point_ineq) if point_ineq else ca.SX(0, 1)
     stage_fn = ca.Function(
         "stage",
@@ -449,7 +456,7 @@ def build(structure: Structure) -> Built:
         solver=solver,
         index=index,
         last=last,
-        components=components,
+        components={name: c for name, c in components.items() if name in index or name in last},
         lbg=lower,
         ubg=upper,
         effort=effort,

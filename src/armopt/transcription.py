@@ -72,9 +72,16 @@ class Scheme:
         """Blocks of the stage's other variables ``w_k``."""
         raise NotImplementedError
 
-    def collocation(self, v, h) -> list:
-        """Equality residuals of one interval (all == 0); ``v`` maps block names to symbols."""
+    def collocation(self, v, h, next_given: bool = False) -> list:
+        """Equality residuals of one interval (all == 0); ``v`` maps block names to
+        symbols. With ``next_given`` the next node state is :meth:`next_node`'s
+        expression, and the rule that defines it is left out."""
         raise NotImplementedError
+
+    def next_node(self, v, h):
+        """The next node state as an explicit expression of this stage's
+        variables, where the scheme's rule can be solved for it (else None)."""
+        return None
 
     def effort(self, v, h):
         """The interval's quadrature of the integral of ``tau^T tau`` dt."""
@@ -156,8 +163,15 @@ class Trapezoidal(Scheme):
     def stage_controls(self):
         return list(_NEXT)
 
-    def collocation(self, v, h):
+    def collocation(self, v, h, next_given=False):
+        if next_given:
+            return []
         return [v["xn"] - v["x"] - h / 2 * (_rate(v["x"], v["a"]) + _rate(v["xn"], v["an"]))]
+
+    def next_node(self, v, h):
+        # The trapezoid rule solved for the next node: rates first, then angles.
+        qd = v["x"][2:] + h / 2 * (v["a"] + v["an"])
+        return ca.vertcat(v["x"][:2] + h / 2 * (v["x"][2:] + qd), qd)
 
     def effort(self, v, h):
         return h / 2 * (ca.sumsqr(v["u"]) + ca.sumsqr(v["un"]))
@@ -199,12 +213,21 @@ class HermiteSimpson(Scheme):
             Component("am", "accel", NU, 0.5),
         ] + _NEXT
 
-    def collocation(self, v, h):
+    def collocation(self, v, h, next_given=False):
         fk, fm, fn = _rate(v["x"], v["a"]), _rate(v["xm"], v["am"]), _rate(v["xn"], v["an"])
-        return [
-            v["xm"] - (v["x"] + v["xn"]) / 2 - h / 8 * (fk - fn),
-            v["xn"] - v["x"] - h / 6 * (fk + 4 * fm + fn),
-        ]
+        midpoint = v["xm"] - (v["x"] + v["xn"]) / 2 - h / 8 * (fk - fn)
+        if next_given:
+            return [midpoint]
+        return [midpoint, v["xn"] - v["x"] - h / 6 * (fk + 4 * fm + fn)]
+
+    def next_node(self, v, h):
+        # Simpson's rule for the rates; for the angles, Simpson's rule with the
+        # Hermite midpoint rate substituted. Together they equal the two
+        # collocation equations when x_m is the Hermite midpoint.
+        x, a, am, an = v["x"], v["a"], v["am"], v["an"]
+        qd = x[2:] + h / 6 * (a + 4 * am + an)
+        q = x[:2] + h / 2 * (x[2:] + qd) + h**2 / 12 * (a - an)
+        return ca.vertcat(q, qd)
 
     def effort(self, v, h):
         return h / 6 * (ca.sumsqr(v["u"]) + 4 * ca.sumsqr(v["um"]) + ca.sumsqr(v["un"]))
@@ -264,7 +287,7 @@ class Radau(Scheme):
             + [Component(f"A{j}", "accel", NU, s[j - 1]) for j in d]
         )
 
-    def collocation(self, v, h):
+    def collocation(self, v, h, next_given=False):
         d = self.degree
         states = [v["x"]] + [v[f"X{j}"] for j in range(1, d + 1)]
         return [
