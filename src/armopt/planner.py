@@ -413,7 +413,9 @@ def _run_start(built: nlp.Built, p, lbx, ubx, x0, fixed_duration: float | None) 
     """One start. With a free duration, first solve with the duration held at
     the guess, then free it from there: the fixed-duration problem is far better
     behaved, and its optimum is a much better guess than a quintic."""
-    if fixed_duration is None:
+    if fixed_duration is None or built.structure.solver == "fatrop":
+        # fatrop's interior point takes ~1000 iterations on a duration held by
+        # equal bounds (measured on problems/free_duration.yaml); it goes free at once.
         return _run(built, p, lbx, ubx, x0)
     T = built.last["T"]
     held_lbx, held_ubx = lbx.copy(), ubx.copy()
