@@ -42,3 +42,19 @@ def test_fatrop_failure_falls_back_to_ipopt():
     assert plan.fallback and "fatrop" in plan.fallback
     reference = solve(problem, solver="ipopt")
     assert plan.cost == pytest.approx(reference.cost, rel=1e-9)
+
+
+def test_auto_picks_the_solver_measured_faster():
+    from armopt.planner import choose_solver
+
+    reach = make_problem()
+    assert choose_solver(reach) == "ipopt"  # one solve: IPOPT's short construction wins
+    assert choose_solver(reach, reuse=True) == "fatrop"  # a batch repays fatrop's
+    assert choose_solver(reach, starts=3) == "fatrop"
+    assert choose_solver(make_problem(transcription={"intervals": 150}), reuse=True) == "ipopt"
+    free = make_problem(duration={"free": True, "min": 0.5, "max": 2.0})
+    assert choose_solver(free, starts=6) == "ipopt"  # held durations need equal bounds
+    assert choose_solver(make_problem(transcription={"solver": "fatrop"})) == "fatrop"
+    assert choose_solver(reach, "ipopt", reuse=True) == "ipopt"
+    obstacle = solve(make_problem(duration=1.2, obstacles=[{"center": [0.3, 0.45], "radius": 0.2}]))
+    assert obstacle.solver == "fatrop" and obstacle.success

@@ -143,7 +143,10 @@ def _cmd_plot(args) -> int:
 def _add_plan_options(parser):
     parser.add_argument("files", nargs="+", metavar="FILE", help="problem files (YAML)")
     parser.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
-    parser.add_argument("--solver", choices=["ipopt", "fatrop"], help="NLP solver (default: the problem's, else ipopt)")
+    parser.add_argument(
+        "--solver", choices=["auto", "ipopt", "fatrop"],
+        help="NLP solver (default: the problem's, else auto: fatrop for several starts up to N = 100, else ipopt)",
+    )
     parser.add_argument(
         "--starts",
         type=int,
@@ -188,7 +191,10 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument("paths", nargs="+", metavar="PATH", help="problem files, folders of them, sweep files")
     batch.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
     batch.add_argument("-j", "--jobs", type=int, metavar="N", help="worker processes (default: the number of cores)")
-    batch.add_argument("--solver", choices=["ipopt", "fatrop"], help="NLP solver (default: each problem's)")
+    batch.add_argument(
+        "--solver", choices=["auto", "ipopt", "fatrop"],
+        help="NLP solver (default: each problem's, else auto: fatrop up to N = 100, else ipopt)",
+    )
     batch.add_argument("--starts", type=int, metavar="K", help="initial guesses per problem (as for solve)")
     batch.add_argument("--track", action="store_true", help="also replay each plan under the controllers")
     batch.add_argument("--warm-start", action="store_true", help="start each problem from the previous solution of its worker")

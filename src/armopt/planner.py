@@ -146,6 +146,29 @@ class Plan:
 
 
 # ---------------------------------------------------------------------- structure and data
+#: Above this many intervals IPOPT's iterations win (measured: N = 200 and 400).
+FATROP_MAX_INTERVALS = 100
+
+
+def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, reuse: bool = False) -> str:
+    """The solver for ``problem``: an explicit choice, else the problem's, else ``auto``.
+
+    ``auto`` picks fatrop where it is faster end to end, as measured by
+    ``armopt bench``: up to ``FATROP_MAX_INTERVALS`` intervals, when its longer
+    construction (~200 ms) is repaid, that is, for several starts or a structure
+    solved again and again (``reuse``, as in a batch). A single one-off solve
+    goes to IPOPT, whose construction takes ~40 ms. So do free-duration
+    problems: their multi-start first holds each duration fixed, which IPOPT
+    does with equal bounds and fatrop cannot (it then starts free, and finds
+    the better optima less often).
+    """
+    choice = solver or problem.transcription.solver
+    if choice != "auto":
+        return choice
+    fits = problem.transcription.intervals <= FATROP_MAX_INTERVALS and not problem.duration.free
+    return "fatrop" if fits and (starts > 1 or reuse) else "ipopt"
+
+
 def structure_of(problem: Problem, solver: str | None = None, options: tuple = (), expand: bool = False) -> nlp.Structure:
     tr = problem.transcription
     return nlp.Structure(
@@ -158,7 +181,7 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         elbow_limits=problem.limits.elbow is not None,
         torque_limits=problem.limits.torque is not None,
         velocity_limits=problem.limits.velocity is not None,
-        solver=solver or tr.solver,
+        solver=solver or choose_solver(problem),
         options=options,
         expand=expand,
         dynamics=tr.dynamics,
@@ -554,7 +577,8 @@ def solve(
 ) -> Plan:
     """Plan ``problem``; returns a :class:`Plan` (never raises for a failed solve).
 
-    ``solver``: ``ipopt`` or ``fatrop`` (default: the problem's). ``starts``: how
+    ``solver``: ``ipopt``, ``fatrop`` or ``auto`` (default: the problem's; see
+    :func:`choose_solver`). ``starts``: how
     many initial guesses to try (default :func:`default_starts`); the best
     converged one is kept and all are listed in ``plan.starts``. ``workers``:
     processes for the starts (default: the cores, at most the starts).
@@ -568,6 +592,8 @@ def solve(
     the default guesses run.
     """
     options = tuple(sorted((solver_options or {}).items()))
+    guesses = [guess] if guess is not None else candidate_guesses(problem, starts)
+    solver = choose_solver(problem, solver, starts=len(guesses), reuse=expand)
     structure = structure_of(problem, solver, options, expand)
     cached = nlp.build.cache_info().currsize
     built = nlp.build(structure)
@@ -582,7 +608,6 @@ def solve(
             label = Guess("warm start", duration, k0)
             info = [StartOutcome(label.label, warm.status, warm.f, duration, warm.iterations, warm.solve_time_s)]
             return _plan(built, problem, warm, label, build_time, warm.solve_time_s, info)
-    guesses = [guess] if guess is not None else candidate_guesses(problem, starts)
     if workers is None:
         workers = min(len(guesses), os.cpu_count() or 1)
     outcomes = _solve_starts(built, problem, guesses, lbx, ubx, workers)

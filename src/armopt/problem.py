@@ -22,7 +22,7 @@ from .dynamics import ACTUATIONS
 from .errors import ProblemError, UnreachableError
 from .transcription import METHODS
 
-SOLVERS = ("ipopt", "fatrop")
+SOLVERS = ("auto", "ipopt", "fatrop")
 DYNAMICS = ("implicit", "explicit")
 CONTROLLER_KINDS = ("virtual-spring", "joint-pd", "computed-torque")
 
@@ -80,7 +80,7 @@ class Transcription:
     method: str = "hermite-simpson"
     intervals: int = 50
     degree: int | None = None  # radau only; default 3
-    solver: str = "ipopt"
+    solver: str = "auto"  # auto | ipopt | fatrop (see armopt.planner.choose_solver)
     dynamics: str = "implicit"  # implicit (accelerations as variables) | explicit
 
 
@@ -430,7 +430,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
             method=method,
             intervals=r.number("intervals", default=50, minimum=1, maximum=5000, integer=True),
             degree=degree if degree is not None else (3 if method == "radau" else None),
-            solver=r.choice("solver", SOLVERS, default="ipopt"),
+            solver=r.choice("solver", SOLVERS, default="auto"),
             dynamics=r.choice("dynamics", DYNAMICS, default="implicit"),
         )
         r.done()
