@@ -109,11 +109,16 @@ def summary(plan: Plan) -> dict:
     }
 
 
-def trajectory_rows(plan: Plan):
-    ee = plan.problem.arm.fk_many(plan.q)
-    table = np.hstack([plan.t[:, None], plan.q, plan.qd, plan.tau, ee])
-    for row in table.tolist():
-        yield row
+def trajectory_table(plan: Plan) -> np.ndarray:
+    """The rows of ``trajectory.csv``: shape (N + 1, 9), columns as TRAJECTORY_HEADER."""
+    return np.hstack([plan.t[:, None], plan.q, plan.qd, plan.tau, plan.problem.arm.fk_many(plan.q)])
+
+
+def _table_text(header: list[str], table: np.ndarray) -> str:
+    if not np.all(np.isfinite(table)):  # the general writer leaves non-finite cells empty
+        return csv_text(header, table.tolist())
+    row = ",".join(["%.12g"] * table.shape[1])
+    return ",".join(header) + "\n" + "".join(row % tuple(r) + "\n" for r in table.tolist())
 
 
 TRAJECTORY_HEADER = ["t", "q1", "q2", "qd1", "qd2", "tau1", "tau2", "x", "y"]
@@ -125,6 +130,6 @@ def write_plan(plan: Plan, folder: Path, extra: dict | None = None) -> dict:
     folder = Path(folder)
     data = summary(plan)
     data.update(extra or {})
-    write_text_atomic(folder / "trajectory.csv", csv_text(TRAJECTORY_HEADER, trajectory_rows(plan)))
+    write_text_atomic(folder / "trajectory.csv", _table_text(TRAJECTORY_HEADER, trajectory_table(plan)))
     write_json(folder / "summary.json", data)
     return data
