@@ -150,3 +150,19 @@ def test_an_unwritable_output_folder_is_one_line_and_exit_code_2(tmp_path):
     result = run_cli("solve", ROOT / "problems" / "reach.yaml", "--out", blocker / "out", "--no-figures")
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+
+
+def test_a_sweep_file_given_to_solve_points_to_batch(tmp_path):
+    path = write(tmp_path, "sweep: {base: x.yaml, grid: {duration: [1]}}\n")
+    with pytest.raises(ProblemError, match="this is a sweep file; run it with armopt batch"):
+        armopt.load_problem(path)
+
+
+def test_two_files_of_one_name_get_two_folders(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    first, second = write(tmp_path / "a", GOOD, "reach.yaml"), write(tmp_path / "b", GOOD, "reach.yaml")
+    result = run_cli("solve", first, second, "--out", tmp_path / "out", "--no-figures")
+    assert result.returncode == 0
+    assert (tmp_path / "out" / "reach" / "summary.json").exists()
+    assert (tmp_path / "out" / "reach__2" / "summary.json").exists()

@@ -26,12 +26,23 @@ def _load_all(paths) -> tuple[list, int]:
     from .problem import load_problem
 
     problems, code = [], EXIT_OK
+    names = set()
     for path in paths:
         try:
-            problems.append(load_problem(path))
+            problem = load_problem(path)
         except ArmoptError as error:
             print(f"armopt: error: {error}", file=sys.stderr)
             code = EXIT_INPUT
+            continue
+        name, count = problem.name, 1
+        while name in names:  # two files of one name must not share a folder
+            count += 1
+            name = f"{problem.name}__{count}"
+        if name != problem.name:
+            print(f"armopt: note: {path}: name {problem.name!r} is taken, writing to {name}/", file=sys.stderr)
+            problem = problem.with_changes(name=name)
+        names.add(name)
+        problems.append(problem)
     return problems, code
 
 

@@ -498,4 +498,6 @@ def load_problem(path) -> Problem:
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(error, "problem", None) or "invalid YAML"
         raise ProblemError(f"{source}: {where}invalid YAML: {problem}") from None
+    if isinstance(data, dict) and "sweep" in data:
+        raise ProblemError(f"{source}: sweep: this is a sweep file; run it with armopt batch")
     return parse_problem(data, source, default_name=path.stem)
