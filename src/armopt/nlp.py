@@ -165,7 +165,7 @@ def _block_entries(sparsity: ca.Sparsity, blocks: int, row_offsets, col_offsets)
     return rows, cols
 
 
-def _derivatives(x, P, g, objective, stage, final, start_rows, layout_info):
+def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_info):
     """``grad_f``, ``jac_g`` and ``hess_lag`` for IPOPT, assembled from one stage's
     SX derivatives mapped over the stages, so construction is one stage's symbolic
     work rather than the whole NLP's."""
@@ -176,24 +176,27 @@ def _derivatives(x, P, g, objective, stage, final, start_rows, layout_info):
     n_z = z.numel()
     lam = ca.SX.sym("lam", n_rows)
     sigma = ca.SX.sym("sigma")  # lam_f times the effort weight
-    jac_stage = ca.Function("jac_stage", [s, w, s_next, p], [ca.jacobian(rows_expr, z)]).map(N)
-    grad_stage = ca.Function("grad_stage", [s, w, s_next, p], [ca.gradient(effort_expr, z)]).map(N)
-    hess_stage = ca.Function(
-        "hess_stage", [s, w, s_next, p, lam, sigma], [ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)[0]]
-    ).map(N)
+    # The rows with their Jacobian, the effort with its gradient: one mapped call each.
+    jac_stage = ca.Function("jac_stage", [s, w, s_next, p], [rows_expr, ca.jacobian(rows_expr, z)], {"cse": True}).map(N)
+    grad_stage = ca.Function("grad_stage", [s, w, s_next, p], [effort_expr, ca.gradient(effort_expr, z)], {"cse": True}).map(N)
+    # Global indices grow with local ones, so each block's upper triangle lands
+    # in the global upper triangle: only that half is computed.
+    stage_hessian = ca.triu(ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)[0])
+    hess_stage = ca.Function("hess_stage", [s, w, s_next, p, lam, sigma], [stage_hessian], {"cse": True}).map(N)
     lam_final = ca.SX.sym("lam_final", rows_final.numel())
     jac_final = ca.Function("jac_final", [s_f, p], [ca.jacobian(rows_final, s_f)])
-    hess_final = ca.Function("hess_final", [s_f, p, lam_final], [ca.hessian(ca.dot(lam_final, rows_final), s_f)[0]])
+    hess_final = ca.Function("hess_final", [s_f, p, lam_final], [ca.triu(ca.hessian(ca.dot(lam_final, rows_final), s_f)[0])])
 
     V = x[: N * n_stage].reshape((n_stage, N))
     s_last = x[N * n_stage :]
     S_k, W_k = V[:n_state, :], V[n_state:, :]
     S_next = ca.horzcat(V[:n_state, 1:], s_last) if N > 1 else s_last
     col_offsets = [k * n_stage for k in range(N)]
+    stage_rows, J_blocks = jac_stage(S_k, W_k, S_next, P)
+    g = assemble_g(stage_rows)
     ng, nx = g.numel(), x.numel()
 
     # Jacobian: stage blocks (no overlap in rows), the final block, the constant start rows.
-    J_blocks = jac_stage(S_k, W_k, S_next, P)
     rows, cols = _block_entries(ca.jacobian(rows_expr, z).sparsity(), N, [row_of(k) for k in range(N)], col_offsets)
     J_final = jac_final(s_last, P)
     f_rows, f_cols = (np.asarray(v) for v in jac_final.sparsity_out(0).get_triplet())
@@ -205,7 +208,9 @@ def _derivatives(x, P, g, objective, stage, final, start_rows, layout_info):
 
     # Gradient of the objective: stage blocks overlap where s_next is the next s.
     w_effort, w_time = weights
-    G_blocks = grad_stage(S_k, W_k, S_next, P) * w_effort
+    stage_efforts, G_blocks = grad_stage(S_k, W_k, S_next, P)
+    objective = assemble_f(stage_efforts)
+    G_blocks = G_blocks * w_effort
     g_rows = np.concatenate([col_offsets[k] + np.arange(n_z) for k in range(N)])
     g_vals = ca.vec(G_blocks)
     g_cols = np.zeros(len(g_rows), dtype=int)
@@ -222,7 +227,7 @@ def _derivatives(x, P, g, objective, stage, final, start_rows, layout_info):
     stage_rows = np.array([row_of(k) for k in range(N)]).T  # n_rows x N global row indices
     LAM = ca.reshape(lam_g[stage_rows.T.ravel().tolist()], n_rows, N)
     H_blocks = hess_stage(S_k, W_k, S_next, P, LAM, lam_f * w_effort)
-    h_sp = ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)[0].sparsity()
+    h_sp = stage_hessian.sparsity()
     h_rows, h_cols = _block_entries(h_sp, N, [np.arange(n_z) + c for c in col_offsets], col_offsets)
     H_final = hess_final(s_last, P, lam_g[final_row0 : final_row0 + rows_final.numel()])
     hf_rows, hf_cols = (np.asarray(v) for v in hess_final.sparsity_out(0).get_triplet())
@@ -350,11 +355,13 @@ def build(structure: Structure) -> Built:
     stage_fn = ca.Function(
         "stage",
         [s, w, s_next, p],
-        [gap, collocation, inequalities, scheme.effort(blocks, h)],
+        [gap, collocation, inequalities],
         ["s", "w", "s_next", "p"],
-        ["gap", "collocation", "inequalities", "effort"],
+        ["gap", "collocation", "inequalities"],
         {"cse": True},
     )
+    effort_expr = scheme.effort(blocks, h)
+    effort_fn = ca.Function("effort_stage", [s, w, s_next, p], [effort_expr], {"cse": True})
     coefficients_fn = ca.Function(
         "coefficients", [s, w, s_next, p], [ca.horzcat(*x_coefficients), ca.horzcat(*u_coefficients)]
     ).map(N)
@@ -378,19 +385,24 @@ def build(structure: Structure) -> Built:
     s_last = ca.MX.sym("s_last", n_state)
     S_k, W_k = V[:n_state, :], V[n_state:, :]
     S_next = ca.horzcat(V[:n_state, 1:], s_last) if N > 1 else s_last
-    gaps, colls, ineqs, efforts = stage_fn.map(N)(S_k, W_k, S_next, P)
+    gaps, colls, ineqs = stage_fn.map(N)(S_k, W_k, S_next, P)
+    efforts = effort_fn.map(N)(S_k, W_k, S_next, P)
     n_gap, n_coll, n_ineq = gap.numel(), collocation.numel(), inequalities.numel()
-    rows = ca.vertcat(gaps, colls, ineqs)  # one column per stage
     final_eq, final_ineq, goal = final_fn(s_last, P)
-    g = ca.vertcat(
-        rows[:n_gap, 0],
-        start_fn(V[:n_state, 0], P),
-        rows[n_gap:, 0],
-        ca.vec(rows[:, 1:]),
-        final_eq,
-        final_ineq,
-        goal,
-    )
+
+    def assemble_g(rows):
+        """The constraint vector from the stages' rows (one column per stage)."""
+        return ca.vertcat(
+            rows[:n_gap, 0],
+            start_fn(V[:n_state, 0], P),
+            rows[n_gap:, 0],
+            ca.vec(rows[:, 1:]),
+            final_eq,
+            final_ineq,
+            goal,
+        )
+
+    g = assemble_g(ca.vertcat(gaps, colls, ineqs))
     pattern = [0.0] * n_gap + [0.0] * n_coll + [np.inf] * n_ineq
     upper = np.array(
         pattern[:n_gap] + [0.0] * NX + pattern[n_gap:] + pattern * (N - 1)
@@ -401,9 +413,13 @@ def build(structure: Structure) -> Built:
     lower = np.zeros_like(upper)
     equality = [bool(u == 0.0) for u in upper]
 
-    objective = p_effort = P[layout.slices["effort_weight"]][0] * ca.sum2(efforts)
-    if free:
-        objective = p_effort + P[layout.slices["time_weight"]][0] * s_last[state_offsets["T"][0]]
+    def assemble_f(stage_efforts):
+        objective = P[layout.slices["effort_weight"]][0] * ca.sum2(stage_efforts)
+        if free:
+            objective += P[layout.slices["time_weight"]][0] * s_last[state_offsets["T"][0]]
+        return objective
+
+    objective = assemble_f(efforts)
     x = ca.vertcat(ca.vec(V), s_last)
     effort = ca.Function("effort", [x, P], [ca.sum2(efforts)]).expand()
     nlp = {"x": x, "p": P, "f": objective, "g": g}
@@ -427,9 +443,9 @@ def build(structure: Structure) -> Built:
             _derivatives(
                 x,
                 P,
-                g,
-                objective,
-                (s, w, s_next, p, ca.vertcat(gap, collocation, inequalities), scheme.effort(blocks, h)),
+                assemble_g,
+                assemble_f,
+                (s, w, s_next, p, ca.vertcat(gap, collocation, inequalities), effort_expr),
                 (s, final_rows),
                 (n_gap + np.arange(NX), x_offset + np.arange(NX)),
                 (
