@@ -114,8 +114,8 @@ def run_point(point: Point, out: str, options: Options, digest: str) -> dict:
 
     problem = point.problem
     warm = _LAST_PLAN.get("plan") if options.warm_start else None
-    # Each structure is solved many times here: the slower-to-build, faster-to-solve NLP.
-    plan = solve(problem, solver=options.solver, starts=options.starts, workers=1, warm_start=warm, expand=True)
+    # Each structure is solved many times here, which repays fatrop's longer build.
+    plan = solve(problem, solver=options.solver, starts=options.starts, workers=1, warm_start=warm, reuse=True)
     if plan.success:
         _LAST_PLAN["plan"] = plan
     folder = Path(out) / point.name

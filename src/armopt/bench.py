@@ -258,7 +258,7 @@ def run(out: Path, quick: bool = False) -> str:
             ["", "build [ms]", "solve [ms]", "iterations", "re-solve with new data: build [ms]"],
             [
                 ["armopt, IPOPT", f"{s['ipopt_build_s'] * 1e3:.0f}", f"{s['ipopt_solve_s'] * 1e3:.1f}", str(s["ipopt_iterations"]), f"{s['ipopt_resolve_build_s'] * 1e3:.0f}"],
-                ["armopt, IPOPT, expanded NLP (batch)", f"{s['expanded_build_s'] * 1e3:.0f}", f"{s['expanded_solve_s'] * 1e3:.1f}", str(s["expanded_iterations"]), "0"],
+                ["armopt, IPOPT, expanded NLP", f"{s['expanded_build_s'] * 1e3:.0f}", f"{s['expanded_solve_s'] * 1e3:.1f}", str(s["expanded_iterations"]), "0"],
                 ["armopt, fatrop", f"{s['fatrop_build_s'] * 1e3:.0f}", f"{s['fatrop_solve_s'] * 1e3:.1f}", str(s["fatrop_iterations"]), f"{s['fatrop_resolve_build_s'] * 1e3:.0f}"],
                 ["bare CasADi script (IPOPT)", f"{s['bare_build_s'] * 1e3:.0f}", f"{s['bare_solve_s'] * 1e3:.1f}", "", ""],
             ],

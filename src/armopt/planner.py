@@ -574,6 +574,7 @@ def solve(
     solver_options: dict | None = None,
     warm_start: "Plan | None" = None,
     expand: bool = False,
+    reuse: bool = False,
 ) -> Plan:
     """Plan ``problem``; returns a :class:`Plan` (never raises for a failed solve).
 
@@ -585,15 +586,16 @@ def solve(
     ``guess``: one explicit initial guess instead. ``solver_options``: extra
     options for the solver itself (IPOPT's or fatrop's own). With fatrop, a
     start that fails is solved again with IPOPT, and ``plan.fallback`` says so.
-    ``expand``: build the whole NLP in SX: slower to build, faster to solve, for
-    structures solved many times (``armopt batch`` sets it).
+    ``expand``: build the whole NLP in SX and let CasADi differentiate it (about
+    5x slower to build, about as fast to solve). ``reuse``: this structure will be
+    solved many times (``armopt batch`` says so), which lets ``auto`` pick fatrop.
     ``warm_start``: a plan of a neighbouring problem of the same structure whose
     solution is tried first (fixed-duration or free); if it does not converge,
     the default guesses run.
     """
     options = tuple(sorted((solver_options or {}).items()))
     guesses = [guess] if guess is not None else candidate_guesses(problem, starts)
-    solver = choose_solver(problem, solver, starts=len(guesses), reuse=expand)
+    solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)
     structure = structure_of(problem, solver, options, expand)
     cached = nlp.build.cache_info().currsize
     built = nlp.build(structure)
