@@ -10,10 +10,9 @@ import time
 
 import pytest
 
-from armopt.batch import Options, collect, run_batch
+from armopt.batch import collect, run_batch
 from armopt.sweep import expand, load_points, set_dotted
 
-from conftest import ROOT
 
 BASE = {
     "arm": {"lengths": [1.0, 1.0], "masses": [1.0, 1.0]},

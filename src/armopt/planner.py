@@ -517,12 +517,14 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     )
 
 
+def _duration(built: nlp.Built, problem: Problem, x: np.ndarray) -> float:
+    """The plan's duration [s]: the problem's, or the solution's when free."""
+    return float(x[built.last["T"]][0]) if problem.duration.free else float(problem.duration.value)
+
+
 def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallback=None) -> Plan:
     x = outcome.x
-    if problem.duration.free:
-        duration = float(x[built.last["T"]][0])
-    else:
-        duration = float(problem.duration.value)
+    duration = _duration(built, problem, x)
     p = _parameters(built, problem, guess.winding, duration)
     trajectory = _trajectory(built, x, p, duration)
     N = built.structure.intervals
@@ -625,11 +627,7 @@ def solve(
 
     starts_info = []
     for g, o in zip(guesses, outcomes):
-        if problem.duration.free:
-            duration = float(o.x[built.last["T"]][0])
-        else:
-            duration = float(problem.duration.value)
-        starts_info.append(StartOutcome(g.label, o.status, o.f, duration, o.iterations, o.solve_time_s))
+        starts_info.append(StartOutcome(g.label, o.status, o.f, _duration(built, problem, o.x), o.iterations, o.solve_time_s))
     ranked = sorted(
         range(len(outcomes)),
         key=lambda i: (outcomes[i].status not in SUCCESS, outcomes[i].f if math.isfinite(outcomes[i].f) else np.inf),
@@ -654,7 +652,7 @@ def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: i
     margins = np.zeros(len(problem.obstacles))
     extra_time = 0.0
     for _ in range(rounds):
-        duration = float(outcome.x[built.last["T"]][0]) if problem.duration.free else float(problem.duration.value)
+        duration = _duration(built, problem, outcome.x)
         p = _parameters(built, problem, guess.winding, duration, margins)
         trajectory = _trajectory(built, outcome.x, p, duration)
         q = trajectory.state(trajectory.sample(20))[:, :2]

@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from . import dynamics
 
 NX, NU = 4, 2  # state [q1, q2, qd1, qd2], motor torques [tau1, tau2]
 
