@@ -12,13 +12,7 @@ from armopt.problem import parse_problem  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = sorted((ROOT / "problems").glob("*.yaml"))
 
-BASIC = {
-    "name": "basic",
-    "arm": {"lengths": [1.0, 1.0], "masses": [1.0, 1.0], "gravity": 9.81},
-    "start": {"xy": [1.2, -0.6]},
-    "goal": {"xy": [-0.4, 1.3]},
-    "duration": 1.0,
-}
+from armopt.bench import BASIC  # noqa: E402  (the basic reach, one definition for bench and tests)
 
 
 def merge(base: dict, changes: dict) -> dict:
