@@ -413,6 +413,8 @@ def _status(solver_name: str, stats: dict) -> tuple[str, str]:
         status = UNIFIED_STATUS.get(str(stats.get("unified_return_status", "")), "error")
         if status == "error" and stats.get("success"):
             status = "optimal"
+    if solver_name != "ipopt":  # fatrop's own code is a bare integer: say it in words too
+        raw = f"{stats.get('unified_return_status', '')} (return code {raw})"
     return status, f"{solver_name}: {raw}"
 
 
