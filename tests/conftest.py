@@ -2,6 +2,12 @@ import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from hypothesis import settings  # noqa: E402
+
+# The same examples on every run: a property test that fails, fails again.
+settings.register_profile("armopt", derandomize=True, deadline=None)
+settings.load_profile("armopt")
+
 import copy  # noqa: E402
 from pathlib import Path  # noqa: E402
 
