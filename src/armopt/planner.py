@@ -351,9 +351,8 @@ def _obstacle_guesses(problem: Problem, duration: float, winding: int) -> list[G
             options = [(size, c) for size, c, path in scored if np.sign(_side(path, obstacle.center)) == sign]
             if options:
                 _, best = min(options, key=lambda item: item[0])
-                label = f"obstacle {i} {side}"
-                if best not in [g for g in guesses]:
-                    guesses.append(Guess(label, best.duration, best.winding, best.bump))
+                if all(g.bump != best.bump for g in guesses):  # one bump may pass several obstacles
+                    guesses.append(Guess(f"obstacle {i} {side}", best.duration, best.winding, best.bump))
     if not guesses:  # nothing clears: fall back on the straight guess
         guesses.append(Guess("straight", duration, winding))
     return guesses
