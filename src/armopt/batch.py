@@ -133,10 +133,6 @@ def run_point(point: Point, out: str, options: Options, digest: str) -> dict:
     return _row(point, summary, tracking, digest, reused=False)
 
 
-def _dask_run(args):
-    return run_point(*args)
-
-
 # ---------------------------------------------------------------------- the batch
 @dataclass
 class BatchResult:

@@ -275,7 +275,7 @@ def build(structure: Structure) -> Built:
     control_parts = [c for c in control_parts if c.name not in aliases]
     # Stage-wise, where the scheme's rule gives the next node explicitly, the next
     # node is that expression rather than a copy: a narrower stage for fatrop.
-    next_given = not compact and not explicit and type(scheme).next_node is not transcription.Scheme.next_node
+    next_given = not compact and not explicit and scheme.solves_next_node
     if next_given:
         control_parts = [c for c in control_parts if c.name != "xn"]
     state_offsets, n_state = _offsets(state_parts)

@@ -319,7 +319,7 @@ def _controller(source, key, data) -> Controller:
     return Controller(kind=kind, gains=tuple(gains))
 
 
-def _tracking(source, data, arm: Arm, duration_hint: float) -> Tracking:
+def _tracking(source, data) -> Tracking:
     r = _reader(source, "tracking", data, ("rate_hz", "controllers", "plant", "disturbance", "settle", "noise", "seed"))
     rate = r.number("rate_hz", default=1000.0, minimum=1.0)
     controllers = ()
@@ -437,7 +437,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
 
     tracking = None
     if top.has("tracking"):
-        tracking = _tracking(source, top.raw("tracking"), arm, duration.value or duration.guess)
+        tracking = _tracking(source, top.raw("tracking"))
     top.done()
 
     problem = Problem(

@@ -101,11 +101,11 @@ def track(plan: Plan, controller_list=None, rate_hz=None, plant=None, disturbanc
     for controller in controller_list:
         warnings = ctl.stability_limit(controller, problem.arm, configurations, dt)
         run = simulate(controller, problem.arm, plant, x0, ref, dt, tau_max, forces, sensor)
-        results.append(_metrics(plan, controller, run, times, ref, warnings, tau_max, dt))
+        results.append(_metrics(plan, controller, run, times, warnings, tau_max, dt))
     return results
 
 
-def _metrics(plan, controller, run: Run, times, ref, warnings, tau_max, dt) -> TrackingResult:
+def _metrics(plan, controller, run: Run, times, warnings, tau_max, dt) -> TrackingResult:
     arm = plan.problem.arm
     # the state after each tick, against the reference at the next tick's time
     actual = arm.fk_many(run.x[1:, :2])

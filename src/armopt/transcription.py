@@ -7,13 +7,14 @@ owns, which collocation equations tie them to the dynamics ``xdot = f(x, u)``
 (docs/transcription.md), how the effort ``\int tau^T tau dt`` is integrated, and how
 its solution is interpolated between the nodes.
 
-The NLP is laid out **stage-wise** so that fatrop's structure detection can
-exploit it (and IPOPT does not mind): stage ``k`` holds its stage state ``s_k``
+The NLP is laid out stage by stage: stage ``k`` holds its stage state ``s_k``
 (the node state ``x_k``, for trapezoidal and Hermite-Simpson also the node
-torque ``tau_k``, and a free duration ``T_k``), then the stage's other variables
-``w_k`` (midpoint or collocation states and torques, and a copy of the next
-stage state), and the stage's constraints come in stage order, ending with the
-explicit gap-closing equality ``s_{k+1} = next(s_k, w_k)``.
+torque and acceleration, and a free duration ``T_k``), then the stage's other
+variables ``w_k`` (midpoint or collocation points, and the next node's blocks).
+For IPOPT (compact) the next node's blocks are the next stage's own variables;
+for fatrop (stage-wise) they are copies, or the scheme's rule solved for the
+next node (:meth:`Scheme.next_node`), tied to the next stage by the explicit
+gap-closing equality ``s_{k+1} = next(s_k, w_k)`` (docs/transcription.md).
 """
 
 from __future__ import annotations
@@ -77,10 +78,13 @@ class Scheme:
         expression, and the rule that defines it is left out."""
         raise NotImplementedError
 
+    #: whether :meth:`next_node` solves the scheme's rule for the next node
+    solves_next_node = False
+
     def next_node(self, v, h):
         """The next node state as an explicit expression of this stage's
-        variables, where the scheme's rule can be solved for it (else None)."""
-        return None
+        variables, where the scheme's rule can be solved for it."""
+        raise NotImplementedError
 
     def effort(self, v, h):
         """The interval's quadrature of the integral of ``tau^T tau`` dt."""
@@ -89,10 +93,6 @@ class Scheme:
     def next_state_names(self) -> list[str]:
         """The stage blocks that are the next stage state's blocks, in their order."""
         raise NotImplementedError
-
-    def next_state(self, v) -> list:
-        """The next stage state's blocks as expressions of this stage's variables."""
-        return [v[name] for name in self.next_state_names()]
 
     def triples(self) -> list[tuple[str, str, str]]:
         """Every (state, torque, accel) block triple of a stage, copies included."""
@@ -120,7 +120,7 @@ class Scheme:
 
 def _lagrange_coefficients(nodes, values) -> list:
     """Monomial coefficients of the polynomial through ``(nodes[i], values[i])``."""
-    basis = np.linalg.inv(np.vander(np.asarray(nodes, dtype=float), increasing=True))
+    basis = _lagrange_to_monomial(nodes)
     return [sum(basis[i, r] * values[r] for r in range(len(values))) for i in range(len(values))]
 
 
@@ -155,6 +155,7 @@ class Trapezoidal(Scheme):
 
     name = "trapezoidal"
     order = 2
+    solves_next_node = True
 
     def stage_state(self):
         return list(_NODE)
@@ -201,6 +202,7 @@ class HermiteSimpson(Scheme):
 
     name = "hermite-simpson"
     order = 4
+    solves_next_node = True
 
     def stage_state(self):
         return list(_NODE)
