@@ -269,8 +269,8 @@ def run_batch(paths, out="results", jobs: int | None = None, options: Options = 
 
 def _run_local(todo, out, options, jobs, record):
     context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-    # Problems of one structure go to the same workers in order, so each worker
-    # builds each structure once and a warm start has a neighbour to start from.
+    # Each worker keeps its built solvers, so it builds each structure once; at
+    # most two problems a worker are in flight, so Ctrl-C has little to cancel.
     with ProcessPoolExecutor(jobs, mp_context=context, initializer=_ignore_interrupts) as pool:
         pending = set()
         queue = list(todo)
