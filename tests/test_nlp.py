@@ -1,4 +1,6 @@
-"""The NLP's hand-assembled derivatives against CasADi's own differentiation."""
+"""The NLP's hand-assembled derivatives against CasADi's own differentiation,
+in both solvers' forms (IPOPT: upper-triangle Hessian; fatrop: the whole Hessian
+beside the Lagrangian's gradient, on the stage-wise layout)."""
 
 import dataclasses
 
@@ -33,12 +35,13 @@ CASES = {
 }
 
 
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
 @pytest.mark.parametrize("case", CASES, ids=list(CASES))
-def test_assembled_derivatives_equal_casadis(case):
+def test_assembled_derivatives_equal_casadis(case, solver):
     changes = dict(CASES[case])
     changes.setdefault("transcription", {"method": "hermite-simpson", "intervals": 6})
     problem = make_problem(**changes)
-    structure = structure_of(problem)
+    structure = structure_of(problem, solver)
     ours = nlp.build(structure)
     reference = nlp.build(dataclasses.replace(structure, expand=True))
     guess = candidate_guesses(problem, 1)[0]
@@ -50,7 +53,7 @@ def test_assembled_derivatives_equal_casadis(case):
         mine = [np.asarray(v.full()) for v in ours.solver.get_function(name).call(list(args))]
         theirs = [np.asarray(v.full()) for v in reference.solver.get_function(name).call(list(args))]
         for a, b in zip(mine, theirs):
-            if name == "nlp_hess_l":  # both upper triangles of the same symmetric matrix
+            if name == "nlp_hess_l" and solver == "ipopt":  # both upper triangles of the same symmetric matrix
                 a, b = np.triu(a + a.T - np.diag(np.diag(a))), np.triu(b + b.T - np.diag(np.diag(b)))
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10 * (1 + np.abs(b).max()), err_msg=name)
     assert _bounds(ours, problem)[0].shape == (ours.nx,)

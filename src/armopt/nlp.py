@@ -38,9 +38,9 @@ class Structure:
     solver: str = "ipopt"
     #: extra solver options, as sorted (key, value) pairs of the solver's own dict
     options: tuple = ()
-    #: expand the whole NLP to SX and let CasADi differentiate it: about 4x slower
-    #: to build, ~15% faster to solve. Otherwise (IPOPT) the derivatives are one
-    #: stage's SX derivatives mapped over the stages and assembled.
+    #: expand the whole NLP to SX and let CasADi differentiate it: several times
+    #: slower to build, no faster to solve. Otherwise (either solver) the
+    #: derivatives are one stage's SX derivatives mapped over the stages and assembled.
     expand: bool = False
     #: ``implicit``: accelerations are variables and ``M qdd + c + G = S tau`` holds
     #: at each point; ``explicit``: ``qdd = M^-1 (S tau - c - G)`` is substituted.
@@ -165,13 +165,21 @@ def _block_entries(sparsity: ca.Sparsity, blocks: int, row_offsets, col_offsets)
     return rows, cols
 
 
-def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_info):
-    """``grad_f``, ``jac_g`` and ``hess_lag`` for IPOPT, assembled from one stage's
-    SX derivatives mapped over the stages, so construction is one stage's symbolic
-    work rather than the whole NLP's."""
+def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_info, form="ipopt"):
+    """The NLP's derivative functions, assembled from one stage's SX derivatives
+    mapped over the stages, so construction is one stage's symbolic work rather
+    than the whole NLP's, and evaluation is one mapped call per derivative.
+
+    ``form`` gives each solver the signatures it asks for: IPOPT takes
+    ``grad_f`` as (f, grad), ``jac_g`` as (g, jac) and the upper triangle of the
+    Lagrangian's Hessian; fatrop takes ``grad_f`` as grad alone, and the Hessian
+    whole (both triangles) beside the Lagrangian's gradient, from which it
+    builds each stage's quadratic model.
+    """
     N, n_state, n_stage, n_rows, row_of, final_row0, free_T, weights = layout_info
     s, w, s_next, p, rows_expr, effort_expr = stage
     s_f, rows_final = final
+    whole = form == "fatrop"
     z = ca.vertcat(s, w, s_next)
     n_z = z.numel()
     lam = ca.SX.sym("lam", n_rows)
@@ -180,12 +188,17 @@ def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_
     jac_stage = ca.Function("jac_stage", [s, w, s_next, p], [rows_expr, ca.jacobian(rows_expr, z)], {"cse": True}).map(N)
     grad_stage = ca.Function("grad_stage", [s, w, s_next, p], [effort_expr, ca.gradient(effort_expr, z)], {"cse": True}).map(N)
     # Global indices grow with local ones, so each block's upper triangle lands
-    # in the global upper triangle: only that half is computed.
-    stage_hessian = ca.triu(ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)[0])
-    hess_stage = ca.Function("hess_stage", [s, w, s_next, p, lam, sigma], [stage_hessian], {"cse": True}).map(N)
+    # in the global upper triangle: for IPOPT only that half is computed.
+    stage_hessian, stage_lag_grad = ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)
+    stage_hessian = stage_hessian if whole else ca.triu(stage_hessian)
+    hess_stage = ca.Function(
+        "hess_stage", [s, w, s_next, p, lam, sigma], [stage_hessian, stage_lag_grad if whole else ca.SX(0, 1)], {"cse": True}
+    ).map(N)
     lam_final = ca.SX.sym("lam_final", rows_final.numel())
     jac_final = ca.Function("jac_final", [s_f, p], [ca.jacobian(rows_final, s_f)])
-    hess_final = ca.Function("hess_final", [s_f, p, lam_final], [ca.triu(ca.hessian(ca.dot(lam_final, rows_final), s_f)[0])])
+    final_hessian, final_lag_grad = ca.hessian(ca.dot(lam_final, rows_final), s_f)
+    final_hessian = final_hessian if whole else ca.triu(final_hessian)
+    hess_final = ca.Function("hess_final", [s_f, p, lam_final], [final_hessian, final_lag_grad if whole else ca.SX(0, 1)])
 
     V = x[: N * n_stage].reshape((n_stage, N))
     s_last = x[N * n_stage :]
@@ -219,27 +232,44 @@ def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_
         g_cols = np.append(g_cols, 0)
         g_vals = ca.vertcat(g_vals, w_time)
     grad = ca.densify(_assemble((nx, 1), g_rows, g_cols, g_vals))
-    grad_f = ca.Function("nlp_grad_f", [x, P], [objective, grad], ["x", "p"], ["f", "grad_f_x"])
+    if whole:
+        grad_f = ca.Function("nlp_grad_f", [x, P], [grad], ["x", "p"], ["grad_f_x"])
+    else:
+        grad_f = ca.Function("nlp_grad_f", [x, P], [objective, grad], ["x", "p"], ["f", "grad_f_x"])
 
-    # Hessian of the Lagrangian: stage blocks summed where they overlap, upper triangle.
+    # Hessian of the Lagrangian: stage blocks summed where they overlap.
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", ng)
     stage_rows = np.array([row_of(k) for k in range(N)]).T  # n_rows x N global row indices
     LAM = ca.reshape(lam_g[stage_rows.T.ravel().tolist()], n_rows, N)
-    H_blocks = hess_stage(S_k, W_k, S_next, P, LAM, lam_f * w_effort)
+    H_blocks, L_blocks = hess_stage(S_k, W_k, S_next, P, LAM, lam_f * w_effort)
     h_sp = stage_hessian.sparsity()
     h_rows, h_cols = _block_entries(h_sp, N, [np.arange(n_z) + c for c in col_offsets], col_offsets)
-    H_final = hess_final(s_last, P, lam_g[final_row0 : final_row0 + rows_final.numel()])
+    lam_last = lam_g[final_row0 : final_row0 + rows_final.numel()]
+    H_final, L_final = hess_final(s_last, P, lam_last)
     hf_rows, hf_cols = (np.asarray(v) for v in hess_final.sparsity_out(0).get_triplet())
     hess = _assemble(
         (nx, nx),
         np.concatenate([h_rows, N * n_stage + hf_rows]),
         np.concatenate([h_cols, N * n_stage + hf_cols]),
         ca.vertcat(H_blocks.nz[:], H_final.nz[:]),
-        upper_only=True,
+        upper_only=not whole,
     )
-    hess_lag = ca.Function("nlp_hess_l", [x, P, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-    return {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
+    if not whole:
+        hess_lag = ca.Function("nlp_hess_l", [x, P, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+        return {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
+    # The Lagrangian's gradient: the stages', the final block's, the start rows'
+    # (identity columns) and the time term's.
+    l_rows = np.concatenate([g_rows[: N * n_z], N * n_stage + np.arange(s_f.numel()), start_c])
+    l_vals = ca.vertcat(ca.vec(L_blocks), L_final, lam_g[start_r.tolist()])
+    if free_T is not None:
+        l_rows = np.append(l_rows, free_T)
+        l_vals = ca.vertcat(l_vals, lam_f * w_time)
+    lag_grad = ca.densify(_assemble((nx, 1), l_rows, np.zeros(len(l_rows), dtype=int), l_vals))
+    hess_lag = ca.Function(
+        "nlp_hess_l", [x, P, lam_f, lam_g], [lag_grad, hess], ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"]
+    )
+    return {"nlp_grad_f": grad_f, "nlp_jac_g": jac_g, "nlp_hess_l": hess_lag}
 
 
 @functools.lru_cache(maxsize=64)
@@ -426,8 +456,7 @@ def build(structure: Structure) -> Built:
     options = _solver_options(structure, equality)
     for key, value in structure.options:
         options[structure.solver][key] = value
-    # fatrop takes no derivative functions of ours: it differentiates the expanded NLP.
-    if compact and not structure.expand:
+    if not structure.expand:
         n_rows = n_gap + n_coll + n_ineq
         n_rest = n_rows - n_gap
 
@@ -439,22 +468,27 @@ def build(structure: Structure) -> Built:
 
         final_rows = ca.vertcat(*final_fn(s, p))
         x_offset = state_offsets["x"][0]
-        options.update(
-            _derivatives(
-                x,
-                P,
-                assemble_g,
-                assemble_f,
-                (s, w, s_next, p, ca.vertcat(gap, collocation, inequalities), effort_expr),
-                (s, final_rows),
-                (n_gap + np.arange(NX), x_offset + np.arange(NX)),
-                (
-                    N, n_state, n_stage, n_rows, row_of, n_gap + NX + n_rest + (N - 1) * n_rows,
-                    N * n_stage + state_offsets["T"][0] if free else None,
-                    (P[layout.slices["effort_weight"]][0], P[layout.slices["time_weight"]][0]),
-                ),
-            )
+        derivatives = _derivatives(
+            x,
+            P,
+            assemble_g,
+            assemble_f,
+            (s, w, s_next, p, ca.vertcat(gap, collocation, inequalities), effort_expr),
+            (s, final_rows),
+            (n_gap + np.arange(NX), x_offset + np.arange(NX)),
+            (
+                N, n_state, n_stage, n_rows, row_of, n_gap + NX + n_rest + (N - 1) * n_rows,
+                N * n_stage + state_offsets["T"][0] if free else None,
+                (P[layout.slices["effort_weight"]][0], P[layout.slices["time_weight"]][0]),
+            ),
+            form=structure.solver,
         )
+        if structure.solver == "fatrop":
+            # fatrop's interface takes no derivative options, but looks its
+            # functions up in the function cache before it differentiates.
+            options["cache"] = derivatives
+        else:
+            options.update(derivatives)
         options["expand"] = False  # the derivatives above are mapped SX functions already
 
     solver = ca.nlpsol("armopt", structure.solver, nlp, options)
