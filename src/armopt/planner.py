@@ -155,9 +155,10 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
 
     ``auto`` picks fatrop where it is faster end to end, as measured by
     ``armopt bench``: up to ``FATROP_MAX_INTERVALS`` intervals, when its longer
-    construction (~200 ms) is repaid, that is, for several starts or a structure
+    construction (at N = 50 about 60 ms against IPOPT's 40, at N = 100 about
+    110 against 55) is repaid, that is, for several starts or a structure
     solved again and again (``reuse``, as in a batch). A single one-off solve
-    goes to IPOPT, whose construction takes ~40 ms. So do free-duration
+    goes to IPOPT. So do free-duration
     problems: their multi-start first holds each duration fixed, which IPOPT
     does with equal bounds and fatrop cannot (it then starts free, and finds
     the better optima less often).
