@@ -129,18 +129,73 @@ def speed(repeats=7):
     return out
 
 
-def scaling(meshes=(25, 50, 100, 200, 400), repeats=3):
+def scaling(meshes=(25, 50, 100, 200, 400), repeats=5, method="hermite-simpson", degree=None):
+    """Both solvers on the same transcription at each N. The two solvers' repeats
+    are interleaved, so a slow spell of the machine hits both alike."""
     rows = []
     for N in meshes:
         row = {"intervals": N}
-        for solver in ("ipopt", "fatrop"):
-            pr = problem(solver=solver, intervals=N)
+        problems = {solver: problem(method, N, degree, solver=solver) for solver in ("ipopt", "fatrop")}
+        for solver, pr in problems.items():
             first = solve(pr)
             row[f"{solver}_build_s"] = first.build_time_s
-            row[f"{solver}_solve_s"] = min([first.solve_time_s] + [solve(pr).solve_time_s for _ in range(repeats - 1)])
+            row[f"{solver}_solve_s"] = first.solve_time_s
             row[f"{solver}_iterations"] = first.iterations
+            row[f"{solver}_cost"] = first.cost
+        for _ in range(repeats - 1):
+            for solver, pr in problems.items():
+                row[f"{solver}_solve_s"] = min(row[f"{solver}_solve_s"], solve(pr).solve_time_s)
         rows.append(row)
     return rows
+
+
+def fatrop_breakdown(intervals=400, repeats=5):
+    """Where fatrop's solve time goes (HS, N = ``intervals``), from its own
+    statistics and CasADi's, for the fastest of ``repeats`` solves."""
+    from .planner import structure_of
+
+    pr = problem(intervals=intervals, solver="fatrop")
+    solve(pr)
+    solver = nlp.build(structure_of(pr)).solver
+    best = None
+    for _ in range(repeats):
+        elapsed = solve(pr).solve_time_s
+        if best is None or elapsed < best[0]:
+            best = (elapsed, solver.stats())
+    elapsed, stats = best
+    f = stats["fatrop"]
+    calls = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp"))
+    evaluations = sum(f[k] for k in ("eval_cv_time", "eval_grad_time", "eval_hess_time", "eval_jac_time", "eval_obj_time"))
+    return {
+        "solve": elapsed,
+        "iterations": stats["iter_count"],
+        "function evaluations (CasADi)": calls,
+        "copies into fatrop's blocks": evaluations - calls,
+        "Riccati search directions": f["compute_sd_time"],
+        "initialisation": f["initialization_time"],
+        "rest": elapsed - evaluations - f["compute_sd_time"] - f["initialization_time"],
+    }
+
+
+def _scaling_table(rows):
+    return _fmt_table(
+        ["N", "IPOPT solve [ms]", "per interval [us]", "fatrop solve [ms]", "per interval [us]", "speed-up", "iterations (I/f)", "per iteration (I/f) [ms]", "build [ms] (I/f)", "cost difference"],
+        [
+            [
+                str(r["intervals"]),
+                f"{r['ipopt_solve_s'] * 1e3:.1f}",
+                f"{r['ipopt_solve_s'] / r['intervals'] * 1e6:.0f}",
+                f"{r['fatrop_solve_s'] * 1e3:.1f}",
+                f"{r['fatrop_solve_s'] / r['intervals'] * 1e6:.0f}",
+                f"{r['ipopt_solve_s'] / r['fatrop_solve_s']:.2f}x",
+                f"{r['ipopt_iterations']}/{r['fatrop_iterations']}",
+                f"{r['ipopt_solve_s'] / max(r['ipopt_iterations'], 1) * 1e3:.2f}/{r['fatrop_solve_s'] / max(r['fatrop_iterations'], 1) * 1e3:.2f}",
+                f"{r['ipopt_build_s'] * 1e3:.0f}/{r['fatrop_build_s'] * 1e3:.0f}",
+                f"{abs(r['ipopt_cost'] - r['fatrop_cost']) / abs(r['ipopt_cost']):.1e}",
+            ]
+            for r in rows
+        ],
+    )
 
 
 def cli_breakdown(problem_file="problems/reach.yaml"):
@@ -266,26 +321,15 @@ def run(out: Path, quick: bool = False) -> str:
     )
     sections.append(f"\nfatrop speed-up over IPOPT: {s['ipopt_solve_s'] / s['fatrop_solve_s']:.2f}x; "
                     f"costs: armopt {s['ipopt_cost']:.10f}, fatrop {s['fatrop_cost']:.10f}, bare {s['bare_cost']:.10f}")
-    scale = scaling((25, 50, 100) if quick else (25, 50, 100, 200, 400), 2 if quick else 3)
-    sections.append("\n### Scaling with N (solve time per interval should stay flat)\n")
-    sections.append(
-        _fmt_table(
-            ["N", "IPOPT solve [ms]", "per interval [us]", "fatrop solve [ms]", "per interval [us]", "speed-up", "iterations (I/f)", "build [ms] (I/f)"],
-            [
-                [
-                    str(r["intervals"]),
-                    f"{r['ipopt_solve_s'] * 1e3:.1f}",
-                    f"{r['ipopt_solve_s'] / r['intervals'] * 1e6:.0f}",
-                    f"{r['fatrop_solve_s'] * 1e3:.1f}",
-                    f"{r['fatrop_solve_s'] / r['intervals'] * 1e6:.0f}",
-                    f"{r['ipopt_solve_s'] / r['fatrop_solve_s']:.2f}x",
-                    f"{r['ipopt_iterations']}/{r['fatrop_iterations']}",
-                    f"{r['ipopt_build_s'] * 1e3:.0f}/{r['fatrop_build_s'] * 1e3:.0f}",
-                ]
-                for r in scale
-            ],
-        )
-    )
+    meshes = (25, 50, 100) if quick else (25, 50, 100, 200, 400)
+    repeats = 3 if quick else 7
+    sections.append("\n### Scaling with N, Hermite-Simpson (solve time per interval should stay flat)\n")
+    sections.append(_scaling_table(scaling(meshes, repeats)))
+    sections.append("\n### Scaling with N, Radau degree 3\n")
+    sections.append(_scaling_table(scaling(meshes, repeats, "radau", 3)))
+    breakdown = fatrop_breakdown(meshes[-1], repeats)
+    sections.append(f"\n### Where fatrop's time goes, Hermite-Simpson N = {meshes[-1]} ({breakdown.pop('iterations')} iterations) [ms]\n")
+    sections.append(_fmt_table(list(breakdown), [[f"{v * 1e3:.1f}" for v in breakdown.values()]]))
     b = cli_breakdown()
     sections.append("\n### `armopt solve problems/reach.yaml`, phase by phase [ms]\n")
     sections.append(_fmt_table(list(b), [[f"{v * 1e3:.0f}" for v in b.values()]]))
