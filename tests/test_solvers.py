@@ -58,3 +58,23 @@ def test_auto_picks_the_solver_measured_faster():
     assert choose_solver(reach, "ipopt", reuse=True) == "ipopt"
     obstacle = solve(make_problem(duration=1.2, obstacles=[{"center": [0.3, 0.45], "radius": 0.2}]))
     assert obstacle.solver == "fatrop" and obstacle.success
+
+
+@pytest.mark.parametrize("method, degree", [("hermite-simpson", None), ("radau", 3)])
+def test_bench_scaling_compares_the_same_optimum(method, degree):
+    from armopt import bench
+
+    (row,) = bench.scaling((8,), repeats=1, method=method, degree=degree)
+    assert row["ipopt_iterations"] > 0 and row["fatrop_iterations"] > 0
+    assert abs(row["ipopt_cost"] - row["fatrop_cost"]) <= 1e-8 * abs(row["ipopt_cost"])
+
+
+def test_fatrop_breakdown_accounts_for_the_solve():
+    from armopt import bench
+
+    parts = bench.fatrop_breakdown(intervals=8, repeats=1)
+    parts.pop("solve")
+    assert parts.pop("iterations") > 0
+    # The statistics do not overlap: each part, and the rest that none of them
+    # covers, is a non-negative share of the solve.
+    assert all(v >= 0 for v in parts.values()), parts
