@@ -78,3 +78,18 @@ def test_fatrop_breakdown_accounts_for_the_solve():
     # The statistics do not overlap: each part, and the rest that none of them
     # covers, is a non-negative share of the solve.
     assert all(v >= 0 for v in parts.values()), parts
+
+
+def test_opti_reference_is_the_same_reach():
+    """The bench's plain-Opti reference solves the same problem: both solvers
+    agree, and refining its mesh approaches armopt's optimum (110.98635...)."""
+    from armopt import bench
+
+    converged = solve(bench.problem("radau", 20, 3)).cost
+    errors = []
+    for N in (8, 16):
+        (row,) = bench.opti_scaling((N,))
+        assert abs(row["ipopt_cost"] - row["fatrop_cost"]) <= 1e-8 * row["ipopt_cost"]
+        errors.append(row["ipopt_cost"] - converged)
+    # its cost error is second order in h (measured ratio 0.250 from N = 8 to 16)
+    assert 0.2 < errors[1] / errors[0] < 0.3

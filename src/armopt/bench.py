@@ -74,6 +74,55 @@ def bare_script(intervals=50):
     return build, solve_s, float(solution["f"])
 
 
+def opti_script(intervals=50, solver="ipopt", degree=3):
+    """A second reference: the reach as a plain ``casadi.Opti`` script in the
+    style of CasADi's examples (Radau collocation, explicit dynamics, one
+    constant torque per interval), laid out stage by stage so that fatrop's
+    structure detection accepts it. Returns (solve_s, iterations, cost): the
+    best of 7 calls of the solver alone, from Opti's (zero) guess."""
+    from .arm import Arm
+
+    arm = Arm()
+    p = arm.parameters
+    qs, qg = arm.ik(tuple(BASIC["start"]["xy"])), arm.ik(tuple(BASIC["goal"]["xy"]))
+    N, h = intervals, BASIC["duration"] / intervals
+    C, D, _ = ca.collocation_coeff(ca.collocation_points(degree, "radau"))
+    opti = ca.Opti()
+    X = [opti.variable(4)]
+    J = 0
+    for k in range(N):
+        U = opti.variable(2)
+        Xc = opti.variable(4, degree)
+        Z = ca.horzcat(X[k], Xc)
+        rates = ca.horzcat(*[dynamics.ode(Xc[:, j], U, p) for j in range(degree)])
+        X.append(opti.variable(4))
+        opti.subject_to(X[k + 1] == ca.mtimes(Z, D))  # the gap-closing row first
+        if k == 0:
+            opti.subject_to(X[0] == ca.DM([*qs, 0, 0]))
+        opti.subject_to(ca.vec(ca.mtimes(Z, C) - h * rates) == 0)
+        J += h * ca.sumsqr(U)
+    opti.subject_to(X[N] == ca.DM([*qg, 0, 0]))
+    opti.minimize(J)
+    if solver == "ipopt":
+        opti.solver("ipopt", {"print_time": False, "expand": True}, {"print_level": 0, "sb": "yes"})
+    else:
+        opti.solver("fatrop", {"print_time": False, "expand": True, "structure_detection": "auto", "fatrop": {"print_level": 0}})
+    solution = opti.solve()
+    call = opti.to_function("call", [], [opti.f])
+    solve_s, _ = _best_of(call, 7)
+    return solve_s, int(solution.stats()["iter_count"]), float(solution.value(opti.f))
+
+
+def opti_scaling(meshes=(25, 50, 100, 200, 400)):
+    rows = []
+    for N in meshes:
+        row = {"intervals": N}
+        for solver in ("ipopt", "fatrop"):
+            row[f"{solver}_solve_s"], row[f"{solver}_iterations"], row[f"{solver}_cost"] = opti_script(N, solver)
+        rows.append(row)
+    return rows
+
+
 def accuracy(meshes=(10, 20, 40, 80, 160)):
     reference = solve(problem("radau", 160, 4)).cost
     rows = []
@@ -327,6 +376,23 @@ def run(out: Path, quick: bool = False) -> str:
     sections.append(_scaling_table(scaling(meshes, repeats)))
     sections.append("\n### Scaling with N, Radau degree 3\n")
     sections.append(_scaling_table(scaling(meshes, repeats, "radau", 3)))
+    sections.append("\n### Reference: a plain `casadi.Opti` script (Radau-3, explicit dynamics, constant torque per interval)\n")
+    sections.append(
+        _fmt_table(
+            ["N", "IPOPT solve [ms]", "fatrop solve [ms]", "speed-up", "iterations (I/f)", "cost difference"],
+            [
+                [
+                    str(r["intervals"]),
+                    f"{r['ipopt_solve_s'] * 1e3:.1f}",
+                    f"{r['fatrop_solve_s'] * 1e3:.1f}",
+                    f"{r['ipopt_solve_s'] / r['fatrop_solve_s']:.2f}x",
+                    f"{r['ipopt_iterations']}/{r['fatrop_iterations']}",
+                    f"{abs(r['ipopt_cost'] - r['fatrop_cost']) / abs(r['ipopt_cost']):.1e}",
+                ]
+                for r in opti_scaling(meshes)
+            ],
+        )
+    )
     breakdown = fatrop_breakdown(meshes[-1], repeats)
     sections.append(f"\n### Where fatrop's time goes, Hermite-Simpson N = {meshes[-1]} ({breakdown.pop('iterations')} iterations) [ms]\n")
     sections.append(_fmt_table(list(breakdown), [[f"{v * 1e3:.1f}" for v in breakdown.values()]]))
