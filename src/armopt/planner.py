@@ -155,8 +155,8 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
 
     ``auto`` picks fatrop where it is faster end to end, as measured by
     ``armopt bench``: up to ``FATROP_MAX_INTERVALS`` intervals, when its longer
-    construction (at N = 50 about 60 ms against IPOPT's 40, at N = 100 about
-    110 against 55) is repaid, that is, for several starts or a structure
+    construction (at N = 50 about 55 to 65 ms against IPOPT's 35 to 40, at
+    N = 100 about 110 against 50) is repaid, that is, for several starts or a structure
     solved again and again (``reuse``, as in a batch). A single one-off solve
     goes to IPOPT. So do free-duration
     problems: their multi-start first holds each duration fixed, which IPOPT
