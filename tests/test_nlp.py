@@ -3,12 +3,13 @@ in both solvers' forms (IPOPT: upper-triangle Hessian; fatrop: the whole Hessian
 beside the Lagrangian's gradient, on the stage-wise layout)."""
 
 import dataclasses
+import shutil
 
 import numpy as np
 import pytest
 
 from armopt import nlp
-from armopt.planner import _bounds, _initial_vector, _parameters, candidate_guesses, structure_of
+from armopt.planner import _bounds, _initial_vector, _parameters, _run, candidate_guesses, structure_of
 
 from conftest import make_problem
 
@@ -57,3 +58,34 @@ def test_assembled_derivatives_equal_casadis(case, solver):
                 a, b = np.triu(a + a.T - np.diag(np.diag(a))), np.triu(b + b.T - np.diag(np.diag(b)))
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10 * (1 + np.abs(b).max()), err_msg=name)
     assert _bounds(ours, problem)[0].shape == (ours.nx,)
+
+
+@pytest.mark.skipif(shutil.which(nlp.compiler().split()[0]) is None, reason="no C compiler for jit")
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
+def test_compiled_functions_give_the_same_derivatives_and_solve(solver):
+    """``jit`` compiles the same per-stage functions to C: every derivative and
+    the solve itself (iterations, cost, trajectory) match the interpreted ones."""
+    problem = make_problem(
+        transcription={"method": "hermite-simpson", "intervals": 6},
+        obstacles=[{"center": [0.3, 0.45], "radius": 0.2}],
+        limits={"torque": [60, 60]},
+    )
+    structure = structure_of(problem, solver)
+    interpreted = nlp.build(structure)
+    compiled = nlp.build(dataclasses.replace(structure, jit=True))
+    guess = candidate_guesses(problem, 1)[0]
+    rng = np.random.default_rng(5)
+    x = _initial_vector(interpreted, problem, guess) + 0.1 * rng.normal(size=interpreted.nx)
+    p = _parameters(interpreted, problem, guess.winding, guess.duration)
+    lam_g = rng.normal(size=len(interpreted.lbg))
+    for name, args in (("nlp_g", (x, p)), ("nlp_grad_f", (x, p)), ("nlp_jac_g", (x, p)), ("nlp_hess_l", (x, p, 0.7, lam_g))):
+        mine = [np.asarray(v.full()) for v in compiled.solver.get_function(name).call(list(args))]
+        theirs = [np.asarray(v.full()) for v in interpreted.solver.get_function(name).call(list(args))]
+        for a, b in zip(mine, theirs):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * (1 + np.abs(b).max()), err_msg=name)
+    lbx, ubx = _bounds(interpreted, problem)
+    x0 = _initial_vector(interpreted, problem, guess)
+    one, two = (_run(b, p, lbx, ubx, x0) for b in (interpreted, compiled))
+    assert one.status == two.status == "optimal" and one.iterations == two.iterations
+    assert two.f == pytest.approx(one.f, rel=1e-10)
+    np.testing.assert_allclose(two.x, one.x, rtol=1e-7, atol=1e-8)

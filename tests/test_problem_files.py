@@ -1,5 +1,7 @@
 """The problem file format: strict loading, one-line errors that name file and key."""
 
+import csv
+import os
 import subprocess
 import sys
 import textwrap
@@ -30,6 +32,7 @@ def test_a_good_file_loads_with_documented_defaults(tmp_path):
     assert problem.name == "my_reach"
     assert problem.arm.gravity == 9.81 and problem.arm.actuation == "absolute"
     assert problem.transcription.method == "hermite-simpson" and problem.transcription.intervals == 50
+    assert problem.transcription.jit is False
     assert problem.cost.effort == 1.0 and problem.cost.time == 0.0
     assert problem.start.velocity == (0.0, 0.0) and problem.start.elbow == "positive"
     assert problem.arm.fk(problem.goal.q) == pytest.approx([-0.4, 1.3])
@@ -58,6 +61,7 @@ BAD = [
     (GOOD + "transcription: {method: euler}\n", "transcription.method: expected one of trapezoidal, hermite-simpson, radau"),
     (GOOD + "transcription: {intervals: 2.5}\n", "transcription.intervals: expected a whole number"),
     (GOOD + "transcription: {method: trapezoidal, degree: 3}\n", "transcription.degree: degree goes with method: radau only"),
+    (GOOD + "transcription: {jit: yes please}\n", "transcription.jit: expected true or false, got 'yes please'"),
     (GOOD + "limits: {torque: [10, 0]}\n", "limits.torque[1]: must be > 0"),
     (GOOD + "limits: {elbow: [2.0, 1.0]}\n", "limits.elbow: lower bound 2 is above upper bound 1"),
     (GOOD + "limits: {elbow: [2.0, 3.0]}\n", "start.xy: elbow angle q2 - q1"),
@@ -166,3 +170,24 @@ def test_two_files_of_one_name_get_two_folders(tmp_path):
     assert result.returncode == 0
     assert (tmp_path / "out" / "reach" / "summary.json").exists()
     assert (tmp_path / "out" / "reach__2" / "summary.json").exists()
+
+
+def test_jit_without_a_compiler_is_one_line_naming_file_and_key(tmp_path):
+    """The compiler is looked for when the NLP is built; its absence is an input
+    error like any other: one line, exit code 2, no files; a batch records it
+    for each problem and goes on."""
+    path = write(tmp_path, GOOD + "transcription: {intervals: 6, jit: true}\n")
+    env = {**os.environ, "CC": "no-such-cc"}
+    result = subprocess.run([sys.executable, "-m", "armopt", "solve", path, "--out", tmp_path / "out"],
+                            capture_output=True, text=True, env=env, timeout=600)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert lines == [f"armopt: error: {path}: transcription.jit: no C compiler 'no-such-cc' on this machine (set CC, or turn jit off)"]
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+    other = write(tmp_path, GOOD.replace("duration: 1.0", "duration: 1.1") + "transcription: {intervals: 6}\n", "other.yaml")
+    result = subprocess.run([sys.executable, "-m", "armopt", "batch", path, other, "--out", tmp_path / "b", "--no-progress", "-j", "1"],
+                            capture_output=True, text=True, env=env, timeout=600)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    rows = {r["name"]: r for r in csv.DictReader((tmp_path / "b" / "batch.csv").open())}
+    assert rows["p"]["status"] == "input-error" and "transcription.jit" in rows["p"]["error"]
+    assert rows["other"]["status"] == "optimal"

@@ -24,6 +24,7 @@ from pathlib import Path
 import multiprocessing
 
 from . import __version__
+from .errors import ArmoptError
 from .sweep import Point, load_points
 
 BASE_COLUMNS = [
@@ -41,6 +42,7 @@ class Options:
     track: bool = False
     figures: bool = False
     warm_start: bool = False
+    jit: bool = False
 
 
 def collect(paths) -> list[Point]:
@@ -71,6 +73,8 @@ def content_hash(point: Point, options: Options) -> str:
         "track": options.track,
         "version": __version__,
     }
+    if options.jit:  # compiled functions give the same plan; a run with them is still its own
+        payload["jit"] = True
     if problem is not None:
         payload["problem"].pop("source", None)
         payload["problem"]["name"] = point.name
@@ -112,10 +116,13 @@ def run_point(point: Point, out: str, options: Options, digest: str) -> dict:
     from .planner import solve
     from .results import write_json, write_plan
 
-    problem = point.problem
+    problem = point.problem.with_jit() if options.jit else point.problem
     warm = _LAST_PLAN.get("plan") if options.warm_start else None
     # Each structure is solved many times here, which repays fatrop's longer build.
-    plan = solve(problem, solver=options.solver, starts=options.starts, workers=1, warm_start=warm, reuse=True)
+    try:
+        plan = solve(problem, solver=options.solver, starts=options.starts, workers=1, warm_start=warm, reuse=True)
+    except ArmoptError as error:  # found only when building (jit without a compiler): this point's input error
+        return _row(dataclasses.replace(point, error=str(error)), None, None, digest, reused=False)
     if plan.success:
         _LAST_PLAN["plan"] = plan
     folder = Path(out) / point.name
@@ -212,6 +219,7 @@ def run_batch(paths, out="results", jobs: int | None = None, options: Options = 
         stream.flush()
         result.rows.append(row)
         if row["status"] == "input-error":
+            print(f"armopt: error: {row['error']}", file=sys.stderr)
             result.counts["input_error"] += 1
         elif row.get("success") in (True, "True"):
             result.counts["solved"] += 1
@@ -224,7 +232,6 @@ def run_batch(paths, out="results", jobs: int | None = None, options: Options = 
     for point in points:
         digest = content_hash(point, options)
         if point.problem is None:
-            print(f"armopt: error: {point.error}", file=sys.stderr)
             record(_row(point, None, None, digest, False))
             continue
         previous = _reusable(out / point.name, digest)

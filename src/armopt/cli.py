@@ -21,6 +21,9 @@ def _cmd_model(args) -> int:
     return EXIT_OK
 
 
+JIT_HELP = "compile the NLP's functions to C with $CC (default gcc): about 1 s more to build, faster solves (as transcription.jit)"
+
+
 def _load_all(paths) -> tuple[list, int]:
     """Problems from files; an unreadable one is reported and skipped (exit code 2)."""
     from .problem import load_problem
@@ -50,6 +53,8 @@ def _plan_and_write(problem, args):
     from .planner import solve
     from .results import write_plan
 
+    if args.jit:
+        problem = problem.with_jit()
     plan = solve(problem, solver=args.solver, starts=args.starts)
     folder = Path(args.out) / problem.name
     write_plan(plan, folder)
@@ -122,7 +127,7 @@ def _cmd_batch(args) -> int:
     from .batch import Options, run_batch
     from .plots import plot_batch
 
-    options = Options(solver=args.solver, starts=args.starts, track=args.track, warm_start=args.warm_start)
+    options = Options(solver=args.solver, starts=args.starts, track=args.track, warm_start=args.warm_start, jit=args.jit)
     figures = False if args.no_figures else (True if args.figures else None)
     result = run_batch(
         args.paths, args.out, args.jobs, options, progress=not args.no_progress,
@@ -164,6 +169,7 @@ def _add_plan_options(parser):
         metavar="K",
         help="initial guesses to try (default: 6 for free duration or obstacles, else 1; 1 turns multi-start off)",
     )
+    parser.add_argument("--jit", action="store_true", help=JIT_HELP)
     parser.add_argument("--no-figures", action="store_true", help="write no figures")
     parser.add_argument("--animate", action="store_true", help="also write animation.gif of the arm following the plan")
 
@@ -207,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="NLP solver (default: each problem's, else auto: fatrop up to N = 100, else ipopt)",
     )
     batch.add_argument("--starts", type=int, metavar="K", help="initial guesses per problem (as for solve)")
+    batch.add_argument("--jit", action="store_true", help=JIT_HELP)
     batch.add_argument("--track", action="store_true", help="also replay each plan under the controllers")
     batch.add_argument("--warm-start", action="store_true", help="start each problem from the previous solution of its worker")
     batch.add_argument("--figures", action="store_true", help="write each problem's figures (default: only up to 20 problems)")

@@ -12,6 +12,8 @@ costs no construction at all (:func:`build` is cached).
 from __future__ import annotations
 
 import functools
+import os
+import shutil
 import time
 from dataclasses import dataclass
 
@@ -19,6 +21,7 @@ import casadi as ca
 import numpy as np
 
 from . import dynamics, transcription
+from .errors import ArmoptError
 from .transcription import NU, NX
 
 INF = np.inf
@@ -45,6 +48,26 @@ class Structure:
     #: ``implicit``: accelerations are variables and ``M qdd + c + G = S tau`` holds
     #: at each point; ``explicit``: ``qdd = M^-1 (S tau - c - G)`` is substituted.
     dynamics: str = "implicit"
+    #: compile the per-stage functions (the hot part of every evaluation) to C
+    #: with the system's compiler: ~1 s more to build, solves 1.2x to 1.4x faster.
+    jit: bool = False
+
+
+def compiler() -> str:
+    """The C compiler that ``jit`` uses: ``$CC``, else ``gcc``."""
+    return os.environ.get("CC") or "gcc"
+
+
+def _function_options(structure: Structure) -> dict:
+    """Options of the per-stage SX functions: common subexpressions shared and,
+    with ``jit``, compiled by CasADi's shell compiler (its files are temporary)."""
+    options = {"cse": True}
+    if structure.jit:
+        cc = compiler()
+        if shutil.which(cc.split()[0]) is None:
+            raise ArmoptError(f"transcription.jit: no C compiler {cc!r} on this machine (set CC, or turn jit off)")
+        options.update(jit=True, compiler="shell", jit_options={"compiler": cc, "flags": ["-O1"], "verbose": False})
+    return options
 
 
 class Parameters:
@@ -165,7 +188,7 @@ def _block_entries(sparsity: ca.Sparsity, blocks: int, row_offsets, col_offsets)
     return rows, cols
 
 
-def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_info, form="ipopt"):
+def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_info, form="ipopt", function_options=None):
     """The NLP's derivative functions, assembled from one stage's SX derivatives
     mapped over the stages, so construction is one stage's symbolic work rather
     than the whole NLP's, and evaluation is one mapped call per derivative.
@@ -185,14 +208,15 @@ def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_
     lam = ca.SX.sym("lam", n_rows)
     sigma = ca.SX.sym("sigma")  # lam_f times the effort weight
     # The rows with their Jacobian, the effort with its gradient: one mapped call each.
-    jac_stage = ca.Function("jac_stage", [s, w, s_next, p], [rows_expr, ca.jacobian(rows_expr, z)], {"cse": True}).map(N)
-    grad_stage = ca.Function("grad_stage", [s, w, s_next, p], [effort_expr, ca.gradient(effort_expr, z)], {"cse": True}).map(N)
+    fo = function_options or {"cse": True}
+    jac_stage = ca.Function("jac_stage", [s, w, s_next, p], [rows_expr, ca.jacobian(rows_expr, z)], fo).map(N)
+    grad_stage = ca.Function("grad_stage", [s, w, s_next, p], [effort_expr, ca.gradient(effort_expr, z)], fo).map(N)
     # Global indices grow with local ones, so each block's upper triangle lands
     # in the global upper triangle: for IPOPT only that half is computed.
     stage_hessian, stage_lag_grad = ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)
     stage_hessian = stage_hessian if whole else ca.triu(stage_hessian)
     hess_stage = ca.Function(
-        "hess_stage", [s, w, s_next, p, lam, sigma], [stage_hessian, stage_lag_grad if whole else ca.SX(0, 1)], {"cse": True}
+        "hess_stage", [s, w, s_next, p, lam, sigma], [stage_hessian, stage_lag_grad if whole else ca.SX(0, 1)], fo
     ).map(N)
     lam_final = ca.SX.sym("lam_final", rows_final.numel())
     jac_final = ca.Function("jac_final", [s_f, p], [ca.jacobian(rows_final, s_f)])
@@ -281,6 +305,7 @@ def build(structure: Structure) -> Built:
     work, and the stage-major vectors keep fatrop's stage structure.
     """
     started = time.perf_counter()
+    function_options = _function_options(structure)
     scheme = transcription.get(structure.method, structure.degree)
     N = structure.intervals
     free = structure.free_duration
@@ -388,10 +413,10 @@ def build(structure: Structure) -> Built:
         [gap, collocation, inequalities],
         ["s", "w", "s_next", "p"],
         ["gap", "collocation", "inequalities"],
-        {"cse": True},
+        function_options,
     )
     effort_expr = scheme.effort(blocks, h)
-    effort_fn = ca.Function("effort_stage", [s, w, s_next, p], [effort_expr], {"cse": True})
+    effort_fn = ca.Function("effort_stage", [s, w, s_next, p], [effort_expr], function_options)
     coefficients_fn = ca.Function(
         "coefficients", [s, w, s_next, p], [ca.horzcat(*x_coefficients), ca.horzcat(*u_coefficients)]
     ).map(N)
@@ -482,6 +507,7 @@ def build(structure: Structure) -> Built:
                 (P[layout.slices["effort_weight"]][0], P[layout.slices["time_weight"]][0]),
             ),
             form=structure.solver,
+            function_options=function_options,
         )
         if structure.solver == "fatrop":
             # fatrop's interface takes no derivative options, but looks its

@@ -19,6 +19,7 @@ import numpy as np
 
 from . import dynamics, nlp
 from .integrate import integrate_torques
+from .errors import ArmoptError, ProblemError
 from .problem import Problem
 from .trajectory import PiecewisePolynomial, Trajectory
 
@@ -186,6 +187,7 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         options=options,
         expand=expand,
         dynamics=tr.dynamics,
+        jit=tr.jit,
     )
 
 
@@ -602,7 +604,10 @@ def solve(
     solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)
     structure = structure_of(problem, solver, options, expand)
     cached = nlp.build.cache_info().currsize
-    built = nlp.build(structure)
+    try:
+        built = nlp.build(structure)
+    except ArmoptError as error:  # e.g. jit without a compiler: say which problem asked
+        raise ProblemError(f"{problem.source or problem.name}: {error}") from None
     build_time = built.build_time_s if nlp.build.cache_info().currsize > cached else 0.0
     lbx, ubx = _bounds(built, problem)
     if warm_start is not None and warm_start.structure == built.structure and warm_start.solution is not None:

@@ -82,6 +82,7 @@ class Transcription:
     degree: int | None = None  # radau only; default 3
     solver: str = "auto"  # auto | ipopt | fatrop (see armopt.planner.choose_solver)
     dynamics: str = "implicit"  # implicit (accelerations as variables) | explicit
+    jit: bool = False  # compile the NLP's functions to C (needs a C compiler; see armopt.nlp)
 
 
 @dataclass(frozen=True)
@@ -127,6 +128,10 @@ class Problem:
 
     def with_changes(self, **changes) -> "Problem":
         return replace(self, **changes)
+
+    def with_jit(self) -> "Problem":
+        """The same problem with ``transcription.jit`` on."""
+        return replace(self, transcription=replace(self.transcription, jit=True))
 
 
 # ---------------------------------------------------------------------- parsing helpers
@@ -421,7 +426,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     transcription = Transcription()
     r = top.sub("transcription")
     if r is not None:
-        r.known = ("method", "intervals", "degree", "solver", "dynamics")
+        r.known = ("method", "intervals", "degree", "solver", "dynamics", "jit")
         method = r.choice("method", METHODS, default="hermite-simpson")
         degree = r.number("degree", minimum=1, maximum=9, integer=True)
         if degree is not None and method != "radau":
@@ -432,6 +437,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
             degree=degree if degree is not None else (3 if method == "radau" else None),
             solver=r.choice("solver", SOLVERS, default="auto"),
             dynamics=r.choice("dynamics", DYNAMICS, default="implicit"),
+            jit=r.boolean("jit", False),
         )
         r.done()
 
