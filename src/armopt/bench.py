@@ -7,6 +7,7 @@ explicit dynamics, one SX NLP), so the comparison is on the same machine.
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import time
@@ -28,9 +29,9 @@ BASIC = {
 }
 
 
-def problem(method="hermite-simpson", intervals=50, degree=None, solver="ipopt", **changes):
+def problem(method="hermite-simpson", intervals=50, degree=None, solver="ipopt", jit=False, **changes):
     data = dict(BASIC, **changes)
-    tr = {"method": method, "intervals": intervals, "solver": solver}
+    tr = {"method": method, "intervals": intervals, "solver": solver, "jit": jit}
     if degree:
         tr["degree"] = degree
     data["transcription"] = tr
@@ -178,13 +179,13 @@ def speed(repeats=7):
     return out
 
 
-def scaling(meshes=(25, 50, 100, 200, 400), repeats=5, method="hermite-simpson", degree=None):
+def scaling(meshes=(25, 50, 100, 200, 400), repeats=5, method="hermite-simpson", degree=None, jit=False):
     """Both solvers on the same transcription at each N. The two solvers' repeats
     are interleaved, so a slow spell of the machine hits both alike."""
     rows = []
     for N in meshes:
         row = {"intervals": N}
-        problems = {solver: problem(method, N, degree, solver=solver) for solver in ("ipopt", "fatrop")}
+        problems = {solver: problem(method, N, degree, solver=solver, jit=jit) for solver in ("ipopt", "fatrop")}
         for solver, pr in problems.items():
             first = solve(pr)
             row[f"{solver}_build_s"] = first.build_time_s
@@ -374,6 +375,11 @@ def run(out: Path, quick: bool = False) -> str:
     repeats = 3 if quick else 7
     sections.append("\n### Scaling with N, Hermite-Simpson (solve time per interval should stay flat)\n")
     sections.append(_scaling_table(scaling(meshes, repeats)))
+    if shutil.which(nlp.compiler().split()[0]):
+        sections.append("\n### Scaling with N, Hermite-Simpson, functions compiled to C (`transcription.jit`)\n")
+        sections.append(_scaling_table(scaling(meshes, repeats, jit=True)))
+    else:
+        sections.append(f"\n(no C compiler {nlp.compiler()!r}: the compiled-functions table is left out)\n")
     sections.append("\n### Scaling with N, Radau degree 3\n")
     sections.append(_scaling_table(scaling(meshes, repeats, "radau", 3)))
     sections.append("\n### Reference: a plain `casadi.Opti` script (Radau-3, explicit dynamics, constant torque per interval)\n")
