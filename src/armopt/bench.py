@@ -199,12 +199,12 @@ def scaling(meshes=(25, 50, 100, 200, 400), repeats=5, method="hermite-simpson",
     return rows
 
 
-def fatrop_breakdown(intervals=400, repeats=5):
+def fatrop_breakdown(intervals=400, repeats=5, jit=False):
     """Where fatrop's solve time goes (HS, N = ``intervals``), from its own
     statistics and CasADi's, for the fastest of ``repeats`` solves."""
     from .planner import structure_of
 
-    pr = problem(intervals=intervals, solver="fatrop")
+    pr = problem(intervals=intervals, solver="fatrop", jit=jit)
     solve(pr)
     solver = nlp.build(structure_of(pr)).solver
     best = None
@@ -399,9 +399,12 @@ def run(out: Path, quick: bool = False) -> str:
             ],
         )
     )
-    breakdown = fatrop_breakdown(meshes[-1], repeats)
-    sections.append(f"\n### Where fatrop's time goes, Hermite-Simpson N = {meshes[-1]} ({breakdown.pop('iterations')} iterations) [ms]\n")
-    sections.append(_fmt_table(list(breakdown), [[f"{v * 1e3:.1f}" for v in breakdown.values()]]))
+    kinds = [("interpreted", False)] + ([("compiled (jit)", True)] if shutil.which(nlp.compiler().split()[0]) else [])
+    breakdowns = [(label, fatrop_breakdown(meshes[-1], repeats, jit)) for label, jit in kinds]
+    iterations = breakdowns[0][1]["iterations"]
+    sections.append(f"\n### Where fatrop's time goes, Hermite-Simpson N = {meshes[-1]} ({iterations} iterations) [ms]\n")
+    columns = [k for k in breakdowns[0][1] if k != "iterations"]
+    sections.append(_fmt_table(["functions"] + columns, [[label] + [f"{b[k] * 1e3:.1f}" for k in columns] for label, b in breakdowns]))
     b = cli_breakdown()
     sections.append("\n### `armopt solve problems/reach.yaml`, phase by phase [ms]\n")
     sections.append(_fmt_table(list(b), [[f"{v * 1e3:.0f}" for v in b.values()]]))
