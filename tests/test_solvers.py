@@ -17,7 +17,7 @@ def test_both_solvers_reach_the_same_optimum(path, capfd):
     fatrop = solve(problem, solver="fatrop", starts=1)
     assert ipopt.success and fatrop.success, (ipopt.message, fatrop.message)
     assert fatrop.fallback is None, fatrop.fallback
-    assert fatrop.cost == pytest.approx(ipopt.cost, rel=1e-7)
+    assert fatrop.cost == pytest.approx(ipopt.cost, rel=1e-8)  # the figure; measured <= 1.5e-9
     np.testing.assert_allclose(fatrop.q, ipopt.q, atol=1e-5)
     np.testing.assert_allclose(fatrop.tau, ipopt.tau, atol=1e-4 * (1 + np.abs(ipopt.tau).max()))
     # fatrop's structure detection accepted the stage-wise layout without complaint.
