@@ -269,12 +269,13 @@ def cli_breakdown(problem_file="problems/reach.yaml"):
 
 def batch_throughput(goals_per_axis=20):
     """A sweep of goals over the workspace on the basic arm, HS N = 50, no figures,
-    with 1 and 2 workers; the bare script's solve time measured in the same run."""
+    with 1 and 2 workers, and with 2 workers and compiled functions (if there is a
+    C compiler); the bare script's solve time measured in the same run."""
     import tempfile
 
     import yaml
 
-    from .batch import run_batch
+    from .batch import Options, run_batch
 
     rows = []
     with tempfile.TemporaryDirectory() as folder:
@@ -291,11 +292,12 @@ def batch_throughput(goals_per_axis=20):
         }
         path = folder / "goals.yaml"
         path.write_text(yaml.safe_dump(spec))
-        for jobs in (1, 2):
-            result = run_batch([path], folder / f"j{jobs}", jobs=jobs, progress=False, figures=False)
+        runs = [(1, False), (2, False)] + ([(2, True)] if shutil.which(nlp.compiler().split()[0]) else [])
+        for jobs, jit in runs:
+            result = run_batch([path], folder / f"j{jobs}{jit}", jobs=jobs, options=Options(jit=jit), progress=False, figures=False)
             n = result.counts["solved"] + result.counts["failed"]
             solve = sum(float(r["solve_time_s"]) for r in result.rows if r.get("solve_time_s") not in (None, "")) / max(n, 1)
-            rows.append({"jobs": jobs, "problems": n, "wall_s": result.wall_time_s, "rate": n / result.wall_time_s, "mean_solve_s": solve})
+            rows.append({"jobs": jobs, "jit": jit, "problems": n, "wall_s": result.wall_time_s, "rate": n / result.wall_time_s, "mean_solve_s": solve})
     _, bare_solve, _ = bare_script()
     return rows, bare_solve
 
@@ -335,7 +337,7 @@ def run_batch_bench(out: Path) -> str:
     text = "### Batch: a sweep of 400 goals, HS N = 50, no figures (wall time includes start-up)\n\n" + _fmt_table(
         ["workers", "problems", "wall [s]", "problems/s", "wall per problem [ms]", "mean solve [ms]", "per problem / bare solve"],
         [
-            [str(r["jobs"]), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] * 1e3:.1f} (x{r['jobs']} workers)" if r["jobs"] > 1 else f"{r['wall_s'] / r['problems'] * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / bare:.2f}"]
+            [str(r["jobs"]) + (", --jit" if r["jit"] else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] * 1e3:.1f} (x{r['jobs']} workers)" if r["jobs"] > 1 else f"{r['wall_s'] / r['problems'] * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / bare:.2f}"]
             for r in rows
         ],
     ) + f"\n\nspeed-up from 1 to 2 workers: {rows[1]['rate'] / rows[0]['rate']:.2f}x; bare script's IPOPT solve in the same run: {bare * 1e3:.1f} ms\n"
