@@ -1,7 +1,9 @@
 """The problem file format: strict loading, one-line errors that name file and key."""
 
 import csv
+import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -9,7 +11,7 @@ import textwrap
 import pytest
 
 import armopt
-from armopt import ProblemError
+from armopt import ProblemError, nlp
 
 from conftest import ROOT
 
@@ -191,3 +193,13 @@ def test_jit_without_a_compiler_is_one_line_naming_file_and_key(tmp_path):
     rows = {r["name"]: r for r in csv.DictReader((tmp_path / "b" / "batch.csv").open())}
     assert rows["p"]["status"] == "input-error" and "transcription.jit" in rows["p"]["error"]
     assert rows["other"]["status"] == "optimal"
+
+
+@pytest.mark.skipif(shutil.which(nlp.compiler().split()[0]) is None, reason="no C compiler for jit")
+def test_cli_jit_flag_compiles_and_says_so(tmp_path):
+    path = write(tmp_path, GOOD + "transcription: {intervals: 6}\n")
+    result = run_cli("solve", path, "--jit", "--no-figures", "--out", tmp_path / "out")
+    assert result.returncode == 0, result.stderr
+    assert "(compiled functions)" in result.stdout
+    summary = json.loads((tmp_path / "out" / "p" / "summary.json").read_text())
+    assert summary["jit"] is True and summary["success"]
