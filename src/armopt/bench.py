@@ -199,6 +199,37 @@ def scaling(meshes=(25, 50, 100, 200, 400), repeats=5, method="hermite-simpson",
     return rows
 
 
+def goals(count=10, seed=0):
+    """``count`` reachable goals spread over the workspace (a seeded draw)."""
+    rng = np.random.default_rng(seed)
+    radius, angle = rng.uniform(0.5, 1.8, count), rng.uniform(-np.pi, np.pi, count)
+    return [[round(float(r * np.cos(a)), 3), round(float(r * np.sin(a)), 3)] for r, a in zip(radius, angle)]
+
+
+def speedup_over_goals(meshes=(50, 100, 200, 400), count=10, repeats=3, jit=False):
+    """fatrop's speed-up over IPOPT on ``count`` reaches to other goals (HS), per N:
+    one reach's iteration counts are luck, the median over several is not."""
+    rows = []
+    for N in meshes:
+        ratios, iterations = [], []
+        for goal in goals(count):
+            problems = {solver: problem(intervals=N, solver=solver, jit=jit, goal={"xy": goal}) for solver in ("ipopt", "fatrop")}
+            best, its = {}, {}
+            for solver, pr in problems.items():
+                plan = solve(pr)
+                best[solver], its[solver] = plan.solve_time_s, plan.iterations
+            for _ in range(repeats - 1):
+                for solver, pr in problems.items():
+                    best[solver] = min(best[solver], solve(pr).solve_time_s)
+            ratios.append(best["ipopt"] / best["fatrop"])
+            iterations.append((its["ipopt"], its["fatrop"]))
+        rows.append({
+            "intervals": N, "median": float(np.median(ratios)), "min": min(ratios), "max": max(ratios),
+            "iterations": (float(np.median([i for i, _ in iterations])), float(np.median([f for _, f in iterations]))),
+        })
+    return rows
+
+
 def fatrop_breakdown(intervals=400, repeats=5, jit=False):
     """Where fatrop's solve time goes (HS, N = ``intervals``), from its own
     statistics and CasADi's, for the fastest of ``repeats`` solves."""
@@ -401,6 +432,14 @@ def run(out: Path, quick: bool = False) -> str:
             ],
         )
     )
+    compiles = shutil.which(nlp.compiler().split()[0]) is not None
+    sections.append(f"\n### fatrop's speed-up over IPOPT on {len(goals())} reaches to other goals (Hermite-Simpson)\n")
+    spread = []
+    for jit in (False, True) if compiles else (False,):
+        for r in speedup_over_goals(meshes[1:] if len(meshes) > 3 else meshes, repeats=2 if quick else 3, jit=jit):
+            spread.append([str(r["intervals"]), "compiled (jit)" if jit else "interpreted", f"{r['median']:.2f}x",
+                           f"{r['min']:.2f}x to {r['max']:.2f}x", f"{r['iterations'][0]:g}/{r['iterations'][1]:g}"])
+    sections.append(_fmt_table(["N", "functions", "median speed-up", "range", "median iterations (I/f)"], spread))
     kinds = [("interpreted", False)] + ([("compiled (jit)", True)] if shutil.which(nlp.compiler().split()[0]) else [])
     breakdowns = [(label, fatrop_breakdown(meshes[-1], repeats, jit)) for label, jit in kinds]
     iterations = breakdowns[0][1]["iterations"]
