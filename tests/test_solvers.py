@@ -93,3 +93,14 @@ def test_opti_reference_is_the_same_reach():
         errors.append(row["ipopt_cost"] - converged)
     # its cost error is second order in h (measured ratio 0.250 from N = 8 to 16)
     assert 0.2 < errors[1] / errors[0] < 0.3
+
+
+def test_bench_goals_are_a_fixed_reachable_draw():
+    from armopt import bench
+
+    first, again = bench.goals(), bench.goals()
+    assert first == again and len(first) == 10  # runs compare the same reaches
+    radii = np.hypot(*np.array(first).T)
+    assert np.all((radii >= 0.5) & (radii <= 1.8))
+    (row,) = bench.speedup_over_goals((6,), count=2, repeats=1)
+    assert row["min"] > 0 and row["min"] <= row["median"] <= row["max"]
