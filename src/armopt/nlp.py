@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import os
 import shutil
+import tempfile
 import time
 from dataclasses import dataclass
 
@@ -58,16 +59,20 @@ def compiler() -> str:
     return os.environ.get("CC") or "gcc"
 
 
-def _function_options(structure: Structure) -> dict:
-    """Options of the per-stage SX functions: common subexpressions shared and,
-    with ``jit``, compiled by CasADi's shell compiler (its files are temporary)."""
-    options = {"cse": True}
-    if structure.jit:
-        cc = compiler()
-        if shutil.which(cc.split()[0]) is None:
-            raise ArmoptError(f"transcription.jit: no C compiler {cc!r} on this machine (set CC, or turn jit off)")
-        options.update(jit=True, compiler="shell", jit_options={"compiler": cc, "flags": ["-O1"], "verbose": False})
-    return options
+def _compiled_options(folder: str) -> dict:
+    """Options that compile a per-stage SX function with CasADi's shell compiler,
+    writing its source and objects into ``folder`` and leaving their removal to us."""
+    cc = compiler()
+    if shutil.which(cc.split()[0]) is None:
+        raise ArmoptError(f"transcription.jit: no C compiler {cc!r} on this machine (set CC, or turn jit off)")
+    return {
+        "cse": True,
+        "jit": True,
+        "compiler": "shell",
+        "jit_name": "stage",
+        "jit_cleanup": False,
+        "jit_options": {"compiler": cc, "flags": ["-O1"], "verbose": False, "directory": folder, "cleanup": False},
+    }
 
 
 class Parameters:
@@ -188,7 +193,7 @@ def _block_entries(sparsity: ca.Sparsity, blocks: int, row_offsets, col_offsets)
     return rows, cols
 
 
-def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_info, form="ipopt", function_options=None):
+def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_info, form, function_options):
     """The NLP's derivative functions, assembled from one stage's SX derivatives
     mapped over the stages, so construction is one stage's symbolic work rather
     than the whole NLP's, and evaluation is one mapped call per derivative.
@@ -208,15 +213,14 @@ def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_
     lam = ca.SX.sym("lam", n_rows)
     sigma = ca.SX.sym("sigma")  # lam_f times the effort weight
     # The rows with their Jacobian, the effort with its gradient: one mapped call each.
-    fo = function_options or {"cse": True}
-    jac_stage = ca.Function("jac_stage", [s, w, s_next, p], [rows_expr, ca.jacobian(rows_expr, z)], fo).map(N)
-    grad_stage = ca.Function("grad_stage", [s, w, s_next, p], [effort_expr, ca.gradient(effort_expr, z)], fo).map(N)
+    jac_stage = ca.Function("jac_stage", [s, w, s_next, p], [rows_expr, ca.jacobian(rows_expr, z)], function_options).map(N)
+    grad_stage = ca.Function("grad_stage", [s, w, s_next, p], [effort_expr, ca.gradient(effort_expr, z)], function_options).map(N)
     # Global indices grow with local ones, so each block's upper triangle lands
     # in the global upper triangle: for IPOPT only that half is computed.
     stage_hessian, stage_lag_grad = ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)
     stage_hessian = stage_hessian if whole else ca.triu(stage_hessian)
     hess_stage = ca.Function(
-        "hess_stage", [s, w, s_next, p, lam, sigma], [stage_hessian, stage_lag_grad if whole else ca.SX(0, 1)], fo
+        "hess_stage", [s, w, s_next, p, lam, sigma], [stage_hessian, stage_lag_grad if whole else ca.SX(0, 1)], function_options
     ).map(N)
     lam_final = ca.SX.sym("lam_final", rows_final.numel())
     jac_final = ca.Function("jac_final", [s_f, p], [ca.jacobian(rows_final, s_f)])
@@ -304,8 +308,18 @@ def build(structure: Structure) -> Built:
     in MX, so construction and derivatives cost one stage's worth of symbolic
     work, and the stage-major vectors keep fatrop's stage structure.
     """
+    if not structure.jit:
+        return _build(structure, {"cse": True})
+    # Each compiled function is loaded as it is made, so its C source and
+    # objects are needed only during the build. They go into a folder of their
+    # own, removed when the build ends: never into the user's folder, and not
+    # left behind by batch workers, which exit without CasADi's clean-up.
+    with tempfile.TemporaryDirectory(prefix="armopt-jit-") as folder:
+        return _build(structure, _compiled_options(folder))
+
+
+def _build(structure: Structure, function_options: dict) -> Built:
     started = time.perf_counter()
-    function_options = _function_options(structure)
     scheme = transcription.get(structure.method, structure.degree)
     N = structure.intervals
     free = structure.free_duration
