@@ -3,7 +3,6 @@ in both solvers' forms (IPOPT: upper-triangle Hessian; fatrop: the whole Hessian
 beside the Lagrangian's gradient, on the stage-wise layout)."""
 
 import dataclasses
-import shutil
 
 import numpy as np
 import pytest
@@ -60,7 +59,7 @@ def test_assembled_derivatives_equal_casadis(case, solver):
     assert _bounds(ours, problem)[0].shape == (ours.nx,)
 
 
-@pytest.mark.skipif(shutil.which(nlp.compiler().split()[0]) is None, reason="no C compiler for jit")
+@pytest.mark.skipif(not nlp.has_compiler(), reason="no C compiler for jit")
 @pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
 def test_compiled_functions_give_the_same_derivatives_and_solve(solver):
     """``jit`` compiles the same per-stage functions to C: every derivative and

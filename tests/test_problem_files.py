@@ -3,7 +3,6 @@
 import csv
 import json
 import os
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -195,7 +194,7 @@ def test_jit_without_a_compiler_is_one_line_naming_file_and_key(tmp_path):
     assert rows["other"]["status"] == "optimal"
 
 
-@pytest.mark.skipif(shutil.which(nlp.compiler().split()[0]) is None, reason="no C compiler for jit")
+@pytest.mark.skipif(not nlp.has_compiler(), reason="no C compiler for jit")
 def test_cli_jit_flag_compiles_and_says_so(tmp_path):
     path = write(tmp_path, GOOD + "transcription: {intervals: 6}\n")
     result = run_cli("solve", path, "--jit", "--no-figures", "--out", tmp_path / "out")

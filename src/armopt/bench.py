@@ -7,7 +7,6 @@ explicit dynamics, one SX NLP), so the comparison is on the same machine.
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import time
@@ -323,7 +322,7 @@ def batch_throughput(goals_per_axis=20):
         }
         path = folder / "goals.yaml"
         path.write_text(yaml.safe_dump(spec))
-        runs = [(1, False), (2, False)] + ([(2, True)] if shutil.which(nlp.compiler().split()[0]) else [])
+        runs = [(1, False), (2, False)] + ([(2, True)] if nlp.has_compiler() else [])
         for jobs, jit in runs:
             result = run_batch([path], folder / f"j{jobs}{jit}", jobs=jobs, options=Options(jit=jit), progress=False, figures=False)
             n = result.counts["solved"] + result.counts["failed"]
@@ -408,7 +407,8 @@ def run(out: Path, quick: bool = False) -> str:
     repeats = 3 if quick else 7
     sections.append("\n### Scaling with N, Hermite-Simpson (solve time per interval should stay flat)\n")
     sections.append(_scaling_table(scaling(meshes, repeats)))
-    if shutil.which(nlp.compiler().split()[0]):
+    compiles = nlp.has_compiler()
+    if compiles:
         sections.append("\n### Scaling with N, Hermite-Simpson, functions compiled to C (`transcription.jit`)\n")
         sections.append(_scaling_table(scaling(meshes, repeats, jit=True)))
     else:
@@ -432,7 +432,6 @@ def run(out: Path, quick: bool = False) -> str:
             ],
         )
     )
-    compiles = shutil.which(nlp.compiler().split()[0]) is not None
     sections.append(f"\n### fatrop's speed-up over IPOPT on {len(goals())} reaches to other goals (Hermite-Simpson)\n")
     spread = []
     for jit in (False, True) if compiles else (False,):
@@ -440,7 +439,7 @@ def run(out: Path, quick: bool = False) -> str:
             spread.append([str(r["intervals"]), "compiled (jit)" if jit else "interpreted", f"{r['median']:.2f}x",
                            f"{r['min']:.2f}x to {r['max']:.2f}x", f"{r['iterations'][0]:g}/{r['iterations'][1]:g}"])
     sections.append(_fmt_table(["N", "functions", "median speed-up", "range", "median iterations (I/f)"], spread))
-    kinds = [("interpreted", False)] + ([("compiled (jit)", True)] if shutil.which(nlp.compiler().split()[0]) else [])
+    kinds = [("interpreted", False)] + ([("compiled (jit)", True)] if compiles else [])
     breakdowns = [(label, fatrop_breakdown(meshes[-1], repeats, jit)) for label, jit in kinds]
     iterations = breakdowns[0][1]["iterations"]
     sections.append(f"\n### Where fatrop's time goes, Hermite-Simpson N = {meshes[-1]} ({iterations} iterations) [ms]\n")

@@ -59,11 +59,16 @@ def compiler() -> str:
     return os.environ.get("CC") or "gcc"
 
 
+def has_compiler() -> bool:
+    """Whether that compiler is on this machine."""
+    return shutil.which(compiler().split()[0]) is not None
+
+
 def _compiled_options(folder: str) -> dict:
     """Options that compile a per-stage SX function with CasADi's shell compiler,
     writing its source and objects into ``folder`` and leaving their removal to us."""
     cc = compiler()
-    if shutil.which(cc.split()[0]) is None:
+    if not has_compiler():
         raise ArmoptError(f"transcription.jit: no C compiler {cc!r} on this machine (set CC, or turn jit off)")
     return {
         "cse": True,

@@ -126,6 +126,11 @@ class Plan:
     structure: object = None
 
     @property
+    def jit(self) -> bool:
+        """Whether the NLP's functions were compiled to C."""
+        return bool(self.structure is not None and self.structure.jit)
+
+    @property
     def max_defect(self) -> float:
         return self.audit.max_defect if self.audit else float("nan")
 

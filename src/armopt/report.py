@@ -45,7 +45,7 @@ def describe_plan(plan, folder=None) -> str:
         f"{plan.problem.name}: {plan.status} ({plan.message})",
         f"  cost {_g(plan.cost, 8)}   effort {_g(plan.effort, 8)} N^2 m^2 s   duration {_g(plan.duration)} s",
         f"  {plan.method} N={plan.intervals}{f' degree {plan.degree}' if plan.degree else ''}, {plan.solver}"
-        f"{' (compiled functions)' if getattr(plan.structure, 'jit', False) else ''}: "
+        f"{' (compiled functions)' if plan.jit else ''}: "
         f"{plan.iterations} iterations, solve {plan.solve_time_s * 1e3:.1f} ms, build {plan.build_time_s * 1e3:.0f} ms",
     ]
     if plan.fallback:

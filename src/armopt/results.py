@@ -86,7 +86,7 @@ def summary(plan: Plan) -> dict:
         "build_time_s": plan.build_time_s,
         "iterations": plan.iterations,
         "solver": plan.solver,
-        "jit": bool(getattr(plan.structure, "jit", False)),
+        "jit": plan.jit,
         "fallback": plan.fallback,
         "method": plan.method,
         "intervals": plan.intervals,
