@@ -178,22 +178,29 @@ def speed(repeats=7):
     return out
 
 
+def _interleaved(problems: dict, repeats: int) -> tuple[dict, dict]:
+    """Each problem's first plan, and its best solve time of ``repeats``. The
+    problems' repeats are interleaved, so a slow spell of the machine hits all alike."""
+    first = {key: solve(pr) for key, pr in problems.items()}
+    best = {key: plan.solve_time_s for key, plan in first.items()}
+    for _ in range(repeats - 1):
+        for key, pr in problems.items():
+            best[key] = min(best[key], solve(pr).solve_time_s)
+    return first, best
+
+
 def scaling(meshes=(25, 50, 100, 200, 400), repeats=5, method="hermite-simpson", degree=None, jit=False):
-    """Both solvers on the same transcription at each N. The two solvers' repeats
-    are interleaved, so a slow spell of the machine hits both alike."""
+    """Both solvers on the same transcription at each N."""
     rows = []
     for N in meshes:
         row = {"intervals": N}
         problems = {solver: problem(method, N, degree, solver=solver, jit=jit) for solver in ("ipopt", "fatrop")}
-        for solver, pr in problems.items():
-            first = solve(pr)
-            row[f"{solver}_build_s"] = first.build_time_s
-            row[f"{solver}_solve_s"] = first.solve_time_s
-            row[f"{solver}_iterations"] = first.iterations
-            row[f"{solver}_cost"] = first.cost
-        for _ in range(repeats - 1):
-            for solver, pr in problems.items():
-                row[f"{solver}_solve_s"] = min(row[f"{solver}_solve_s"], solve(pr).solve_time_s)
+        first, best = _interleaved(problems, repeats)
+        for solver, plan in first.items():
+            row[f"{solver}_build_s"] = plan.build_time_s
+            row[f"{solver}_solve_s"] = best[solver]
+            row[f"{solver}_iterations"] = plan.iterations
+            row[f"{solver}_cost"] = plan.cost
         rows.append(row)
     return rows
 
@@ -213,15 +220,9 @@ def speedup_over_goals(meshes=(50, 100, 200, 400), count=10, repeats=3, jit=Fals
         ratios, iterations = [], []
         for goal in goals(count):
             problems = {solver: problem(intervals=N, solver=solver, jit=jit, goal={"xy": goal}) for solver in ("ipopt", "fatrop")}
-            best, its = {}, {}
-            for solver, pr in problems.items():
-                plan = solve(pr)
-                best[solver], its[solver] = plan.solve_time_s, plan.iterations
-            for _ in range(repeats - 1):
-                for solver, pr in problems.items():
-                    best[solver] = min(best[solver], solve(pr).solve_time_s)
+            first, best = _interleaved(problems, repeats)
             ratios.append(best["ipopt"] / best["fatrop"])
-            iterations.append((its["ipopt"], its["fatrop"]))
+            iterations.append((first["ipopt"].iterations, first["fatrop"].iterations))
         rows.append({
             "intervals": N, "median": float(np.median(ratios)), "min": min(ratios), "max": max(ratios),
             "iterations": (float(np.median([i for i, _ in iterations])), float(np.median([f for _, f in iterations]))),
