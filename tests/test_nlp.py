@@ -88,3 +88,21 @@ def test_compiled_functions_give_the_same_derivatives_and_solve(solver):
     assert one.status == two.status == "optimal" and one.iterations == two.iterations
     assert two.f == pytest.approx(one.f, rel=1e-10)
     np.testing.assert_allclose(two.x, one.x, rtol=1e-7, atol=1e-8)
+
+
+@pytest.mark.skipif(not nlp.has_compiler(), reason="no C compiler for jit")
+def test_compiling_leaves_no_files_behind(tmp_path, monkeypatch):
+    """CasADi writes the C source and objects into the working folder unless told
+    otherwise, and removes them only when a function is destroyed (which batch
+    workers never do). A build keeps them in a folder of its own and removes it."""
+    import glob
+    import os
+    import tempfile
+
+    monkeypatch.chdir(tmp_path)
+    before = set(glob.glob(os.path.join(tempfile.gettempdir(), "armopt-jit-*")))
+    problem = make_problem(transcription={"method": "trapezoidal", "intervals": 5})
+    built = nlp.build(dataclasses.replace(structure_of(problem, "ipopt"), jit=True))
+    assert built.solver is not None
+    assert os.listdir(tmp_path) == []
+    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "armopt-jit-*"))) == before
