@@ -18,12 +18,11 @@ import multiprocessing
 import numpy as np
 
 from . import dynamics, nlp
-from .integrate import integrate_torques
+from .audit import Audit, audit
 from .errors import ArmoptError, ProblemError
 from .problem import Problem
+from .search import Guess, _goal_state, base_winding, candidate_guesses, guess_motion
 from .trajectory import PiecewisePolynomial, Trajectory
-
-TWO_PI = 2 * math.pi
 
 IPOPT_STATUS = {
     "Solve_Succeeded": "optimal",
@@ -50,29 +49,6 @@ SUCCESS = ("optimal", "acceptable")
 
 
 # ---------------------------------------------------------------------- results
-@dataclass
-class Audit:
-    """What the plan does between the nodes, checked densely.
-
-    ``max_defect``: largest ``|xdot_interp - f(x, tau)|`` over the samples
-    [rad/s for the angle rows, rad/s^2 for the rate rows]; ``violations``: the
-    worst excess of each constraint [N m, rad/s, rad, m] (<= 0 is satisfied);
-    ``replay_error``: largest angle error at the goal [rad] when the plan's
-    torques are replayed open loop from the start state; ``replay_velocity_error``
-    likewise [rad/s].
-    """
-
-    max_defect: float
-    violations: dict
-    replay_error: float
-    replay_velocity_error: float
-    samples_per_interval: int
-
-    @property
-    def max_violation(self) -> float:
-        return max(self.violations.values(), default=0.0)
-
-
 @dataclass
 class StartOutcome:
     """One initial guess of a multi-start and what it converged to."""
@@ -151,6 +127,36 @@ class Plan:
         return found
 
 
+def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndarray:
+    """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
+    guess satisfies the dynamics and only the cost is left to improve."""
+    N = built.structure.intervals
+    T = guess.duration
+    x0 = np.zeros(built.nx)
+    arm = problem.arm
+    S_inv = np.linalg.inv(arm.actuation_matrix)
+    blocks = [(c, built.index[name], np.arange(N) / N) for name, c in built.components.items()]
+    blocks += [(built.components[name], idx[None, :], np.array([1.0])) for name, idx in built.last.items()]
+    for component, idx, t_nodes in blocks:
+        t = (t_nodes + component.offset / N) * T
+        if component.kind == "duration":
+            x0[idx] = T
+            continue
+        q, qd, qdd = guess_motion(problem, guess, t)
+        if component.kind == "state":
+            x0[idx] = np.hstack([q, qd])
+        elif component.kind == "accel":
+            x0[idx] = qdd
+        elif component.kind == "torque":
+            x0[idx] = _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
+    return x0
+
+
+def _inverse_dynamics(arm, q, qd, qdd) -> np.ndarray:
+    """Generalized forces along a sampled motion: (n, 2) arrays in, (n, 2) out."""
+    return np.asarray(dynamics.generalized_forces(q.T, qd.T, qdd.T, arm.parameters)).T
+
+
 # ---------------------------------------------------------------------- structure and data
 #: Above this many intervals IPOPT's iterations win (measured: N = 200 and 400).
 FATROP_MAX_INTERVALS = 100
@@ -196,24 +202,6 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
     )
 
 
-def _goal_state(problem: Problem, winding: int) -> np.ndarray:
-    goal = problem.goal.state.copy()
-    goal[:2] += TWO_PI * winding
-    return goal
-
-
-def base_winding(problem: Problem) -> int:
-    """For a goal given as a point, the turn of the goal angles nearest the start.
-
-    IK returns q1 in (-pi, pi]; the same configuration is reached at q + 2 pi k,
-    and the planner starts from the k that moves the joints least.
-    """
-    if problem.goal.xy is None:
-        return 0
-    delta = np.array(problem.goal.q) - np.array(problem.start.q)
-    return int(-np.round(np.mean(delta) / TWO_PI))
-
-
 def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: float, margins=None) -> np.ndarray:
     """The NLP's data. ``margins`` [m] inflate the obstacles' radii (see :func:`solve`)."""
     margins = np.zeros(len(problem.obstacles)) if margins is None else margins
@@ -250,155 +238,6 @@ def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]
         elif component.kind == "duration":
             lbx[idx], ubx[idx] = problem.duration.min, problem.duration.max
     return lbx, ubx
-
-
-# ---------------------------------------------------------------------- initial guesses
-@dataclass(frozen=True)
-class Guess:
-    """A joint-space guess: quintic from start to goal (turned ``winding`` times),
-    plus ``bump`` [rad] times a smooth bump that vanishes with its rates at both ends."""
-
-    label: str
-    duration: float
-    winding: int = 0
-    bump: tuple[float, float] = (0.0, 0.0)
-
-
-def _quintic(q0, v0, q1, v1, duration, t):
-    """Per-joint quintic with the given end angles and rates and zero end accelerations."""
-    T = duration
-    s = np.asarray(t)[:, None] / T
-    d = q1 - q0
-    # Coefficients in s for position (rates scaled by T).
-    a0, a1 = q0, v0 * T
-    a3 = 10 * d - (6 * v0 + 4 * v1) * T
-    a4 = -15 * d + (8 * v0 + 7 * v1) * T
-    a5 = 6 * d - (3 * v0 + 3 * v1) * T
-    q = a0 + a1 * s + a3 * s**3 + a4 * s**4 + a5 * s**5
-    qd = (a1 + 3 * a3 * s**2 + 4 * a4 * s**3 + 5 * a5 * s**4) / T
-    qdd = (6 * a3 * s + 12 * a4 * s**2 + 20 * a5 * s**3) / T**2
-    return q, qd, qdd
-
-
-def guess_motion(problem: Problem, guess: Guess, t: np.ndarray):
-    """Angles, rates and accelerations of a guess at times ``t``: each shape (len(t), 2)."""
-    start, goal = problem.start.state, _goal_state(problem, guess.winding)
-    q, qd, qdd = _quintic(start[:2], start[2:], goal[:2], goal[2:], guess.duration, t)
-    if any(guess.bump):
-        s = np.asarray(t)[:, None] / guess.duration
-        T = guess.duration
-        b = np.array(guess.bump)
-        q = q + b * 64 * s**3 * (1 - s) ** 3
-        qd = qd + b * 64 * (3 * s**2 * (1 - s) ** 3 - 3 * s**3 * (1 - s) ** 2) / T
-        qdd = qdd + b * 64 * (6 * s * (1 - s) ** 3 - 18 * s**2 * (1 - s) ** 2 + 6 * s**3 * (1 - s)) / T**2
-    return q, qd, qdd
-
-
-def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndarray:
-    """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
-    guess satisfies the dynamics and only the cost is left to improve."""
-    N = built.structure.intervals
-    T = guess.duration
-    x0 = np.zeros(built.nx)
-    arm = problem.arm
-    S_inv = np.linalg.inv(arm.actuation_matrix)
-    blocks = [(c, built.index[name], np.arange(N) / N) for name, c in built.components.items()]
-    blocks += [(built.components[name], idx[None, :], np.array([1.0])) for name, idx in built.last.items()]
-    for component, idx, t_nodes in blocks:
-        t = (t_nodes + component.offset / N) * T
-        if component.kind == "duration":
-            x0[idx] = T
-            continue
-        q, qd, qdd = guess_motion(problem, guess, t)
-        if component.kind == "state":
-            x0[idx] = np.hstack([q, qd])
-        elif component.kind == "accel":
-            x0[idx] = qdd
-        elif component.kind == "torque":
-            x0[idx] = _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
-    return x0
-
-
-def _inverse_dynamics(arm, q, qd, qdd) -> np.ndarray:
-    """Generalized forces along a sampled motion: (n, 2) arrays in, (n, 2) out."""
-    return np.asarray(dynamics.generalized_forces(q.T, qd.T, qdd.T, arm.parameters)).T
-
-
-def _ee_path(problem: Problem, guess: Guess, samples: int = 60) -> np.ndarray:
-    t = np.linspace(0, guess.duration, samples)
-    q, _, _ = guess_motion(problem, guess, t)
-    return problem.arm.fk_many(q)
-
-
-def _clearance(problem: Problem, path: np.ndarray) -> float:
-    return min((np.hypot(*(path - o.center).T).min() - o.radius for o in problem.obstacles), default=np.inf)
-
-
-def _side(path: np.ndarray, centre) -> float:
-    """Total angle the path turns around ``centre``: its sign tells the side passed."""
-    angles = np.unwrap(np.arctan2(path[:, 1] - centre[1], path[:, 0] - centre[0]))
-    return angles[-1] - angles[0]
-
-
-def _obstacle_guesses(problem: Problem, duration: float, winding: int) -> list[Guess]:
-    """For each obstacle and each side of it, the smallest joint-space bump whose
-    end-effector path clears every obstacle with a margin and passes on that side."""
-    margin = 0.05 * sum(problem.arm.lengths)
-    directions = [np.array([math.cos(a), math.sin(a)]) for a in np.linspace(0, TWO_PI, 16, endpoint=False)]
-    magnitudes = np.linspace(0.2, 3.0, 15)
-    candidates = [Guess("straight", duration, winding)]
-    candidates += [Guess("bump", duration, winding, tuple(m * d)) for m in magnitudes for d in directions]
-    scored = []
-    for candidate in candidates:
-        path = _ee_path(problem, candidate)
-        if _clearance(problem, path) >= margin:
-            scored.append((float(np.hypot(*candidate.bump)), candidate, path))
-    guesses = []
-    for i, obstacle in enumerate(problem.obstacles):
-        for side, sign in (("left", 1.0), ("right", -1.0)):
-            options = [(size, c) for size, c, path in scored if np.sign(_side(path, obstacle.center)) == sign]
-            if options:
-                _, best = min(options, key=lambda item: item[0])
-                if all(g.bump != best.bump for g in guesses):  # one bump may pass several obstacles
-                    guesses.append(Guess(f"obstacle {i} {side}", best.duration, best.winding, best.bump))
-    if not guesses:  # nothing clears: fall back on the straight guess
-        guesses.append(Guess("straight", duration, winding))
-    return guesses
-
-
-def default_starts(problem: Problem) -> int:
-    """How many starts ``solve`` tries by default: several where local optima abound."""
-    return 6 if (problem.duration.free or problem.obstacles) else 1
-
-
-def candidate_guesses(problem: Problem, starts: int | None = None) -> list[Guess]:
-    """The multi-start's guesses in order of preference, at most ``starts`` of them."""
-    count = default_starts(problem) if starts is None else max(1, int(starts))
-    k0 = base_winding(problem)
-    if problem.duration.free:
-        d = problem.duration
-        # The guess, then a short and a long one a quarter of the way in from
-        # each end of the (logarithmic) range.
-        spread = [float(v) for v in np.geomspace(d.min, d.max, 5)[[3, 1]]]
-        durations = [d.guess] + [v for v in spread if not math.isclose(v, d.guess, rel_tol=0.05)]
-    else:
-        durations = [problem.duration.value]
-    windings = [k0]
-    if problem.goal.xy is not None:
-        # The same goal one turn the other way: a swing through the other side.
-        delta = np.mean(np.array(problem.goal.q) + TWO_PI * k0 - np.array(problem.start.q))
-        windings.append(k0 - 1 if delta > 0 else k0 + 1)
-    # Durations outer, turns inner: a small budget still sees both turns.
-    guesses: list[Guess] = []
-    for duration in durations:
-        for winding in windings:
-            label = f"T={duration:.3g}s" + (f", turn {winding - k0:+d}" if winding != k0 else "")
-            if problem.obstacles:
-                family = [Guess(f"{label}, {g.label}", duration, winding, g.bump) for g in _obstacle_guesses(problem, duration, winding)]
-            else:
-                family = [Guess(label, duration, winding)]
-            guesses += [g for g in family if g not in guesses]
-    return guesses[:count]
 
 
 # ---------------------------------------------------------------------- solving
@@ -491,41 +330,6 @@ def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float)
     return Trajectory(PiecewisePolynomial(breaks, x_coeffs), PiecewisePolynomial(breaks, u_coeffs))
 
 
-def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, samples_per_interval: int = 10) -> Audit:
-    """Check a trajectory densely between the nodes and replay its torques (see :class:`Audit`)."""
-    arm = plan_problem.arm
-    t = trajectory.sample(samples_per_interval)
-    x, xdot, tau = trajectory.state(t), trajectory.state_rate(t), trajectory.torque(t)
-    u = tau @ arm.actuation_matrix.T
-    f = np.asarray(dynamics.ode(x.T, u.T, arm.parameters)).T  # column-wise over the samples
-    defect = float(np.abs(xdot - f).max())
-    limits = plan_problem.limits
-    violations = {}
-    if limits.torque is not None:
-        violations["torque"] = float((np.abs(tau) - np.array(limits.torque)).max())
-    if limits.velocity is not None:
-        violations["velocity"] = float((np.abs(x[:, 2:]) - np.array(limits.velocity)).max())
-    if limits.elbow is not None:
-        theta = x[:, 1] - x[:, 0]
-        violations["elbow"] = float(max((limits.elbow[0] - theta).max(), (theta - limits.elbow[1]).max()))
-    if plan_problem.obstacles:
-        tip = arm.fk_many(x[:, :2])
-        violations["obstacle"] = float(max((o.radius - np.hypot(*(tip - o.center).T)).max() for o in plan_problem.obstacles))
-    # Open-loop replay through RK4 at a step far below the mesh's.
-    N = len(trajectory.state_poly.breaks) - 1
-    steps = max(400, 8 * N)
-    times = np.linspace(0.0, trajectory.duration, steps + 1)
-    replay = integrate_torques(arm, x[0], times, trajectory.torque, substeps=1)
-    end = replay[-1]
-    return Audit(
-        max_defect=defect,
-        violations=violations,
-        replay_error=float(np.abs(end[:2] - goal[:2]).max()),
-        replay_velocity_error=float(np.abs(end[2:] - goal[2:]).max()),
-        samples_per_interval=samples_per_interval,
-    )
-
-
 def _duration(built: nlp.Built, problem: Problem, x: np.ndarray) -> float:
     """The plan's duration [s]: the problem's, or the solution's when free."""
     return float(x[built.last["T"]][0]) if problem.duration.free else float(problem.duration.value)
@@ -591,7 +395,7 @@ def solve(
 
     ``solver``: ``ipopt``, ``fatrop`` or ``auto`` (default: the problem's; see
     :func:`choose_solver`). ``starts``: how
-    many initial guesses to try (default :func:`default_starts`); the best
+    many initial guesses to try (default :func:`armopt.search.default_starts`); the best
     converged one is kept and all are listed in ``plan.starts``. ``workers``:
     processes for the starts (default: the cores, at most the starts).
     ``guess``: one explicit initial guess instead. ``solver_options``: extra
