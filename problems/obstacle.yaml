@@ -1,8 +1,13 @@
-# A keep-out circle in the way of the direct path: the multi-start tries both sides.
+# A post in the way of the forearm: the end effector's own path clears it, but
+# on the cheapest reach link 2 would sweep straight through it. With
+# collision: arm (the default) both link capsules, of radius arm.link_radius,
+# keep out, and the reach costs more than a tip-only keep-out would (108.24).
+# The multi-start tries both sides of the post.
 name: obstacle
-arm: {lengths: [1.0, 1.0], masses: [1.0, 1.0], gravity: 9.81}
+arm: {lengths: [1.0, 1.0], masses: [1.0, 1.0], gravity: 9.81, link_radius: [0.05, 0.04]}
 start: {xy: [1.2, -0.6]}
 goal: {xy: [-0.4, 1.3]}
 duration: 1.2
 obstacles:
-  - {center: [0.3, 0.45], radius: 0.2}
+  - {center: [0.1, 0.5], radius: 0.1}
+collision: arm

@@ -31,6 +31,26 @@ CASES = {
         "arm": {"actuation": "relative"},
         "obstacles": [{"center": [0.3, 0.45], "radius": 0.2}, {"center": [-1.0, -1.0], "radius": 0.3}],
         "transcription": {"method": "radau", "intervals": 4, "degree": 2},
+        "collision": "end-effector",
+    },
+    "whole arm: circle, box, wall": {
+        "arm": {"link_radius": [0.05, 0.03]},
+        "obstacles": [
+            {"center": [0.1, 0.5], "radius": 0.1},
+            {"shape": "box", "center": [1.3, 0.6], "size": [0.3, 0.2], "angle": 0.4},
+            {"shape": "wall", "point": [0.0, -1.1], "normal": [0.1, 1.0]},
+        ],
+    },
+    "whole arm, trapezoidal, free": {
+        "obstacles": [{"center": [0.1, 0.5], "radius": 0.1}, {"shape": "box", "center": [-1.0, -0.6], "size": [0.4, 0.2]}],
+        "duration": {"free": True, "min": 0.5, "max": 2.0},
+        "cost": {"effort": 1.0, "time": 3.0},
+        "transcription": {"method": "trapezoidal", "intervals": 5},
+    },
+    "end effector: box, wall; radau": {
+        "obstacles": [{"shape": "box", "center": [1.3, 0.6], "size": [0.3, 0.2]}, {"shape": "wall", "point": [0.0, -1.1], "normal": [0.0, 1.0]}],
+        "collision": "end-effector",
+        "transcription": {"method": "radau", "intervals": 4, "degree": 3},
     },
 }
 
@@ -66,7 +86,7 @@ def test_compiled_functions_give_the_same_derivatives_and_solve(solver):
     the solve itself (iterations, cost, trajectory) match the interpreted ones."""
     problem = make_problem(
         transcription={"method": "hermite-simpson", "intervals": 6},
-        obstacles=[{"center": [0.3, 0.45], "radius": 0.2}],
+        obstacles=[{"center": [0.1, 0.5], "radius": 0.1}, {"shape": "box", "center": [1.3, 0.6], "size": [0.3, 0.2]}],
         limits={"torque": [60, 60]},
     )
     structure = structure_of(problem, solver)

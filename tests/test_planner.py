@@ -142,12 +142,13 @@ def test_velocity_limits_hold_densely(method):
 
 
 def test_an_obstacle_is_cleared_densely():
+    """A tip-only keep-out (the whole arm: tests/test_collision.py)."""
     obstacle = {"center": [0.3, 0.45], "radius": 0.2}
     straight = solve(make_problem(duration=1.2))
     t = straight.trajectory.sample(20)
     tips = np.array([straight.problem.arm.fk(q) for q in straight.trajectory.state(t)[:, :2]])
     assert np.hypot(*(tips - obstacle["center"]).T).min() < obstacle["radius"]  # it was in the way
-    plan = solve(make_problem(duration=1.2, obstacles=[obstacle]))
+    plan = solve(make_problem(duration=1.2, obstacles=[obstacle], collision="end-effector"))
     assert plan.success
     tips = np.array([plan.problem.arm.fk(q) for q in plan.trajectory.state(plan.trajectory.sample(50))[:, :2]])
     assert np.hypot(*(tips - obstacle["center"]).T).min() >= obstacle["radius"] * (1 - 1e-6)

@@ -56,7 +56,7 @@ def test_auto_picks_the_solver_measured_faster():
     assert choose_solver(free, starts=6) == "ipopt"  # held durations need equal bounds
     assert choose_solver(make_problem(transcription={"solver": "fatrop"})) == "fatrop"
     assert choose_solver(reach, "ipopt", reuse=True) == "ipopt"
-    obstacle = solve(make_problem(duration=1.2, obstacles=[{"center": [0.3, 0.45], "radius": 0.2}]))
+    obstacle = solve(make_problem(duration=1.2, obstacles=[{"center": [0.1, 0.5], "radius": 0.1}]))
     assert obstacle.solver == "fatrop" and obstacle.success
 
 

@@ -48,12 +48,15 @@ class Arm:
     actuation: ``"absolute"`` (motors drive the absolute link angles) or
         ``"relative"`` (shoulder and elbow motors of a serial arm). Every torque
         that goes in or comes out is a motor torque in this actuation.
+    link_radius: (r1, r2) [m], both >= 0: each link's half-thickness, the radius
+        of its collision capsule (docs/collision.md). No effect on the dynamics.
     """
 
     lengths: tuple[float, float] = (1.0, 1.0)
     masses: tuple[float, float] = (1.0, 1.0)
     gravity: float = 9.81
     actuation: str = "absolute"
+    link_radius: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
         lengths = tuple(float(v) for v in _vector(self.lengths, "lengths"))
@@ -69,6 +72,10 @@ class Arm:
         object.__setattr__(self, "lengths", lengths)
         object.__setattr__(self, "masses", masses)
         object.__setattr__(self, "gravity", gravity)
+        radius = tuple(float(v) for v in _vector(self.link_radius, "link_radius"))
+        if not all(math.isfinite(v) and v >= 0 for v in radius):
+            raise ValueError(f"link_radius must be finite and >= 0, got {list(radius)}")
+        object.__setattr__(self, "link_radius", radius)
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -89,7 +96,13 @@ class Arm:
 
     def replace(self, **changes) -> "Arm":
         """A copy with some fields changed (a plant that differs from the model)."""
-        fields = {"lengths": self.lengths, "masses": self.masses, "gravity": self.gravity, "actuation": self.actuation}
+        fields = {
+            "lengths": self.lengths,
+            "masses": self.masses,
+            "gravity": self.gravity,
+            "actuation": self.actuation,
+            "link_radius": self.link_radius,
+        }
         fields.update(changes)
         return Arm(**fields)
 

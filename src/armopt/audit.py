@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import dynamics
+from . import dynamics, geometry
 from .integrate import integrate_torques
 from .problem import Problem
 from .trajectory import Trajectory
@@ -22,7 +22,10 @@ class Audit:
     worst excess of each constraint [N m, rad/s, rad, m] (<= 0 is satisfied);
     ``replay_error``: largest angle error at the goal [rad] when the plan's
     torques are replayed open loop from the start state; ``replay_velocity_error``
-    likewise [rad/s].
+    likewise [rad/s]. ``contact``: with obstacles, the smallest signed clearance
+    [m] between the bodies (link capsules, or the tip) and the obstacles along
+    the interpolant, and where (body, obstacle, time); ``violations["obstacle"]``
+    is minus that clearance.
     """
 
     max_defect: float
@@ -30,11 +33,32 @@ class Audit:
     replay_error: float
     replay_velocity_error: float
     samples_per_interval: int
+    contact: geometry.Contact | None = None
+
+    @property
+    def clearance(self) -> float:
+        """The smallest clearance [m] from the obstacles (+inf without any)."""
+        return self.contact.clearance if self.contact is not None else float("inf")
 
     @property
     def max_violation(self) -> float:
         return max(self.violations.values(), default=0.0)
 
+
+
+#: samples per interval of the dense obstacle check (exact distances at each)
+OBSTACLE_SAMPLES = 40
+
+#: the clearance [m] below which a plan collides (the audit's figure of issue 12)
+CLEARANCE_TOLERANCE = 1e-4
+
+
+def obstacle_contact(problem: Problem, trajectory: Trajectory, samples_per_interval: int = OBSTACLE_SAMPLES):
+    """The smallest clearance along the scheme's interpolant and where (:class:`geometry.Contact`)."""
+    if not problem.obstacles:
+        return None
+    t = trajectory.sample(samples_per_interval)
+    return geometry.closest(problem, trajectory.state(t)[:, :2], t)
 
 
 def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, samples_per_interval: int = 10) -> Audit:
@@ -54,9 +78,9 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     if limits.elbow is not None:
         theta = x[:, 1] - x[:, 0]
         violations["elbow"] = float(max((limits.elbow[0] - theta).max(), (theta - limits.elbow[1]).max()))
-    if plan_problem.obstacles:
-        tip = arm.fk_many(x[:, :2])
-        violations["obstacle"] = float(max((o.radius - np.hypot(*(tip - o.center).T)).max() for o in plan_problem.obstacles))
+    contact = obstacle_contact(plan_problem, trajectory)
+    if contact is not None:
+        violations["obstacle"] = -contact.clearance
     # Open-loop replay through RK4 at a step far below the mesh's.
     N = len(trajectory.state_poly.breaks) - 1
     steps = max(400, 8 * N)
@@ -69,4 +93,5 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
         replay_error=float(np.abs(end[:2] - goal[:2]).max()),
         replay_velocity_error=float(np.abs(end[2:] - goal[2:]).max()),
         samples_per_interval=samples_per_interval,
+        contact=contact,
     )

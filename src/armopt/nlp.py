@@ -35,7 +35,8 @@ class Structure:
     degree: int | None
     actuation: str
     free_duration: bool
-    obstacles: int
+    #: the obstacles' shapes in order (``circle``, ``box``, ``wall``); an int means that many circles
+    obstacles: tuple
     elbow_limits: bool
     torque_limits: bool = False
     velocity_limits: bool = False
@@ -52,6 +53,39 @@ class Structure:
     #: compile the per-stage functions (the hot part of every evaluation) to C
     #: with the system's compiler: ~1 s more to build, solves 1.2x to 1.4x faster.
     jit: bool = False
+    #: ``arm``: both link capsules keep out of the obstacles, through separating
+    #: lines (docs/collision.md); ``end-effector``: the tip point only.
+    collision: str = "arm"
+
+    def __post_init__(self):
+        if isinstance(self.obstacles, int):
+            object.__setattr__(self, "obstacles", ("circle",) * self.obstacles)
+        object.__setattr__(self, "obstacles", tuple(self.obstacles))
+
+
+#: NLP parameters per obstacle: a circle's centre and radius; a box's four
+#: corners; a wall's unit normal and offset ``n . p``.
+OBSTACLE_PARAMETERS = {"circle": 3, "box": 8, "wall": 3}
+
+
+def bodies(structure: "Structure") -> int:
+    """How many bodies keep out of the obstacles: the two links, or the tip alone."""
+    return 1 if structure.collision == "end-effector" else 2
+
+
+def separation_layout(structure: "Structure") -> list[tuple[int, int, int]]:
+    """The separation variables of one collocation point, in order: one
+    ``(body, obstacle, size)`` per body and obstacle that needs them. A circle
+    against a link capsule takes the separating line's normal ``n`` (|n| <= 1);
+    a box takes ``n`` and the line's offset ``beta``; a wall, or a circle
+    against the tip point, needs none (docs/collision.md)."""
+    layout = []
+    for body in range(bodies(structure)):
+        for j, shape in enumerate(structure.obstacles):
+            size = {"circle": 0 if structure.collision == "end-effector" else 2, "box": 3, "wall": 0}[shape]
+            if size:
+                layout.append((body, j, size))
+    return layout
 
 
 def compiler() -> str:
@@ -83,8 +117,12 @@ def _compiled_options(folder: str) -> dict:
 class Parameters:
     """Layout of the NLP parameter vector ``p``."""
 
-    def __init__(self, obstacles: int):
+    def __init__(self, obstacles, bodies: int = 2):
+        if isinstance(obstacles, int):
+            obstacles = ("circle",) * obstacles
         self.slices = {}
+        #: where each obstacle's own parameters start inside the ``obstacles`` slice
+        self.obstacle_offsets = list(np.cumsum([0] + [OBSTACLE_PARAMETERS[o] for o in obstacles])[:-1])
         offset = 0
         for name, size in (
             ("arm", len(dynamics.PARAMETER_NAMES)),
@@ -96,7 +134,10 @@ class Parameters:
             ("elbow", 2),
             ("torque_limit", NU),
             ("velocity_limit", 2),
-            ("obstacles", 3 * obstacles),
+            ("obstacles", sum(OBSTACLE_PARAMETERS[o] for o in obstacles)),
+            # inflation [m] of each (body, obstacle) clearance, body-major
+            ("margins", bodies * len(obstacles)),
+            ("link_radius", 2),
         ):
             self.slices[name] = slice(offset, offset + size)
             offset += size
@@ -328,7 +369,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
     scheme = transcription.get(structure.method, structure.degree)
     N = structure.intervals
     free = structure.free_duration
-    layout = Parameters(structure.obstacles)
+    layout = Parameters(structure.obstacles, bodies(structure))
     S = ca.DM(dynamics.actuation_matrix(structure.actuation))
 
     state_parts, control_parts = scheme.stage_state(), scheme.stage_controls()
@@ -347,6 +388,13 @@ def _build(structure: Structure, function_options: dict) -> Built:
     next_names = [n for n in scheme.next_state_names() if n in present]
     aliases = dict(zip(next_names, [c.name for c in state_parts])) if compact else {}
     control_parts = [c for c in control_parts if c.name not in aliases]
+    # One block of separation variables per collocation point the stage owns (docs/collision.md).
+    n_separation = sum(size for _, _, size in separation_layout(structure))
+    if n_separation:
+        offsets = {c.name: c.offset for c in state_parts + control_parts + scheme.stage_controls()}
+        control_parts = control_parts + [
+            transcription.Component(f"sep_{xs}", "separation", n_separation, offsets[xs]) for xs, _, _ in scheme.points({}, last=False)
+        ]
     # Stage-wise, where the scheme's rule gives the next node explicitly, the next
     # node is that expression rather than a copy: a narrower stage for fatrop.
     next_given = not compact and not explicit and scheme.solves_next_node
@@ -383,16 +431,64 @@ def _build(structure: Structure, function_options: dict) -> Built:
         """``M(q) qdd + c + G - S tau``, docs/model.md eq. (EL), in implicit form."""
         return dynamics.inverse_dynamics(x[:2], x[2:], a, arm) - ca.mtimes(S, u)
 
-    def path_rows(x):
+    def obstacle_rows(x, separation):
+        """Keep-out rows of one point (all >= 0), docs/collision.md. ``separation``
+        holds the point's separating lines, or None where it has none (the final
+        node, fixed at the goal, which the loader checks): then only the rows that
+        need no separation variables."""
+        obstacles = p[layout.slices["obstacles"]]
+        margins = p[layout.slices["margins"]]
+        radius = p[layout.slices["link_radius"]]
+        n_obstacles = len(structure.obstacles)
+        tip = dynamics.fk(x[:2], arm)
+        if structure.collision == "end-effector":
+            bodies_ = [(None, tip, 0.0)]
+        else:
+            elbow = arm[0] * ca.vertcat(ca.cos(x[0]), ca.sin(x[0]))
+            bodies_ = [(None, elbow, radius[0]), (elbow, tip, radius[1])]  # None: the base, the origin
+        lines = {}
+        if separation is not None:
+            offset = 0
+            for body, j, size in separation_layout(structure):
+                lines[body, j] = separation[offset : offset + size]
+                offset += size
+        rows = []
+        for body, (a, b, r) in enumerate(bodies_):
+            ends = [e for e in (a, b) if e is not None]
+            if structure.collision == "end-effector":
+                ends = [tip]
+            for j, shape in enumerate(structure.obstacles):
+                o = obstacles[layout.obstacle_offsets[j] : layout.obstacle_offsets[j] + OBSTACLE_PARAMETERS[shape]]
+                gap = r + margins[body * n_obstacles + j]
+                if shape == "wall":
+                    rows += [ca.dot(o[:2], e) - o[2] - gap for e in ends]
+                elif shape == "circle" and structure.collision == "end-effector":
+                    rows.append(ca.sumsqr(tip - o[:2]) - (o[2] + gap) ** 2)
+                elif (body, j) in lines:
+                    line = lines[body, j]
+                    normal = line[:2]
+                    rows.append(1 - ca.sumsqr(normal))
+                    if shape == "circle":
+                        # the base end a = 0 included: n . (a - c) >= R + r
+                        rows += [ca.dot(normal, (e if e is not None else 0) - o[:2]) - o[2] - gap for e in (a, b)]
+                    else:
+                        beta = line[2]
+                        rows += [(ca.dot(normal, e) if e is not None else 0) - beta - gap for e in ((a, b) if structure.collision == "arm" else (tip,))]
+                        rows += [beta - ca.dot(normal, o[2 * v : 2 * v + 2]) for v in range(4)]
+                        # The box holds the disk of its inradius: this row keeps n away
+                        # from 0 when the required gap is 0 (docs/collision.md).
+                        centre = (o[0:2] + o[4:6]) / 2
+                        inradius = ca.fmin(ca.norm_2(o[2:4] - o[0:2]), ca.norm_2(o[6:8] - o[0:2])) / 2
+                        rows.append(beta - ca.dot(normal, centre) - inradius)
+        return rows
+
+    def path_rows(x, separation):
         rows = []
         if structure.elbow_limits:
             elbow = p[layout.slices["elbow"]]
             rows += [x[1] - x[0] - elbow[0], elbow[1] - (x[1] - x[0])]
         if structure.obstacles:
-            tip = dynamics.fk(x[:2], arm)
-            obstacles = p[layout.slices["obstacles"]]
-            for i in range(structure.obstacles):
-                rows.append(ca.sumsqr(tip - obstacles[3 * i : 3 * i + 2]) - obstacles[3 * i + 2] ** 2)
+            rows += obstacle_rows(x, separation)
         return rows
 
     def point_rows(v, last):
@@ -400,7 +496,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
         for xs, us, as_ in scheme.points(v, last):
             if not explicit:
                 equalities.append(dynamics_residual(v[xs], v[us], v[as_]))
-            inequalities += path_rows(v[xs])
+            inequalities += path_rows(v[xs], None if last else v.get(f"sep_{xs}"))
         return equalities, inequalities
 
     # Gap-closing rows first (fatrop walks the diagonal of s_{k+1}), then the

@@ -17,8 +17,8 @@ import multiprocessing
 
 import numpy as np
 
-from . import dynamics, nlp
-from .audit import Audit, audit
+from . import dynamics, geometry, nlp
+from .audit import CLEARANCE_TOLERANCE, OBSTACLE_SAMPLES, Audit, audit
 from .errors import ArmoptError, ProblemError
 from .problem import Problem
 from .search import Guess, _goal_state, base_winding, candidate_guesses, guess_motion
@@ -143,13 +143,32 @@ def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndar
             x0[idx] = T
             continue
         q, qd, qdd = guess_motion(problem, guess, t)
-        if component.kind == "state":
+        if component.kind == "separation":
+            x0[idx] = separation_guess(built.structure, problem, q)
+        elif component.kind == "state":
             x0[idx] = np.hstack([q, qd])
         elif component.kind == "accel":
             x0[idx] = qdd
         elif component.kind == "torque":
             x0[idx] = _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
     return x0
+
+
+def separation_guess(structure: nlp.Structure, problem: Problem, q: np.ndarray) -> np.ndarray:
+    """Separating lines (docs/collision.md) for configurations ``q`` (n, 2): for each
+    body and obstacle, the line midway between them, normal to their nearest
+    points (where they overlap, along the least penetration). Shape (n, size)."""
+    q = np.atleast_2d(q)
+    bodies = geometry.bodies(problem, q)
+    rows = np.zeros((len(q), sum(size for *_, size in nlp.separation_layout(structure))))
+    for i in range(len(q)):
+        values = []
+        for body, j, size in nlp.separation_layout(structure):
+            _, a, b, _ = bodies[body]
+            normal, beta = geometry.separating_line(a[i], b[i], problem.obstacles[j])
+            values += [normal[0], normal[1], beta][:size]
+        rows[i] = values
+    return rows
 
 
 def _inverse_dynamics(arm, q, qd, qdd) -> np.ndarray:
@@ -190,7 +209,8 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         degree=tr.degree if tr.method == "radau" else None,
         actuation=problem.arm.actuation,
         free_duration=problem.duration.free,
-        obstacles=len(problem.obstacles),
+        obstacles=tuple(o.shape for o in problem.obstacles),
+        collision=problem.collision,
         elbow_limits=problem.limits.elbow is not None,
         torque_limits=problem.limits.torque is not None,
         velocity_limits=problem.limits.velocity is not None,
@@ -202,10 +222,21 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
     )
 
 
+def obstacle_parameters(obstacle) -> list[float]:
+    """One obstacle's NLP parameters (:data:`armopt.nlp.OBSTACLE_PARAMETERS`)."""
+    if obstacle.shape == "circle":
+        return [*obstacle.center, obstacle.radius]
+    if obstacle.shape == "box":
+        return list(geometry.box_corners(obstacle).ravel())
+    return [*obstacle.normal, float(np.dot(obstacle.normal, obstacle.point))]
+
+
 def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: float, margins=None) -> np.ndarray:
-    """The NLP's data. ``margins`` [m] inflate the obstacles' radii (see :func:`solve`)."""
-    margins = np.zeros(len(problem.obstacles)) if margins is None else margins
-    obstacles = [v for o, m in zip(problem.obstacles, margins) for v in (*o.center, o.radius + m)]
+    """The NLP's data. ``margins`` [m], shape (bodies, obstacles), inflate each
+    body's required clearance from each obstacle (see :func:`_clear_obstacles_densely`)."""
+    bodies = nlp.bodies(built.structure)
+    margins = np.zeros((bodies, len(problem.obstacles))) if margins is None else np.asarray(margins, dtype=float)
+    obstacles = [v for o in problem.obstacles for v in obstacle_parameters(o)]
     return built.parameters.pack(
         arm=problem.arm.parameters,
         start=problem.start.state,
@@ -217,6 +248,8 @@ def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: floa
         torque_limit=problem.limits.torque if problem.limits.torque is not None else (0.0, 0.0),
         velocity_limit=problem.limits.velocity if problem.limits.velocity is not None else (0.0, 0.0),
         obstacles=obstacles,
+        margins=margins.ravel(),
+        link_radius=problem.arm.link_radius,
     )
 
 
@@ -409,7 +442,7 @@ def solve(
     the default guesses run.
     """
     options = tuple(sorted((solver_options or {}).items()))
-    guesses = [guess] if guess is not None else candidate_guesses(problem, starts)
+    guesses = [guess] if guess is not None else _passable(problem, candidate_guesses(problem, starts))
     solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)
     structure = structure_of(problem, solver, options, expand)
     cached = nlp.build.cache_info().currsize
@@ -453,30 +486,62 @@ def solve(
     solve_time = sum(o.solve_time_s for o in outcomes)
     margins = None
     if problem.obstacles and outcome.status in SUCCESS:
-        outcome, margins, extra = _clear_obstacles_densely(built, problem, chosen, outcome, lbx, ubx)
-        solve_time += extra
+        # The best start that clears every obstacle densely, after inflating
+        # where it cuts in: a plan that collides between the points is no plan.
+        for i in [i for i in ranked if outcomes[i].status in SUCCESS]:
+            cleared, margins, extra = _clear_obstacles_densely(built, problem, guesses[i], outcomes[i], lbx, ubx)
+            solve_time += extra
+            if cleared.status in SUCCESS and _dense_clearance(built, problem, cleared, guesses[i]) >= -CLEARANCE_TOLERANCE:
+                outcome, chosen = cleared, guesses[i]
+                break
+        else:
+            outcome, chosen = outcomes[best], guesses[best]
+            margins = None
     plan = _plan(built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
-    plan.obstacle_margins = None if margins is None else [float(m) for m in margins]
+    plan.obstacle_margins = None if margins is None else margins.tolist()
+    if plan.success and plan.audit is not None and plan.audit.clearance < -CLEARANCE_TOLERANCE:
+        plan.success, plan.status = False, "collision"
+        plan.message += f"; collides between the points: clearance {plan.audit.contact.describe()}"
     return plan
 
 
+def _passable(problem: Problem, guesses: list[Guess]) -> list[Guess]:
+    """The guesses whose turn of link 1 does not have to cross an obstacle
+    (:func:`armopt.geometry.link1_sweep_clear`): a local solve from one of the
+    others only finds out slowly that its class has no collision-free plan.
+    All of them if none passes."""
+    q1 = problem.start.q[0]
+    kept = [g for g in guesses if geometry.link1_sweep_clear(problem, q1, _goal_state(problem, g.winding)[0])]
+    return kept or guesses
+
+
+def _dense_clearance(built, problem, outcome, guess) -> float:
+    duration = _duration(built, problem, outcome.x)
+    trajectory = _trajectory(built, outcome.x, _parameters(built, problem, guess.winding, duration), duration)
+    return float(geometry.clearance(problem, trajectory.state(trajectory.sample(OBSTACLE_SAMPLES))[:, :2]).min())
+
+
 def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: int = 6):
-    """Keep-out holds at the collocation points; between them the path may cut
-    a corner. Measure the worst cut of each obstacle along the interpolant and
-    re-solve, warm-started, with that obstacle's radius inflated by more than
-    the cut, until the path clears every obstacle densely."""
-    margins = np.zeros(len(problem.obstacles))
+    """Keep-out holds at the collocation points; between them a link may cut a
+    corner of an obstacle, or tunnel through a thin one. Measure each body's
+    worst clearance from each obstacle along the interpolant (exact distances,
+    :mod:`armopt.geometry`) and re-solve, warm-started, with that body's
+    required clearance from that obstacle raised by more than the cut, until
+    the path clears every obstacle densely. Returns the outcome, the margins
+    (bodies, obstacles) [m] and the extra solve time; the audit says whether
+    it cleared."""
+    margins = np.zeros((nlp.bodies(built.structure), len(problem.obstacles)))
     extra_time = 0.0
+    floor = 1e-6 * sum(problem.arm.lengths)
     for _ in range(rounds):
         duration = _duration(built, problem, outcome.x)
         p = _parameters(built, problem, guess.winding, duration, margins)
         trajectory = _trajectory(built, outcome.x, p, duration)
-        q = trajectory.state(trajectory.sample(20))[:, :2]
-        tip = problem.arm.fk_many(q[:, :2])
-        cuts = np.array([o.radius - np.hypot(*(tip - o.center).T).min() for o in problem.obstacles])
+        q = trajectory.state(trajectory.sample(OBSTACLE_SAMPLES))[:, :2]
+        cuts = -geometry.clearances(problem, q).min(axis=0)  # (bodies, obstacles), > 0: inside
         if np.all(cuts <= 0):
             break
-        margins = margins + np.where(cuts > 0, 1.5 * cuts + 1e-6 * sum(problem.arm.lengths), 0.0)
+        margins = margins + np.where(cuts > 0, 1.5 * cuts + floor, 0.0)
         p = _parameters(built, problem, guess.winding, duration, margins)
         refined = _run(built, p, lbx, ubx, outcome.x)
         extra_time += refined.solve_time_s
@@ -484,3 +549,4 @@ def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: i
             break
         outcome = refined
     return outcome, margins, extra_time
+

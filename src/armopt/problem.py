@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from . import geometry
 from .arm import ELBOWS, Arm
 from .dynamics import ACTUATIONS
 from .errors import ProblemError, UnreachableError
@@ -69,10 +70,42 @@ class Limits:
     elbow: tuple[float, float] | None = None  # bounds on q2 - q1 [rad]
 
 
+SHAPES = ("circle", "box", "wall")
+COLLISIONS = ("arm", "end-effector")
+
+
 @dataclass(frozen=True)
 class Obstacle:
+    """A convex keep-out shape (docs/collision.md).
+
+    - ``circle``: ``center`` [m], ``radius`` [m] > 0;
+    - ``box``: ``center`` [m], ``size`` (w, h) [m] > 0, ``angle`` [rad] anticlockwise;
+    - ``wall``: the half-plane behind the line through ``point`` [m] with unit
+      ``normal`` pointing into the free side.
+
+    For a box ``radius`` is its circumscribed radius and for a wall ``center`` is
+    its ``point`` and ``radius`` 0, so code that only knows circles still runs
+    (the guess heuristics); exact distances are :mod:`armopt.geometry`'s.
+    """
+
     center: tuple[float, float]
     radius: float
+    shape: str = "circle"
+    size: tuple[float, float] | None = None
+    angle: float = 0.0
+    point: tuple[float, float] | None = None
+    normal: tuple[float, float] | None = None
+
+    @classmethod
+    def box(cls, center, size, angle: float = 0.0) -> "Obstacle":
+        size = (float(size[0]), float(size[1]))
+        return cls(center=tuple(center), radius=0.5 * math.hypot(*size), shape="box", size=size, angle=float(angle))
+
+    @classmethod
+    def wall(cls, point, normal) -> "Obstacle":
+        length = math.hypot(*normal)
+        unit = (normal[0] / length, normal[1] / length)
+        return cls(center=tuple(point), radius=0.0, shape="wall", point=tuple(point), normal=unit)
 
 
 @dataclass(frozen=True)
@@ -122,6 +155,8 @@ class Problem:
     cost: Cost = field(default_factory=Cost)
     limits: Limits = field(default_factory=Limits)
     obstacles: tuple[Obstacle, ...] = ()
+    #: which bodies keep out of the obstacles: ``arm`` (both link capsules) or ``end-effector`` (the tip)
+    collision: str = "arm"
     transcription: Transcription = field(default_factory=Transcription)
     tracking: Tracking | None = None
     source: str | None = None
@@ -258,6 +293,7 @@ def _arm(r: _Reader) -> Arm:
         masses=r.pair("masses", required=True, positive=True),
         gravity=r.number("gravity", default=9.81, minimum=0.0),
         actuation=r.choice("actuation", ACTUATIONS, default="absolute"),
+        link_radius=r.pair("link_radius", minimum=0.0) or (0.0, 0.0),
     )
 
 
@@ -297,6 +333,23 @@ def _duration(source, data) -> Duration:
     fake = _Reader(source, "", {"duration": data})
     value = fake.number("duration", required=True, minimum=0.0, strict_min=True)
     return Duration(free=False, value=value)
+
+
+def _obstacle(source, key, data) -> Obstacle:
+    r = _reader(source, key, data, ())
+    shape = r.choice("shape", SHAPES, default="circle")
+    r.known = {"circle": ("shape", "center", "radius"), "box": ("shape", "center", "size", "angle"), "wall": ("shape", "point", "normal")}[shape]
+    if shape == "circle":
+        obstacle = Obstacle(center=r.pair("center", required=True), radius=r.number("radius", required=True, minimum=0.0, strict_min=True))
+    elif shape == "box":
+        obstacle = Obstacle.box(r.pair("center", required=True), r.pair("size", required=True, positive=True), r.number("angle", default=0.0))
+    else:
+        point, normal = r.pair("point", required=True), r.pair("normal", required=True)
+        if math.hypot(*normal) == 0.0:
+            r.fail("must not be zero (it points into the free side)", r.key("normal"))
+        obstacle = Obstacle.wall(point, normal)
+    r.done()
+    return obstacle
 
 
 def _controller(source, key, data) -> Controller:
@@ -363,7 +416,7 @@ def _tracking(source, data) -> Tracking:
     return Tracking(rate_hz=rate, controllers=controllers, plant=plant, disturbance=disturbance, settle=settle, noise=noise, seed=seed)
 
 
-TOP_KEYS = ("name", "arm", "start", "goal", "duration", "cost", "limits", "obstacles", "transcription", "tracking")
+TOP_KEYS = ("name", "arm", "start", "goal", "duration", "cost", "limits", "obstacles", "collision", "transcription", "tracking")
 
 
 def parse_problem(data: Any, source: str = "<problem>", default_name: str = "problem") -> Problem:
@@ -375,7 +428,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     elif not isinstance(name, str) or not name.strip() or any(c in name for c in "/\\\0") or name in (".", ".."):
         top.fail("expected a non-empty string usable as a folder name", "name")
     arm_reader = top.sub("arm", required=True)
-    arm_reader.known = ("lengths", "masses", "gravity", "actuation")
+    arm_reader.known = ("lengths", "masses", "gravity", "actuation", "link_radius")
     arm = _arm(arm_reader)
     arm_reader.done()
 
@@ -416,12 +469,8 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     if raw is not None:
         if not isinstance(raw, list):
             top.fail(f"expected a list of obstacles, got {_kind(raw)}", "obstacles")
-        for i, item in enumerate(raw):
-            r = _reader(source, f"obstacles[{i}]", item, ("center", "radius"))
-            obstacles.append(
-                Obstacle(center=r.pair("center", required=True), radius=r.number("radius", required=True, minimum=0.0, strict_min=True))
-            )
-            r.done()
+        obstacles = [_obstacle(source, f"obstacles[{i}]", item) for i, item in enumerate(raw)]
+    collision = top.choice("collision", COLLISIONS, default="arm")
 
     transcription = Transcription()
     r = top.sub("transcription")
@@ -455,6 +504,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
         cost=cost,
         limits=limits,
         obstacles=tuple(obstacles),
+        collision=collision,
         transcription=transcription,
         tracking=tracking,
         source=source,
@@ -466,15 +516,32 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
 def _check_consistency(problem: Problem):
     """Input errors that need more than one key: endpoints inside obstacles or outside limits."""
     source = problem.source
+    if problem.collision == "arm":
+        # The base is part of link 1 in every configuration: no plan can clear an
+        # obstacle that covers it.
+        for i, obstacle in enumerate(problem.obstacles):
+            gap = float(geometry.point_distance(np.zeros((1, 2)), obstacle)[0]) - problem.arm.link_radius[0]
+            if gap < 0:
+                key = "point" if obstacle.shape == "wall" else "center"
+                raise ProblemError(
+                    f"{source}: obstacles[{i}].{key}: the obstacle covers the arm's base (0, 0) "
+                    f"(clearance of link 1 there {gap:.3g} m)"
+                )
     for which in ("start", "goal"):
         endpoint = getattr(problem, which)
         key = f"{which}.xy" if endpoint.xy is not None else f"{which}.q"
         tip = problem.arm.fk(endpoint.q)
         for i, obstacle in enumerate(problem.obstacles):
-            if np.hypot(*(tip - obstacle.center)) < obstacle.radius:
+            if geometry.point_distance(tip[None, :], obstacle)[0] < 0:
                 raise ProblemError(
                     f"{source}: {key}: the end effector at ({tip[0]:.3g}, {tip[1]:.3g}) lies inside obstacles[{i}]"
                 )
+        found = geometry.closest(problem, np.array([endpoint.q]))
+        if found is not None and found.clearance < 0:
+            raise ProblemError(
+                f"{source}: {key}: {found.body} (radius {problem.arm.link_radius[int(found.body[-1]) - 1]:g} m) "
+                f"collides with obstacles[{found.obstacle}] (clearance {found.clearance:.3g} m)"
+            )
         if problem.limits.elbow is not None:
             low, high = problem.limits.elbow
             theta = endpoint.q[1] - endpoint.q[0]
