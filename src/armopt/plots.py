@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from . import plotgeometry
 from .planner import Plan
 
 COLOURS = tuple(f"tab:{c}" for c in ("blue", "orange", "green", "red", "purple", "brown", "pink", "gray", "olive", "cyan"))
@@ -78,10 +79,9 @@ def draw_workspace(ax, problem, extra_margin: float = 0.1):
     ax.add_patch(Circle((0, 0), r_max, fill=False, color="0.6", lw=0.8, ls="--"))
     if r_min > 0:
         ax.add_patch(Circle((0, 0), r_min, fill=False, color="0.6", lw=0.8, ls="--"))
-    for obstacle in problem.obstacles:
-        ax.add_patch(Circle(obstacle.center, obstacle.radius, color="tab:red", alpha=0.25))
-    ax.plot(0, 0, "ks", ms=6)
     bound = r_max * (1 + extra_margin)
+    plotgeometry.draw_obstacles(ax, problem, bound)
+    ax.plot(0, 0, "ks", ms=6)
     ax.set_xlim(-bound, bound)
     ax.set_ylim(-bound, bound)
     ax.set_aspect("equal")
@@ -109,11 +109,13 @@ def plot_workspace(plan: Plan, path: Path, snapshots: int = 6) -> Path:
     for i, ti in enumerate(np.linspace(0, plan.duration, snapshots)):
         shade = 0.75 - 0.6 * i / max(1, snapshots - 1)
         points = arm_points(problem.arm, traj.state([ti])[0, :2])
+        plotgeometry.draw_capsules(ax, problem, traj.state([ti])[0, :2], colour=str(shade))
         ax.plot(points[:, 0], points[:, 1], "-o", color=str(shade), lw=2.5, ms=4, zorder=2)
         ax.annotate(f"{ti:.2f} s", points[-1], textcoords="offset points", xytext=(4, 4), fontsize=7, color="0.3")
     ax.plot(tip[:, 0], tip[:, 1], color="tab:blue", lw=1.8, label="end-effector path", zorder=3)
     ax.plot(*tip[0], "o", color="tab:green", label="start", zorder=4)
     ax.plot(*tip[-1], "*", color="tab:red", ms=12, label="goal", zorder=4)
+    plotgeometry.mark_contacts(ax, problem, traj.state(traj.sample(40))[:, :2])
     ax.legend(loc="lower left", fontsize=8)
     ax.set_title(f"{problem.name}: {plan.status}, T = {plan.duration:.3g} s, effort {plan.effort:.4g} N^2 m^2 s", fontsize=10)
     return _save(fig, path)
@@ -181,6 +183,7 @@ def animate(plan: Plan, path: Path, results=None, frames: int = 60) -> Path:
     (trace,) = ax.plot([], [], color="tab:blue", lw=0.8)
     title = ax.set_title("")
     ax.legend(loc="lower left", fontsize=7)
+    capsules = plotgeometry.capsule_updater(ax, problem)
     trail = []
 
     def update(i):
@@ -188,6 +191,7 @@ def animate(plan: Plan, path: Path, results=None, frames: int = 60) -> Path:
         q_plan = plan.trajectory.state([min(t, plan.duration)])[0, :2]
         pts = arm_points(problem.arm, q_plan)
         planned.set_data(pts[:, 0], pts[:, 1])
+        capsules(q_plan)
         if results:
             run = results[0].run
             k = min(int(round(t / (run.t[1] - run.t[0]))), len(run.x) - 1)

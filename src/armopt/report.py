@@ -64,6 +64,8 @@ def describe_plan(plan, folder=None) -> str:
             f"  audit: max defect {_g(audit.max_defect, 3)}, replay error at goal {_g(audit.replay_error, 3)} rad, "
             f"worst constraint excess: {worst}"
         )
+        if audit.contact is not None:
+            lines.append(f"  smallest clearance from the obstacles: {audit.contact.describe()}")
     if folder is not None:
         lines.append(f"  wrote {folder}/")
     return "\n".join(lines)

@@ -92,7 +92,7 @@ def summary(plan: Plan) -> dict:
         "intervals": plan.intervals,
         "degree": plan.degree,
         "actuation": problem.arm.actuation,
-        "arm": {"lengths": list(problem.arm.lengths), "masses": list(problem.arm.masses), "gravity": problem.arm.gravity},
+        "arm": {"lengths": list(problem.arm.lengths), "masses": list(problem.arm.masses), "gravity": problem.arm.gravity, "link_radius": list(problem.arm.link_radius)},
         "start_xy": problem.arm.fk(plan.q[0]).tolist(),
         "goal_xy": problem.arm.fk(plan.q[-1]).tolist(),
         "max_defect": audit.max_defect if audit else None,
@@ -100,6 +100,13 @@ def summary(plan: Plan) -> dict:
         "violations": audit.violations if audit else {},
         "replay_error": audit.replay_error if audit else None,
         "replay_velocity_error": audit.replay_velocity_error if audit else None,
+        # the smallest clearance [m] from the obstacles along the interpolant, and where
+        "clearance": (
+            {"clearance_m": audit.contact.clearance, "body": audit.contact.body, "obstacle": audit.contact.obstacle, "time_s": audit.contact.time}
+            if audit and audit.contact is not None
+            else None
+        ),
+        "collision": problem.collision,
         "peak_torque": np.abs(plan.trajectory.torque(plan.trajectory.sample(10))).max(axis=0).tolist(),
         "start_q": plan.q[0].tolist(),
         "goal_q": plan.q[-1].tolist(),
