@@ -56,6 +56,9 @@ class Structure:
     #: ``arm``: both link capsules keep out of the obstacles, through separating
     #: lines (docs/collision.md); ``end-effector``: the tip point only.
     collision: str = "arm"
+    #: each separating line also separates the obstacle from the bodies at the
+    #: neighbouring point in time (docs/collision.md, "Between the points")
+    swept: bool = True
 
     def __post_init__(self):
         if isinstance(self.obstacles, int):
@@ -431,49 +434,54 @@ def _build(structure: Structure, function_options: dict) -> Built:
         """``M(q) qdd + c + G - S tau``, docs/model.md eq. (EL), in implicit form."""
         return dynamics.inverse_dynamics(x[:2], x[2:], a, arm) - ca.mtimes(S, u)
 
-    def obstacle_rows(x, separation):
+    def body_ends(x):
+        """Each body's segment ends at state ``x`` (the base, a constant, left out)
+        and its radius: both link capsules, or the tip alone."""
+        tip = dynamics.fk(x[:2], arm)
+        if structure.collision == "end-effector":
+            return [([tip], 0.0)]
+        radius = p[layout.slices["link_radius"]]
+        elbow = arm[0] * ca.vertcat(ca.cos(x[0]), ca.sin(x[0]))
+        return [([elbow], radius[0]), ([elbow, tip], radius[1])]
+
+    def obstacle_rows(x, separation, partner):
         """Keep-out rows of one point (all >= 0), docs/collision.md. ``separation``
         holds the point's separating lines, or None where it has none (the final
         node, fixed at the goal, which the loader checks): then only the rows that
-        need no separation variables."""
+        need no separation variables. Each line also separates the obstacle from
+        the bodies at ``partner``, the neighbouring point in time, so that a link
+        cannot jump across a thin obstacle between two points."""
         obstacles = p[layout.slices["obstacles"]]
         margins = p[layout.slices["margins"]]
-        radius = p[layout.slices["link_radius"]]
         n_obstacles = len(structure.obstacles)
-        tip = dynamics.fk(x[:2], arm)
-        if structure.collision == "end-effector":
-            bodies_ = [(None, tip, 0.0)]
-        else:
-            elbow = arm[0] * ca.vertcat(ca.cos(x[0]), ca.sin(x[0]))
-            bodies_ = [(None, elbow, radius[0]), (elbow, tip, radius[1])]  # None: the base, the origin
         lines = {}
         if separation is not None:
             offset = 0
             for body, j, size in separation_layout(structure):
                 lines[body, j] = separation[offset : offset + size]
                 offset += size
+        partners = body_ends(partner) if (partner is not None and structure.swept) else None
         rows = []
-        for body, (a, b, r) in enumerate(bodies_):
-            ends = [e for e in (a, b) if e is not None]
-            if structure.collision == "end-effector":
-                ends = [tip]
+        for body, (ends, r) in enumerate(body_ends(x)):
+            # link 1's base end is the origin, on the line's side when beta <= -gap
+            base = [ca.SX.zeros(2)] if (structure.collision == "arm" and body == 0) else []
             for j, shape in enumerate(structure.obstacles):
                 o = obstacles[layout.obstacle_offsets[j] : layout.obstacle_offsets[j] + OBSTACLE_PARAMETERS[shape]]
                 gap = r + margins[body * n_obstacles + j]
-                if shape == "wall":
+                if shape == "wall":  # n . e >= n . p + gap: no variables, and nothing to jump across
                     rows += [ca.dot(o[:2], e) - o[2] - gap for e in ends]
                 elif shape == "circle" and structure.collision == "end-effector":
-                    rows.append(ca.sumsqr(tip - o[:2]) - (o[2] + gap) ** 2)
+                    rows.append(ca.sumsqr(ends[0] - o[:2]) - (o[2] + gap) ** 2)  # as before issue 12
                 elif (body, j) in lines:
                     line = lines[body, j]
                     normal = line[:2]
                     rows.append(1 - ca.sumsqr(normal))
-                    if shape == "circle":
-                        # the base end a = 0 included: n . (a - c) >= R + r
-                        rows += [ca.dot(normal, (e if e is not None else 0) - o[:2]) - o[2] - gap for e in (a, b)]
-                    else:
+                    points = base + ends + (partners[body][0] if partners is not None else [])
+                    if shape == "circle":  # n . (e - c) >= R + gap at every end
+                        rows += [ca.dot(normal, e - o[:2]) - o[2] - gap for e in points]
+                    else:  # n . e >= beta + gap, n . corner <= beta
                         beta = line[2]
-                        rows += [(ca.dot(normal, e) if e is not None else 0) - beta - gap for e in ((a, b) if structure.collision == "arm" else (tip,))]
+                        rows += [ca.dot(normal, e) - beta - gap for e in points]
                         rows += [beta - ca.dot(normal, o[2 * v : 2 * v + 2]) for v in range(4)]
                         # The box holds the disk of its inradius: this row keeps n away
                         # from 0 when the required gap is 0 (docs/collision.md).
@@ -482,21 +490,33 @@ def _build(structure: Structure, function_options: dict) -> Built:
                         rows.append(beta - ca.dot(normal, centre) - inradius)
         return rows
 
-    def path_rows(x, separation):
+    def path_rows(x, separation, partner):
         rows = []
         if structure.elbow_limits:
             elbow = p[layout.slices["elbow"]]
             rows += [x[1] - x[0] - elbow[0], elbow[1] - (x[1] - x[0])]
         if structure.obstacles:
-            rows += obstacle_rows(x, separation)
+            rows += obstacle_rows(x, separation, partner)
         return rows
+
+    # Each point's neighbour in time within the stage's closed interval: the next
+    # point where the stage owns the node (trapezoidal, Hermite-Simpson), else the
+    # previous one (Radau, whose points end at the next node). Together the pairs
+    # cover every two consecutive points of the mesh once.
+    point_names = [xs for xs, _, _ in scheme.points({}, last=False)]
+    if "x" in point_names:
+        sequence = point_names + [scheme.next_state_names()[0]]
+        partner_of = dict(zip(sequence[:-1], sequence[1:]))
+    else:
+        sequence = ["x"] + point_names
+        partner_of = dict(zip(sequence[1:], sequence[:-1]))
 
     def point_rows(v, last):
         equalities, inequalities = [], []
         for xs, us, as_ in scheme.points(v, last):
             if not explicit:
                 equalities.append(dynamics_residual(v[xs], v[us], v[as_]))
-            inequalities += path_rows(v[xs], None if last else v.get(f"sep_{xs}"))
+            inequalities += path_rows(v[xs], None if last else v.get(f"sep_{xs}"), None if last else v[partner_of[xs]])
         return equalities, inequalities
 
     # Gap-closing rows first (fatrop walks the diagonal of s_{k+1}), then the

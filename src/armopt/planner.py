@@ -12,7 +12,7 @@ import math
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import multiprocessing
 
 import numpy as np
@@ -412,6 +412,10 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
     return plan
 
 
+#: how many times the mesh is doubled when a plan still collides between the points
+MESH_REFINEMENTS = 2
+
+
 def solve(
     problem: Problem,
     *,
@@ -440,7 +444,51 @@ def solve(
     ``warm_start``: a plan of a neighbouring problem of the same structure whose
     solution is tried first (fixed-duration or free); if it does not converge,
     the default guesses run.
+
+    With obstacles, a plan that still collides between the collocation points
+    after inflating them (:func:`_clear_obstacles_densely`) is solved again on a
+    mesh of twice the intervals, up to ``MESH_REFINEMENTS`` times; if none
+    clears, the plan comes back with status ``collision`` and ``success`` false.
     """
+    arguments = dict(
+        solver=solver, starts=starts, workers=workers, guess=guess, solver_options=solver_options,
+        warm_start=warm_start, expand=expand, reuse=reuse,
+    )
+    plan = _solve_mesh(problem, **arguments)
+    refined = problem
+    for _ in range(MESH_REFINEMENTS):
+        if plan.status != "collision":
+            break
+        transcription = refined.transcription
+        refined = refined.with_changes(transcription=replace(transcription, intervals=2 * transcription.intervals))
+        again = _solve_mesh(refined, **{**arguments, "warm_start": None})
+        again.solve_time_s += plan.solve_time_s
+        again.message += f" (mesh refined from {problem.transcription.intervals} to {refined.transcription.intervals} intervals: the coarser plan collided between the points)"
+        plan = again
+    return plan
+
+
+def _mark_collision(plan: Plan) -> Plan:
+    """A plan that collides between the points is not a success (issue 12's figure: -1e-4 m)."""
+    if plan.success and plan.audit is not None and plan.audit.clearance < -CLEARANCE_TOLERANCE:
+        plan.success, plan.status = False, "collision"
+        plan.message += f"; collides between the points: clearance {plan.audit.contact.describe()}"
+    return plan
+
+
+def _solve_mesh(
+    problem: Problem,
+    *,
+    solver: str | None = None,
+    starts: int | None = None,
+    workers: int | None = None,
+    guess: Guess | None = None,
+    solver_options: dict | None = None,
+    warm_start: "Plan | None" = None,
+    expand: bool = False,
+    reuse: bool = False,
+) -> Plan:
+    """One mesh of :func:`solve` (same arguments)."""
     options = tuple(sorted((solver_options or {}).items()))
     guesses = [guess] if guess is not None else _passable(problem, candidate_guesses(problem, starts))
     solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)
@@ -460,7 +508,7 @@ def solve(
         if warm.status in SUCCESS:
             label = Guess("warm start", duration, k0)
             info = [StartOutcome(label.label, warm.status, warm.f, duration, warm.iterations, warm.solve_time_s)]
-            return _plan(built, problem, warm, label, build_time, warm.solve_time_s, info)
+            return _mark_collision(_plan(built, problem, warm, label, build_time, warm.solve_time_s, info))
     if workers is None:
         workers = min(len(guesses), os.cpu_count() or 1)
     outcomes = _solve_starts(built, problem, guesses, lbx, ubx, workers)
@@ -499,10 +547,7 @@ def solve(
             margins = None
     plan = _plan(built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
     plan.obstacle_margins = None if margins is None else margins.tolist()
-    if plan.success and plan.audit is not None and plan.audit.clearance < -CLEARANCE_TOLERANCE:
-        plan.success, plan.status = False, "collision"
-        plan.message += f"; collides between the points: clearance {plan.audit.contact.describe()}"
-    return plan
+    return _mark_collision(plan)
 
 
 def _passable(problem: Problem, guesses: list[Guess]) -> list[Guess]:
