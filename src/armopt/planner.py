@@ -584,9 +584,12 @@ def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: i
         trajectory = _trajectory(built, outcome.x, p, duration)
         q = trajectory.state(trajectory.sample(OBSTACLE_SAMPLES))[:, :2]
         cuts = -geometry.clearances(problem, q).min(axis=0)  # (bodies, obstacles), > 0: inside
-        if np.all(cuts <= 0):
+        # Cuts within half the audit's tolerance stand: chasing them would only
+        # make the result depend on the last digits of the solution.
+        deep = cuts > CLEARANCE_TOLERANCE / 2
+        if not np.any(deep):
             break
-        margins = margins + np.where(cuts > 0, 1.5 * cuts + floor, 0.0)
+        margins = margins + np.where(deep, 1.5 * cuts + floor, 0.0)
         p = _parameters(built, problem, guess.winding, duration, margins)
         refined = _run(built, p, lbx, ubx, outcome.x)
         extra_time += refined.solve_time_s

@@ -59,7 +59,7 @@ def draw_capsules(ax, problem, q, colour="0.5", alpha: float = 0.35, zorder: int
             ax.add_patch(Polygon(capsule_outline(a, b, r), closed=True, color=colour, alpha=alpha, lw=0, zorder=zorder))
 
 
-def mark_contacts(ax, problem, q, tolerance: float = 1e-3, label: bool = True):
+def mark_contacts(ax, problem, q, tolerance: float = 2.5e-3, label: bool = True):
     """A cross at every point where a body comes within ``tolerance`` [m] of an
     obstacle along the configurations ``q`` (n, 2); returns how many."""
     points = geometry.contacts(problem, q, tolerance)
