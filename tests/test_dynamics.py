@@ -54,6 +54,42 @@ def test_derived_dynamics_match_the_closed_form(arm, q, qd, qdd):
     np.testing.assert_allclose(arm.inverse_dynamics(q, qd, qdd), expected, rtol=0, atol=1e-12 * scale)
 
 
+def _lagrangian_from_positions():
+    """The Euler-Lagrange terms from link 2's centre *position*, differentiated by
+    CasADi here: an independent derivation of what dynamics.py writes via eq. (K)."""
+    import casadi as ca
+
+    q, qd, qdd, p = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("p", 5)
+    l1, l2, m1, m2, g = ca.vertsplit(p)
+    centre = ca.vertcat(l1 * ca.cos(q[0]) + l2 / 2 * ca.cos(q[1]), l1 * ca.sin(q[0]) + l2 / 2 * ca.sin(q[1]))
+    velocity = ca.jtimes(centre, q, qd)
+    kinetic = 0.5 * m1 * l1**2 / 3 * qd[0] ** 2 + 0.5 * m2 * l2**2 / 12 * qd[1] ** 2 + 0.5 * m2 * ca.dot(velocity, velocity)
+    potential = m1 * g * l1 / 2 * ca.sin(q[0]) + m2 * g * centre[1]
+    momentum = ca.gradient(kinetic, qd)
+    u = ca.mtimes(ca.jacobian(momentum, qd), qdd) + ca.mtimes(ca.jacobian(momentum, q), qd) - ca.gradient(kinetic - potential, q)
+    return ca.Function("oracle", [q, qd, qdd, p], [u, kinetic, potential])
+
+
+ORACLE = _lagrangian_from_positions()
+
+
+@settings(max_examples=200, deadline=None)
+@given(arms, angles, rates, rates)
+def test_energies_match_a_derivation_from_the_centre_positions(arm, q, qd, qdd):
+    u, kinetic, potential = (np.asarray(v).ravel() for v in ORACLE(q, qd, qdd, arm.parameters))
+    scale = max(1.0, float(np.abs(u).max()))
+    np.testing.assert_allclose(np.asarray(dynamics.generalized_forces(q, qd, qdd, arm.parameters)).ravel(), u, rtol=0, atol=1e-12 * scale)
+    k, v = (float(e) for e in dynamics.energy(q, qd, arm.parameters))
+    assert k == pytest.approx(float(kinetic[0]), rel=1e-12, abs=1e-12)
+    assert v == pytest.approx(float(potential[0]), rel=1e-12, abs=1e-12)
+
+
+def test_the_nlps_dynamics_are_compact():
+    # eq. (K) in cos(q2 - q1) keeps every NLP evaluation cheap: the position-based
+    # derivation needs 169 operations for M qdd + c + G.
+    assert dynamics.generalized_forces.n_instructions() < 0.5 * ORACLE.n_instructions()
+
+
 @settings(max_examples=200, deadline=None)
 @given(arms, angles)
 def test_mass_matrix_is_symmetric_positive_definite(arm, q):
