@@ -39,6 +39,9 @@ TRACK_COLUMNS = ["track_kind", "track_rms_error_m", "track_max_error_m", "track_
 class Options:
     solver: str | None = None
     starts: int | None = None
+    #: ``global`` / ``local`` for every problem; None: each problem's search.mode
+    mode: str | None = None
+    seed: int | None = None
     track: bool = False
     figures: bool = False
     warm_start: bool = False
@@ -70,6 +73,8 @@ def content_hash(point: Point, options: Options) -> str:
         "problem": dataclasses.asdict(problem) if problem is not None else point.error,
         "solver": options.solver,
         "starts": options.starts,
+        "mode": options.mode,
+        "seed": options.seed,
         "track": options.track,
         "version": __version__,
     }
@@ -120,7 +125,9 @@ def run_point(point: Point, out: str, options: Options, digest: str) -> dict:
     warm = _LAST_PLAN.get("plan") if options.warm_start else None
     # Each structure is solved many times here, which repays fatrop's longer build.
     try:
-        plan = solve(problem, solver=options.solver, starts=options.starts, workers=1, warm_start=warm, reuse=True)
+        plan = solve(
+            problem, solver=options.solver, starts=options.starts, mode=options.mode, seed=options.seed, workers=1, warm_start=warm, reuse=True
+        )
     except ArmoptError as error:  # found only when building (jit without a compiler): this point's input error
         return _row(dataclasses.replace(point, error=str(error)), None, None, digest, reused=False)
     if plan.success:

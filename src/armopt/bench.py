@@ -25,6 +25,8 @@ BASIC = {
     "start": {"xy": [1.2, -0.6]},
     "goal": {"xy": [-0.4, 1.3]},
     "duration": 1.0,
+    # Speed is that of one local solve; the global search has its own bench (--global).
+    "search": {"mode": "local"},
 }
 
 

@@ -49,13 +49,23 @@ def _load_all(paths) -> tuple[list, int]:
     return problems, code
 
 
+def search_options(args) -> dict:
+    """``solve``'s search arguments from the command line (None: the problem's own)."""
+    return {
+        "solver": args.solver,
+        "starts": args.starts,
+        "mode": "local" if getattr(args, "local", False) else ("global" if getattr(args, "global_search", False) else None),
+        "seed": getattr(args, "seed", None),
+    }
+
+
 def _plan_and_write(problem, args):
     from .planner import solve
     from .results import write_plan
 
     if args.jit:
         problem = problem.with_jit()
-    plan = solve(problem, solver=args.solver, starts=args.starts)
+    plan = solve(problem, **search_options(args))
     folder = Path(args.out) / problem.name
     write_plan(plan, folder)
     if not args.no_figures:
@@ -114,6 +124,13 @@ def _cmd_track(args) -> int:
 def _cmd_bench(args) -> int:
     from .bench import run, run_batch_bench
 
+    if args.global_search:
+        from .globalbench import run_global
+
+        table, _ = run_global(Path(args.set), Path(args.out))
+        print(table)
+        print(f"wrote {args.out}/global_bench.md")
+        return EXIT_OK
     if args.batch:
         print(run_batch_bench(Path(args.out)))
         print(f"wrote {args.out}/batch_bench.md")
@@ -127,7 +144,10 @@ def _cmd_batch(args) -> int:
     from .batch import Options, run_batch
     from .plots import plot_batch
 
-    options = Options(solver=args.solver, starts=args.starts, track=args.track, warm_start=args.warm_start, jit=args.jit)
+    search = search_options(args)
+    options = Options(
+        solver=args.solver, starts=args.starts, mode=search["mode"], seed=search["seed"], track=args.track, warm_start=args.warm_start, jit=args.jit
+    )
     figures = False if args.no_figures else (True if args.figures else None)
     result = run_batch(
         args.paths, args.out, args.jobs, options, progress=not args.no_progress,
@@ -156,6 +176,24 @@ def _cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def _add_search_options(parser, batch: bool = False):
+    parser.add_argument(
+        "--starts", type=int, metavar="K",
+        help="starts the search runs (exactly K; default: its own count, see docs/search.md); "
+        "with --local, the nearest class's guesses to try",
+    )
+    parser.add_argument("--seed", type=int, metavar="S", help="seed of the search's random starts (default: search.seed, else 0)")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--local", action="store_true",
+        help="one local solve from the nearest class's guesses instead of the global search (as search.mode: local)",
+    )
+    mode.add_argument(
+        "--global", dest="global_search", action="store_true",
+        help="the global search even where the file says search.mode: local" + (" (batch: every problem)" if batch else ""),
+    )
+
+
 def _add_plan_options(parser):
     parser.add_argument("files", nargs="+", metavar="FILE", help="problem files (YAML)")
     parser.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
@@ -163,12 +201,7 @@ def _add_plan_options(parser):
         "--solver", choices=["auto", "ipopt", "fatrop"],
         help="NLP solver (default: the problem's, else auto: fatrop for several starts up to N = 100, else ipopt)",
     )
-    parser.add_argument(
-        "--starts",
-        type=int,
-        metavar="K",
-        help="initial guesses to try (default: 6 for free duration or obstacles, else 1; 1 turns multi-start off)",
-    )
+    _add_search_options(parser)
     parser.add_argument("--jit", action="store_true", help=JIT_HELP)
     parser.add_argument("--no-figures", action="store_true", help="write no figures")
     parser.add_argument("--animate", action="store_true", help="also write animation.gif of the arm following the plan")
@@ -212,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--solver", choices=["auto", "ipopt", "fatrop"],
         help="NLP solver (default: each problem's, else auto: fatrop up to N = 100, else ipopt)",
     )
-    batch.add_argument("--starts", type=int, metavar="K", help="initial guesses per problem (as for solve)")
+    _add_search_options(batch, batch=True)
     batch.add_argument("--jit", action="store_true", help=JIT_HELP)
     batch.add_argument("--track", action="store_true", help="also replay each plan under the controllers")
     batch.add_argument("--warm-start", action="store_true", help="start each problem from the previous solution of its worker")
@@ -231,6 +264,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", default="results/bench", metavar="DIR", help="where to write bench.md (default: results/bench)")
     bench.add_argument("--quick", action="store_true", help="fewer meshes and repeats")
     bench.add_argument("--batch", action="store_true", help="measure batch throughput instead (400 goals, 1 and 2 workers)")
+    bench.add_argument(
+        "--global", dest="global_search", action="store_true",
+        help="measure the default global search against the brute-force best of each problem of --set instead",
+    )
+    bench.add_argument("--set", default="bench/global", metavar="DIR", help="the --global problem set and its reference.json (default: bench/global)")
     bench.set_defaults(func=_cmd_bench)
     return parser
 

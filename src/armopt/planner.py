@@ -20,7 +20,8 @@ import numpy as np
 from . import dynamics, nlp
 from .audit import Audit, audit
 from .errors import ArmoptError, ProblemError
-from .problem import Problem
+from .problem import Duration, Problem
+from . import search
 from .search import Guess, _goal_state, base_winding, candidate_guesses, guess_motion
 from .trajectory import PiecewisePolynomial, Trajectory
 
@@ -94,9 +95,12 @@ class Plan:
     starts: list = field(default_factory=list)
     best_start: str = ""
     fallback: str | None = None
-    winding: int = 0
+    #: the plan's winding class (a, b): whole turns of q1, q2 beyond the nearest class
+    winding: tuple = (0, 0)
     #: how much the obstacles were inflated [m] to clear them between the nodes
     obstacle_margins: list | None = None
+    #: what the search ran and the distinct optima it found (armopt.search.SearchReport)
+    search: object = None
     #: the NLP's solution vector and the structure it belongs to (for warm starts)
     solution: np.ndarray | None = None
     structure: object = None
@@ -130,11 +134,22 @@ class Plan:
 def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndarray:
     """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
     guess satisfies the dynamics and only the cost is left to improve."""
-    N = built.structure.intervals
-    T = guess.duration
-    x0 = np.zeros(built.nx)
     arm = problem.arm
     S_inv = np.linalg.inv(arm.actuation_matrix)
+
+    def sample(t):
+        q, qd, qdd = guess_motion(problem, guess, t)
+        return np.hstack([q, qd]), qdd, _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
+
+    return _initial_vector_from(built, sample, guess.duration)
+
+
+def _initial_vector_from(built: nlp.Built, sample, duration: float) -> np.ndarray:
+    """A motion on the NLP's blocks: ``sample(t)`` gives states (n, 4),
+    accelerations (n, 2) and motor torques (n, 2) at times ``t`` [s]."""
+    N = built.structure.intervals
+    T = duration
+    x0 = np.zeros(built.nx)
     blocks = [(c, built.index[name], np.arange(N) / N) for name, c in built.components.items()]
     blocks += [(built.components[name], idx[None, :], np.array([1.0])) for name, idx in built.last.items()]
     for component, idx, t_nodes in blocks:
@@ -142,13 +157,13 @@ def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndar
         if component.kind == "duration":
             x0[idx] = T
             continue
-        q, qd, qdd = guess_motion(problem, guess, t)
+        state, accel, torque = sample(t)
         if component.kind == "state":
-            x0[idx] = np.hstack([q, qd])
+            x0[idx] = state
         elif component.kind == "accel":
-            x0[idx] = qdd
+            x0[idx] = accel
         elif component.kind == "torque":
-            x0[idx] = _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
+            x0[idx] = torque
     return x0
 
 
@@ -249,6 +264,8 @@ class _Outcome:
     message: str
     iterations: int
     solve_time_s: float
+    #: the duration a held-duration screen solved at [s]
+    duration: float | None = None
 
 
 def _status(solver_name: str, stats: dict) -> tuple[str, str]:
@@ -300,22 +317,31 @@ def _run_start(built: nlp.Built, p, lbx, ubx, x0, fixed_duration: float | None) 
 
 
 def _worker_run(args):
-    structure, *rest = args
+    structure, deadline, *rest = args
+    if deadline is not None and time.monotonic() > deadline:
+        return None  # the search's budget is spent: this start does not run
     return _run_start(nlp.build(structure), *rest)
 
 
-def _solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None):
+def _solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadline=None):
+    """One outcome per guess (None for a start the ``deadline`` [time.monotonic()] cut off)."""
     jobs = []
     for guess in guesses:
         duration = guess.duration if problem.duration.free else problem.duration.value
         p = _parameters(built, problem, guess.winding, duration, margins)
         held = guess.duration if problem.duration.free else None
-        jobs.append((built.structure, p, lbx, ubx, _initial_vector(built, problem, guess), held))
+        jobs.append((built.structure, deadline, p, lbx, ubx, _initial_vector(built, problem, guess), held))
     if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
         # Forked workers inherit the built solver: no construction in them.
         with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork")) as pool:
-            return list(pool.map(_worker_run, jobs))
-    return [_run_start(built, *job[1:]) for job in jobs]
+            return list(pool.map(_worker_run, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+    outcomes = []
+    for job in jobs:
+        if deadline is not None and time.monotonic() > deadline:
+            outcomes.append(None)
+            continue
+        outcomes.append(_run_start(built, *job[2:]))
+    return outcomes
 
 
 def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float) -> Trajectory:
@@ -370,13 +396,105 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
         starts=starts,
         best_start=guess.label,
         fallback=fallback,
-        winding=guess.winding - base_winding(problem),
+        winding=tuple(int(v) for v in np.array(guess.turns) - np.array(base_winding(problem))),
         solution=x,
         structure=built.structure,
     )
     if np.all(np.isfinite(x)):
         plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
     return plan
+
+
+def _built(structure: nlp.Structure, problem: Problem) -> tuple[nlp.Built, float]:
+    """The NLP of ``structure`` and its construction time [s] if this call built it (0 if cached)."""
+    misses = nlp.build.cache_info().misses
+    try:
+        built = nlp.build(structure)
+    except ArmoptError as error:  # e.g. jit without a compiler: say which problem asked
+        raise ProblemError(f"{problem.source or problem.name}: {error}") from None
+    return built, (built.build_time_s if nlp.build.cache_info().misses > misses else 0.0)
+
+
+class LocalSolve:
+    """One NLP structure of a problem, built (or cached) with its bounds: how one
+    local optimum is found, from guesses or from another structure's solution.
+    It is what :func:`armopt.search.global_search` drives."""
+
+    def __init__(self, problem: Problem, structure: nlp.Structure):
+        self.problem = problem
+        #: a fixed-duration structure of a free-duration problem (the search's
+        #: screen): each guess's duration is held, and the time price added to f
+        self.held = problem.duration.free and not structure.free_duration
+        self.posed = problem.with_changes(duration=Duration(free=False, value=problem.duration.guess)) if self.held else problem
+        self.built, self.build_time_s = _built(structure, problem)
+        self.lbx, self.ubx = _bounds(self.built, self.posed)
+        self.intervals = structure.intervals
+        self.solve_time_s = 0.0
+
+    @property
+    def structure(self) -> nlp.Structure:
+        return self.built.structure
+
+    def solve_guesses(self, guesses, workers: int = 1, deadline: float | None = None) -> list:
+        if not self.held:
+            outcomes = _solve_starts(self.built, self.problem, guesses, self.lbx, self.ubx, workers, deadline=deadline)
+        else:
+            outcomes = [None] * len(guesses)
+            by_duration: dict = {}
+            for i, g in enumerate(guesses):
+                by_duration.setdefault(g.duration, []).append(i)
+            # One call per duration: the data differ, the structure does not.
+            for duration, indices in by_duration.items():
+                posed = self.problem.with_changes(duration=Duration(free=False, value=duration))
+                results = _solve_starts(self.built, posed, [guesses[i] for i in indices], self.lbx, self.ubx, workers, deadline=deadline)
+                for i, o in zip(indices, results):
+                    if o is not None:
+                        o.f += self.problem.cost.time * duration
+                        o.duration = duration
+                    outcomes[i] = o
+        self.solve_time_s += sum(o.solve_time_s for o in outcomes if o is not None)
+        return outcomes
+
+    def duration_of(self, outcome) -> float:
+        if self.held:
+            return float(outcome.duration)
+        return _duration(self.built, self.problem, outcome.x)
+
+    def trajectory_of(self, outcome, guess: Guess) -> Trajectory:
+        duration = self.duration_of(outcome)
+        return _trajectory(self.built, outcome.x, _parameters(self.built, self.posed, guess.winding, duration), duration)
+
+    def solve_from(self, source: "LocalSolve", outcome, guess: Guess) -> _Outcome:
+        """Solve starting from ``source``'s solution (another mesh), interpolated
+        by its own polynomials; a free duration starts free at that solution's."""
+        trajectory = source.trajectory_of(outcome, guess)
+        duration = trajectory.duration
+
+        def sample(t):
+            t = np.clip(t, 0.0, duration)
+            return trajectory.state(t), trajectory.state_rate(t)[:, 2:], trajectory.torque(t)
+
+        x0 = _initial_vector_from(self.built, sample, duration)
+        p = _parameters(self.built, self.problem, guess.winding, duration if self.problem.duration.free else self.problem.duration.value)
+        result = _run(self.built, p, self.lbx, self.ubx, x0)
+        self.solve_time_s += result.solve_time_s
+        return result
+
+
+def _coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
+    """The screening mesh: few intervals, explicit dynamics (fewest iterations),
+    IPOPT (it holds a duration fixed for the first phase), few iterations."""
+    from dataclasses import replace
+
+    return replace(
+        fine,
+        intervals=min(fine.intervals, search.DEFAULTS.coarse_intervals),
+        dynamics="explicit",
+        solver="ipopt",
+        options=tuple(sorted({"max_iter": search.DEFAULTS.coarse_max_iter}.items())),
+        jit=False,
+        expand=False,
+    )
 
 
 def solve(
@@ -390,35 +508,106 @@ def solve(
     warm_start: "Plan | None" = None,
     expand: bool = False,
     reuse: bool = False,
+    mode: str | None = None,
+    seed: int | None = None,
+    budget_s: float | None = None,
 ) -> Plan:
     """Plan ``problem``; returns a :class:`Plan` (never raises for a failed solve).
 
+    ``mode``: ``global`` or ``local`` (default: the problem's ``search.mode``,
+    itself ``global`` by default). The global search (:mod:`armopt.search`)
+    screens ``starts`` starts (default: its own count) across winding classes,
+    shapes and durations on a coarse mesh and refines the best; the problem's
+    own ``search.starts``, ``seed`` and ``budget_s`` apply unless given here.
+    A problem with nothing to search (a plain fixed-duration reach whose other
+    classes are clearly costlier) gets one local solve. ``plan.search`` reports
+    what ran. The local mode tries ``starts`` guesses of the nearest class
+    (default :func:`armopt.search.default_starts`).
+
     ``solver``: ``ipopt``, ``fatrop`` or ``auto`` (default: the problem's; see
-    :func:`choose_solver`). ``starts``: how
-    many initial guesses to try (default :func:`armopt.search.default_starts`); the best
-    converged one is kept and all are listed in ``plan.starts``. ``workers``:
-    processes for the starts (default: the cores, at most the starts).
-    ``guess``: one explicit initial guess instead. ``solver_options``: extra
-    options for the solver itself (IPOPT's or fatrop's own). With fatrop, a
-    start that fails is solved again with IPOPT, and ``plan.fallback`` says so.
-    ``expand``: build the whole NLP in SX and let CasADi differentiate it (about
-    5x slower to build, about as fast to solve). ``reuse``: this structure will be
-    solved many times (``armopt batch`` says so), which lets ``auto`` pick fatrop.
+    :func:`choose_solver`). ``workers``: processes for the starts (default: the
+    cores). ``guess``: one explicit initial guess instead (a local solve).
+    ``solver_options``: extra options for the solver itself (IPOPT's or fatrop's
+    own). With fatrop, a start that fails is solved again with IPOPT, and
+    ``plan.fallback`` says so. ``expand``: build the whole NLP in SX and let
+    CasADi differentiate it. ``reuse``: this structure will be solved many
+    times (``armopt batch`` says so), which lets ``auto`` pick fatrop.
     ``warm_start``: a plan of a neighbouring problem of the same structure whose
-    solution is tried first (fixed-duration or free); if it does not converge,
-    the default guesses run.
+    solution is tried first; in a local solve it is kept if it converges, in a
+    global search it competes with the search's optima.
     """
+    settings = problem.search
+    mode = mode or settings.mode
+    if mode not in search.MODES:
+        raise ValueError(f"mode must be one of {search.MODES}, got {mode!r}")
+    starts = starts if starts is not None else settings.starts
+    seed = settings.seed if seed is None else seed
+    budget = budget_s if budget_s is not None else (settings.budget_s or search.DEFAULTS.budget_s)
     options = tuple(sorted((solver_options or {}).items()))
+    if workers is None:
+        workers = os.cpu_count() or 1
+    reason = None if (guess is not None or mode == "local") else search.has_alternatives(problem)
+    if reason is None:
+        plan = _solve_local(problem, solver, starts if mode == "local" else None, workers, guess, options, warm_start, expand, reuse)
+        plan.search = search.SearchReport(
+            mode=mode if guess is None else "guess",
+            reason=None if mode == "local" or guess is not None else "nothing to search: one class, and its direct reach is clearly the cheapest",
+            starts_run=len(plan.starts), converged=sum(s.status in SUCCESS for s in plan.starts),
+            optima=[], coarse_intervals=plan.intervals, time_s=plan.solve_time_s, seed=seed,
+        )
+        return plan
+    return _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason)
+
+
+def _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason) -> Plan:
+    started = time.perf_counter()
+    fine_solver = choose_solver(problem, solver, starts=1, reuse=reuse)
+    fine = LocalSolve(problem, structure_of(problem, fine_solver, options, expand))
+    coarse = LocalSolve(problem, _coarse_structure(problem, fine.structure))
+    guesses = search.global_starts(problem, starts, seed)
+    report = search.global_search(problem, coarse, fine, guesses, workers=workers, budget_s=budget, seed=seed, reason=reason)
+    fallback = None
+    if fine.structure.solver == "fatrop" and not any(o.status in SUCCESS for o in report.optima):
+        # fatrop lost every refinement: IPOPT refines the same coarse optima.
+        fallback = "fatrop did not converge; refined again with ipopt"
+        fine = LocalSolve(problem, structure_of(problem, "ipopt", options, expand))
+        report = search.global_search(problem, coarse, fine, [g for g, _ in report.outcomes], workers=workers, budget_s=budget, seed=seed, reason=reason)
+    candidates = [(o.outcome, o.guess) for o in report.optima]
+    if warm_start is not None and warm_start.structure == fine.structure and warm_start.solution is not None:
+        duration = float(warm_start.duration) if problem.duration.free else problem.duration.value
+        warm_guess = Guess("warm start", duration, base_winding(problem))
+        warm = _run(fine.built, _parameters(fine.built, problem, warm_guess.winding, duration), fine.lbx, fine.ubx, warm_start.solution)
+        fine.solve_time_s += warm.solve_time_s
+        candidates.append((warm, warm_guess))
+    if not candidates:  # not one start converged on the coarse mesh: the local solve's own guesses
+        local = candidate_guesses(problem, None)
+        candidates = list(zip(fine.solve_guesses(local, workers), local))
+    ranked = sorted(candidates, key=lambda c: (c[0].status not in SUCCESS, c[0].f if math.isfinite(c[0].f) else np.inf))
+    outcome, chosen = ranked[0]
+    starts_info = [
+        StartOutcome(g.label, o.status, o.f, coarse.duration_of(o), o.iterations, o.solve_time_s) for g, o in report.outcomes
+    ]
+    margins = None
+    if problem.obstacles and outcome.status in SUCCESS:
+        outcome, margins, extra = _clear_obstacles_densely(fine.built, problem, chosen, outcome, fine.lbx, fine.ubx)
+        fine.solve_time_s += extra
+    build_time = fine.build_time_s + coarse.build_time_s
+    plan = _plan(fine.built, problem, outcome, chosen, build_time, fine.solve_time_s + coarse.solve_time_s, starts_info, fallback)
+    plan.obstacle_margins = None if margins is None else [float(m) for m in margins]
+    for optimum in report.optima[:6]:  # for the figures: each optimum as the scheme's polynomial
+        if optimum.status in SUCCESS and optimum.outcome is not None:
+            optimum.trajectory = fine.trajectory_of(optimum.outcome, optimum.guess)
+    report.time_s = time.perf_counter() - started
+    plan.search = report
+    return plan
+
+
+def _solve_local(problem, solver, starts, workers, guess, options, warm_start, expand, reuse) -> Plan:
+    """The nearest class's few guesses (or one given guess), solved on the problem's mesh."""
     guesses = [guess] if guess is not None else candidate_guesses(problem, starts)
     solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)
-    structure = structure_of(problem, solver, options, expand)
-    cached = nlp.build.cache_info().currsize
-    try:
-        built = nlp.build(structure)
-    except ArmoptError as error:  # e.g. jit without a compiler: say which problem asked
-        raise ProblemError(f"{problem.source or problem.name}: {error}") from None
-    build_time = built.build_time_s if nlp.build.cache_info().currsize > cached else 0.0
-    lbx, ubx = _bounds(built, problem)
+    local = LocalSolve(problem, structure_of(problem, solver, options, expand))
+    built, lbx, ubx, build_time = local.built, local.lbx, local.ubx, local.build_time_s
     if warm_start is not None and warm_start.structure == built.structure and warm_start.solution is not None:
         # A neighbour's solution as the one initial guess; the default guesses if it fails.
         k0 = base_winding(problem)
@@ -428,18 +617,15 @@ def solve(
             label = Guess("warm start", duration, k0)
             info = [StartOutcome(label.label, warm.status, warm.f, duration, warm.iterations, warm.solve_time_s)]
             return _plan(built, problem, warm, label, build_time, warm.solve_time_s, info)
-    if workers is None:
-        workers = min(len(guesses), os.cpu_count() or 1)
-    outcomes = _solve_starts(built, problem, guesses, lbx, ubx, workers)
+    outcomes = _solve_starts(built, problem, guesses, lbx, ubx, min(workers, len(guesses)))
 
     fallback = None
-    if structure.solver == "fatrop" and not any(o.status in SUCCESS for o in outcomes):
-        ipopt_structure = structure_of(problem, "ipopt", expand=expand)
-        ipopt_built = nlp.build(ipopt_structure)
-        ipopt_lbx, ipopt_ubx = _bounds(ipopt_built, problem)
+    if built.structure.solver == "fatrop" and not any(o.status in SUCCESS for o in outcomes):
+        ipopt = LocalSolve(problem, structure_of(problem, "ipopt", expand=expand))
         fallback = f"fatrop did not converge ({outcomes[0].message}); solved again with ipopt"
-        outcomes = _solve_starts(ipopt_built, problem, guesses, ipopt_lbx, ipopt_ubx, workers)
-        built = ipopt_built
+        outcomes = _solve_starts(ipopt.built, problem, guesses, ipopt.lbx, ipopt.ubx, min(workers, len(guesses)))
+        built, lbx, ubx = ipopt.built, ipopt.lbx, ipopt.ubx
+        build_time += ipopt.build_time_s
 
     starts_info = []
     for g, o in zip(guesses, outcomes):

@@ -119,9 +119,46 @@ def plot_workspace(plan: Plan, path: Path, snapshots: int = 6) -> Path:
     return _save(fig, path)
 
 
+def draw_alternatives(plan: Plan, axes=None, count: int = 4, snapshots: int = 5) -> Figure:
+    """The best ``count`` distinct optima of the global search side by side:
+    each one's end-effector path, the arm at a few instants, its class,
+    duration and cost (the chosen plan first). Draws into ``axes`` (a sequence
+    of at least ``count`` axes) if given; returns the figure."""
+    problem = plan.problem
+    optima = [o for o in (plan.search.optima if plan.search is not None else []) if getattr(o, "trajectory", None) is not None][:count]
+    if axes is None:
+        fig = Figure(figsize=(3.4 * max(1, len(optima)), 3.8))
+        axes = np.atleast_1d(fig.subplots(1, max(1, len(optima))))
+    fig = axes[0].figure
+    best = optima[0].cost if optima else np.nan
+    for ax, optimum in zip(axes, optima):
+        traj = optimum.trajectory
+        q = traj.state(traj.sample(10))[:, :2]
+        tip = problem.arm.fk_many(q)
+        draw_workspace(ax, problem)
+        for i, ti in enumerate(np.linspace(0, traj.duration, snapshots)):
+            shade = 0.8 - 0.6 * i / max(1, snapshots - 1)
+            points = arm_points(problem.arm, traj.state([ti])[0, :2])
+            ax.plot(points[:, 0], points[:, 1], "-o", color=str(shade), lw=2, ms=3, zorder=2)
+        ax.plot(tip[:, 0], tip[:, 1], color="tab:blue" if optimum is optima[0] else "tab:orange", lw=1.6, zorder=3)
+        ax.plot(*tip[0], "o", color="tab:green", zorder=4)
+        ax.plot(*tip[-1], "*", color="tab:red", ms=10, zorder=4)
+        a, b = optimum.winding
+        extra = "  (chosen)" if optimum is optima[0] else f"  (+{(optimum.cost / best - 1) * 100:.0f}%)"
+        ax.set_title(f"class {a:+d},{b:+d}, T = {optimum.duration:.2f} s\ncost {optimum.cost:.4g}{extra}", fontsize=9)
+        ax.tick_params(labelsize=7)
+    if not optima:
+        axes[0].text(0.5, 0.5, "no distinct optima", ha="center", va="center", transform=axes[0].transAxes)
+    fig.suptitle(f"{problem.name}: the best distinct optima of the global search", fontsize=10)
+    return fig
+
+
 def plot_plan(plan: Plan, folder: Path) -> list[Path]:
     folder = Path(folder)
-    return [plot_joints(plan, folder / "joints.png"), plot_workspace(plan, folder / "workspace.png")]
+    paths = [plot_joints(plan, folder / "joints.png"), plot_workspace(plan, folder / "workspace.png")]
+    if plan.search is not None and len([o for o in plan.search.optima if getattr(o, "trajectory", None) is not None]) > 1:
+        paths.append(_save(draw_alternatives(plan), folder / "alternatives.png"))
+    return paths
 
 
 def plot_tracking(plan: Plan, results, folder: Path) -> list[Path]:

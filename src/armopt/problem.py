@@ -86,6 +86,22 @@ class Transcription:
 
 
 @dataclass(frozen=True)
+class Search:
+    """How hard to look for the best local optimum (see armopt.search).
+
+    ``mode``: ``global`` (the default: screen many starts, refine the best) or
+    ``local`` (the nearest class's few guesses only); ``starts``: starts actually
+    run (default: the search's own count); ``seed`` for the random starts;
+    ``budget_s``: wall-time budget of the search [s] (default 30).
+    """
+
+    mode: str = "global"
+    starts: int | None = None
+    seed: int = 0
+    budget_s: float | None = None
+
+
+@dataclass(frozen=True)
 class Controller:
     kind: str
     gains: tuple = ()  # (name, value) pairs, values are floats or float pairs
@@ -125,6 +141,7 @@ class Problem:
     transcription: Transcription = field(default_factory=Transcription)
     tracking: Tracking | None = None
     source: str | None = None
+    search: Search = field(default_factory=Search)
 
     def with_changes(self, **changes) -> "Problem":
         return replace(self, **changes)
@@ -363,7 +380,8 @@ def _tracking(source, data) -> Tracking:
     return Tracking(rate_hz=rate, controllers=controllers, plant=plant, disturbance=disturbance, settle=settle, noise=noise, seed=seed)
 
 
-TOP_KEYS = ("name", "arm", "start", "goal", "duration", "cost", "limits", "obstacles", "transcription", "tracking")
+TOP_KEYS = ("name", "arm", "start", "goal", "duration", "cost", "limits", "obstacles", "transcription", "tracking", "search")
+SEARCH_MODES = ("global", "local")
 
 
 def parse_problem(data: Any, source: str = "<problem>", default_name: str = "problem") -> Problem:
@@ -441,6 +459,18 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
         )
         r.done()
 
+    search = Search()
+    r = top.sub("search")
+    if r is not None:
+        r.known = ("mode", "starts", "seed", "budget_s")
+        search = Search(
+            mode=r.choice("mode", SEARCH_MODES, default="global"),
+            starts=r.number("starts", minimum=1, maximum=100000, integer=True),
+            seed=r.number("seed", default=0, minimum=0, maximum=2**32 - 1, integer=True),
+            budget_s=r.number("budget_s", minimum=0.0, strict_min=True, maximum=86400.0),
+        )
+        r.done()
+
     tracking = None
     if top.has("tracking"):
         tracking = _tracking(source, top.raw("tracking"))
@@ -458,6 +488,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
         transcription=transcription,
         tracking=tracking,
         source=source,
+        search=search,
     )
     _check_consistency(problem)
     return problem

@@ -50,10 +50,21 @@ def describe_plan(plan, folder=None) -> str:
     ]
     if plan.fallback:
         lines.append(f"  fallback: {plan.fallback}")
-    if len(plan.starts) > 1:
+    report = plan.search
+    if report is not None and report.mode == "global" and report.optima:
+        lines.append(
+            f"  global search: {report.starts_run} starts ran on a {report.coarse_intervals}-interval mesh, {report.converged} converged, "
+            f"{report.distinct} distinct optima refined, {report.time_s:.2f} s"
+            + (" (budget spent: not every start ran)" if report.budget_exhausted else "")
+        )
+        for o in report.optima[:4]:
+            lines.append(f"    cost {_g(o.cost, 8)}  T {_g(o.duration)} s  class {o.winding[0]:+d},{o.winding[1]:+d}  from '{o.start}'")
+    elif report is not None and report.mode == "global":
+        lines.append(f"  global search: {report.reason}")
+    elif len(plan.starts) > 1:
         optima = plan.distinct_optima()
         lines.append(
-            f"  multi-start: {len(plan.starts)} guesses, {sum(s.status in ('optimal', 'acceptable') for s in plan.starts)} converged, "
+            f"  local multi-start: {len(plan.starts)} guesses, {sum(s.status in ('optimal', 'acceptable') for s in plan.starts)} converged, "
             f"{len(optima)} distinct optima; best from '{plan.best_start}'"
         )
         for s in optima[:4]:

@@ -103,10 +103,12 @@ def summary(plan: Plan) -> dict:
         "peak_torque": np.abs(plan.trajectory.torque(plan.trajectory.sample(10))).max(axis=0).tolist(),
         "start_q": plan.q[0].tolist(),
         "goal_q": plan.q[-1].tolist(),
-        "turn": plan.winding,
+        "turn": list(plan.winding),
+        "class": list(plan.winding),
         "best_start": plan.best_start,
         "starts": [vars(s) for s in plan.starts],
-        "distinct_optima": len(plan.distinct_optima()),
+        "distinct_optima": plan.search.distinct if plan.search is not None and plan.search.optima else len(plan.distinct_optima()),
+        "search": plan.search.to_dict() if plan.search is not None else None,
     }
 
 

@@ -1,49 +1,160 @@
-"""Initial guesses and the search over them.
+"""Initial guesses and the search for the best of the local optima.
 
-A guess is a joint-space motion from the start to one of the goal's windings;
-the search decides which guesses to try and which optimum to keep. It knows the
-problem, never the NLP: :mod:`armopt.planner` turns a guess into a vector.
+A local solve of the collocation NLP stays near the motion it starts from: in
+the *winding class* of its guess (how many whole turns each joint makes on the
+way, since the goal's absolute angles are fixed only modulo 2 pi per joint) and
+near the guess's *shape* (a direct reach, or a swing back through the hanging
+pose first). The global search therefore
+
+1. enumerates the classes ``(a, b)`` that the limits allow (``limits.elbow``
+   fixes ``b - a``), the start shapes of :data:`SHAPES`, durations across the
+   whole window of a free duration, and seeded random perturbations;
+2. *screens* every start cheaply: a coarse mesh (:data:`DEFAULTS`), explicit
+   dynamics, in parallel over the cores;
+3. *refines* the best few distinct coarse optima on the problem's own mesh,
+   warm-started from their coarse trajectories, and keeps the cheapest.
+
+It knows the problem and a :class:`LocalSolver` (what :mod:`armopt.planner`
+hands it: one NLP structure, ready to solve from guesses), never the NLP's
+vectors. docs/search.md gives the design and its measurements.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
+from . import dynamics
 from .problem import Problem
 
 TWO_PI = 2 * math.pi
+SUCCESS = ("optimal", "acceptable")
 
 
-def _goal_state(problem: Problem, winding: int) -> np.ndarray:
+# ---------------------------------------------------------------------- defaults, in one place
+@dataclass(frozen=True)
+class SearchDefaults:
+    #: intervals of the screening mesh (the problem's own if it has fewer)
+    coarse_intervals: int = 20
+    #: IPOPT iterations allowed to one screening start (failures are cheap)
+    coarse_max_iter: int = 150
+    #: distinct coarse optima refined on the problem's mesh
+    refine: int = 4
+    #: ... and any other within this relative cost of the best coarse one
+    refine_within: float = 0.05
+    #: whole turns per joint tried around the nearest class
+    turns: int = 1
+    #: amplitude of the shaped starts [rad]
+    amplitude: float = 2.0
+    #: durations of a free window screened (log-spaced, end points included)
+    durations: int = 3
+    #: seeded random starts added to the structured ones
+    random_starts: int = 16
+    #: spread of the random bumps [rad]
+    random_spread: float = 2.0
+    #: wall-time budget of a search [s] when the problem gives none
+    budget_s: float = 30.0
+    #: relative cost difference above which two optima of a class are distinct
+    distinct_rel: float = 1e-6
+
+
+DEFAULTS = SearchDefaults()
+MODES = ("global", "local")
+
+
+# ---------------------------------------------------------------------- guesses
+def _winding(winding) -> np.ndarray:
+    return np.broadcast_to(np.asarray(winding, dtype=float), (2,))
+
+
+def goal_state(problem: Problem, winding) -> np.ndarray:
+    """The goal state reached after ``winding`` = (a, b) extra whole turns of q1, q2
+    (an int turns both)."""
     goal = problem.goal.state.copy()
-    goal[:2] += TWO_PI * winding
+    goal[:2] += TWO_PI * _winding(winding)
     return goal
 
 
-def base_winding(problem: Problem) -> int:
-    """For a goal given as a point, the turn of the goal angles nearest the start.
+_goal_state = goal_state  # the name the planner has used
 
-    IK returns q1 in (-pi, pi]; the same configuration is reached at q + 2 pi k,
-    and the planner starts from the k that moves the joints least.
-    """
+
+def base_winding(problem: Problem) -> tuple[int, int]:
+    """The class of a local solve: for a goal given as a point, the turns of the
+    goal angles nearest the start, per joint (IK returns angles in (-pi, pi]);
+    for a goal given as angles, those angles exactly: (0, 0)."""
     if problem.goal.xy is None:
-        return 0
+        return (0, 0)
     delta = np.array(problem.goal.q) - np.array(problem.start.q)
-    return int(-np.round(np.mean(delta) / TWO_PI))
+    return tuple(int(-np.round(d / TWO_PI)) for d in delta)
+
+
+def _elbow_allows(problem: Problem, winding) -> bool:
+    if problem.limits.elbow is None:
+        return True
+    goal = goal_state(problem, winding)
+    lo, hi = problem.limits.elbow
+    return lo - 1e-9 <= goal[1] - goal[0] <= hi + 1e-9
+
+
+def winding_classes(problem: Problem, turns: int = DEFAULTS.turns) -> list[tuple[int, int]]:
+    """The classes (a, b) within ``turns`` whole turns per joint of the nearest
+    one that the elbow range allows, least total rotation first.
+
+    With ``limits.elbow`` narrower than a turn, ``q2 - q1`` cannot wind, so
+    ``b - a`` is fixed by where the goal's elbow angle falls in the range.
+    """
+    k0 = np.array(base_winding(problem))
+    classes = []
+    for i in range(-turns, turns + 1):
+        for j in range(-turns, turns + 1):
+            for extra in range(-2, 3) if problem.limits.elbow is not None else (0,):
+                # An elbow range may need a class farther out in b - a.
+                c = (int(k0[0] + i), int(k0[1] + j + extra))
+                if c not in classes and _elbow_allows(problem, c):
+                    classes.append(c)
+    start = problem.start.state[:2]
+
+    def rotation(c):
+        return float(np.abs(goal_state(problem, c)[:2] - start).sum())
+
+    classes.sort(key=lambda c: (rotation(c), c))
+    return classes
 
 
 @dataclass(frozen=True)
 class Guess:
-    """A joint-space guess: quintic from start to goal (turned ``winding`` times),
-    plus ``bump`` [rad] times a smooth bump that vanishes with its rates at both ends."""
+    """A joint-space guess: quintic from start to goal (turned ``winding`` = (a, b)
+    times, an int for both), plus ``bump`` [rad] times a smooth bump peaked at
+    mid-time and ``wave`` [rad] times an antisymmetric one (ahead early, behind
+    late, or the reverse), both vanishing with their rates at the ends."""
 
     label: str
     duration: float
-    winding: int = 0
+    winding: tuple = (0, 0)
     bump: tuple[float, float] = (0.0, 0.0)
+    wave: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def turns(self) -> tuple[int, int]:
+        return tuple(int(v) for v in _winding(self.winding))
+
+
+#: Start shapes: name -> (bump, wave), each a pair per joint, in multiples of
+#: the amplitude signed along the class's direction of motion of each joint
+#: (the bump peaks at mid-time; the wave is ahead early and behind late).
+SHAPES = {
+    "straight": ((0.0, 0.0), (0.0, 0.0)),
+    # first away from the goal, back through the hanging pose, then forward:
+    "back-swing": ((-1.0, -1.0), (0.0, 0.0)),
+    "shoulder back-swing": ((-1.0, 0.0), (0.0, 0.0)),
+    "elbow back-swing": ((0.0, -1.0), (0.0, 0.0)),
+    "late swing": ((0.0, 0.0), (-1.0, -1.0)),
+    "over-swing": ((1.0, 1.0), (0.0, 0.0)),
+}
 
 
 def _quintic(q0, v0, q1, v1, duration, t):
@@ -62,18 +173,51 @@ def _quintic(q0, v0, q1, v1, duration, t):
     return q, qd, qdd
 
 
+# s^3 (1 - s)^3 and s^3 (1 - s)^3 (1 - 2 s), scaled to a peak of 1, with their
+# first two derivatives in s: both vanish with rate and acceleration at the ends.
+_WAVE_SCALE = 1.0 / float(np.max(np.abs([x**3 * (1 - x) ** 3 * (1 - 2 * x) for x in np.linspace(0, 1, 2001)])))
+
+
+def _bump_terms(s):
+    b = 64 * s**3 * (1 - s) ** 3
+    bd = 64 * (3 * s**2 * (1 - s) ** 3 - 3 * s**3 * (1 - s) ** 2)
+    bdd = 64 * (6 * s * (1 - s) ** 3 - 18 * s**2 * (1 - s) ** 2 + 6 * s**3 * (1 - s))
+    return b, bd, bdd
+
+
+def _wave_terms(s):
+    # w = k (s^3 (1-s)^3)(1 - 2 s) = k/64 * b * (1 - 2 s)
+    b, bd, bdd = (v / 64 for v in _bump_terms(s))
+    k = _WAVE_SCALE
+    return k * b * (1 - 2 * s), k * (bd * (1 - 2 * s) - 2 * b), k * (bdd * (1 - 2 * s) - 4 * bd)
+
+
 def guess_motion(problem: Problem, guess: Guess, t: np.ndarray):
     """Angles, rates and accelerations of a guess at times ``t``: each shape (len(t), 2)."""
-    start, goal = problem.start.state, _goal_state(problem, guess.winding)
-    q, qd, qdd = _quintic(start[:2], start[2:], goal[:2], goal[2:], guess.duration, t)
-    if any(guess.bump):
-        s = np.asarray(t)[:, None] / guess.duration
-        T = guess.duration
-        b = np.array(guess.bump)
-        q = q + b * 64 * s**3 * (1 - s) ** 3
-        qd = qd + b * 64 * (3 * s**2 * (1 - s) ** 3 - 3 * s**3 * (1 - s) ** 2) / T
-        qdd = qdd + b * 64 * (6 * s * (1 - s) ** 3 - 18 * s**2 * (1 - s) ** 2 + 6 * s**3 * (1 - s)) / T**2
+    start, goal = problem.start.state, goal_state(problem, guess.winding)
+    T = guess.duration
+    q, qd, qdd = _quintic(start[:2], start[2:], goal[:2], goal[2:], T, t)
+    s = np.asarray(t)[:, None] / T
+    for amplitude, terms in ((guess.bump, _bump_terms), (guess.wave, _wave_terms)):
+        if any(amplitude):
+            a = np.asarray(amplitude, dtype=float)
+            v, vd, vdd = terms(s)
+            q, qd, qdd = q + a * v, qd + a * vd / T, qdd + a * vdd / T**2
     return q, qd, qdd
+
+
+def guess_cost(problem: Problem, guess: Guess, samples: int = 41) -> float:
+    """The cost of following the guess exactly (torques by inverse dynamics,
+    Simpson's rule): an upper bound on its class's optimum where it meets the limits."""
+    t = np.linspace(0.0, guess.duration, samples)
+    q, qd, qdd = guess_motion(problem, guess, t)
+    arm = problem.arm
+    u = np.asarray(dynamics.generalized_forces(q.T, qd.T, qdd.T, arm.parameters)).T
+    tau = np.linalg.solve(arm.actuation_matrix, u.T).T
+    weights = np.ones(samples)
+    weights[1:-1:2], weights[2:-1:2] = 4, 2
+    effort = float(np.sum(weights * np.sum(tau**2, axis=1)) * guess.duration / (3 * (samples - 1)))
+    return problem.cost.effort * effort + (problem.cost.time * guess.duration if problem.duration.free else 0.0)
 
 
 def _ee_path(problem: Problem, guess: Guess, samples: int = 60) -> np.ndarray:
@@ -92,7 +236,7 @@ def _side(path: np.ndarray, centre) -> float:
     return angles[-1] - angles[0]
 
 
-def _obstacle_guesses(problem: Problem, duration: float, winding: int) -> list[Guess]:
+def _obstacle_guesses(problem: Problem, duration: float, winding) -> list[Guess]:
     """For each obstacle and each side of it, the smallest joint-space bump whose
     end-effector path clears every obstacle with a margin and passes on that side."""
     margin = 0.05 * sum(problem.arm.lengths)
@@ -118,13 +262,21 @@ def _obstacle_guesses(problem: Problem, duration: float, winding: int) -> list[G
     return guesses
 
 
+def _label(duration: float, winding, k0, shape: str) -> str:
+    turns = tuple(int(w - k) for w, k in zip(_winding(winding), k0))
+    return f"T={duration:.3g}s, class {turns[0]:+d},{turns[1]:+d}, {shape}"
+
+
+# ---------------------------------------------------------------------- the local multi-start
 def default_starts(problem: Problem) -> int:
-    """How many starts ``solve`` tries by default: several where local optima abound."""
+    """How many starts a *local* solve tries by default: several where local optima abound."""
     return 6 if (problem.duration.free or problem.obstacles) else 1
 
 
 def candidate_guesses(problem: Problem, starts: int | None = None) -> list[Guess]:
-    """The multi-start's guesses in order of preference, at most ``starts`` of them."""
+    """The local multi-start's guesses in order of preference, at most ``starts``:
+    the nearest class and the same goal one turn of both joints the other way,
+    a few durations of a free window, and the obstacle bumps."""
     count = default_starts(problem) if starts is None else max(1, int(starts))
     k0 = base_winding(problem)
     if problem.duration.free:
@@ -138,16 +290,269 @@ def candidate_guesses(problem: Problem, starts: int | None = None) -> list[Guess
     windings = [k0]
     if problem.goal.xy is not None:
         # The same goal one turn the other way: a swing through the other side.
-        delta = np.mean(np.array(problem.goal.q) + TWO_PI * k0 - np.array(problem.start.q))
-        windings.append(k0 - 1 if delta > 0 else k0 + 1)
+        delta = np.mean(np.array(problem.goal.q) + TWO_PI * np.array(k0) - np.array(problem.start.q))
+        step = -1 if delta > 0 else 1
+        windings.append((k0[0] + step, k0[1] + step))
     # Durations outer, turns inner: a small budget still sees both turns.
     guesses: list[Guess] = []
     for duration in durations:
         for winding in windings:
-            label = f"T={duration:.3g}s" + (f", turn {winding - k0:+d}" if winding != k0 else "")
+            label = f"T={duration:.3g}s" + (f", turn {winding[0] - k0[0]:+d}" if winding != k0 else "")
             if problem.obstacles:
                 family = [Guess(f"{label}, {g.label}", duration, winding, g.bump) for g in _obstacle_guesses(problem, duration, winding)]
             else:
                 family = [Guess(label, duration, winding)]
             guesses += [g for g in family if g not in guesses]
     return guesses[:count]
+
+
+# ---------------------------------------------------------------------- the global search's starts
+def _durations(problem: Problem, count: int) -> list[float]:
+    d = problem.duration
+    if not d.free:
+        return [float(d.value)]
+    # Log-spaced across the whole window, its ends pulled in by 3% so the
+    # start is not on a bound; the user's guess first.
+    lo, hi = d.min * 1.03, d.max * 0.97
+    grid = [float(v) for v in np.geomspace(lo, hi, count)] if hi > lo else [float(d.guess)]
+    return [float(d.guess)] + [v for v in grid if not math.isclose(v, d.guess, rel_tol=0.1)]
+
+
+def _shaped(problem: Problem, duration: float, winding, shape: str, amplitude: float) -> Guess:
+    bump, wave = (np.array(v) for v in SHAPES[shape])
+    goal = goal_state(problem, winding)
+    # Each joint's direction of motion in this class (a joint that barely moves
+    # takes the shoulder's).
+    delta = goal[:2] - problem.start.state[:2]
+    lead = np.sign(delta[0]) or 1.0
+    direction = np.where(np.abs(delta) > 0.3, np.sign(delta), lead) * amplitude
+    label = _label(duration, winding, base_winding(problem), shape)
+    return Guess(label, duration, tuple(winding), tuple(bump * direction), tuple(wave * direction))
+
+
+def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
+    """Classes x shapes x durations, in an order a small budget still profits from:
+    the nearest classes and the straight shape first, every class before the
+    next shape, every duration of a free window interleaved."""
+    classes = winding_classes(problem, defaults.turns)
+    durations = _durations(problem, defaults.durations)
+    guesses: list[Guess] = []
+    for shape in SHAPES:
+        for duration in durations:
+            for winding in classes:
+                guesses.append(_shaped(problem, duration, winding, shape, defaults.amplitude))
+    if problem.obstacles:
+        for duration in durations[:2]:
+            for winding in classes[:2]:
+                for g in _obstacle_guesses(problem, duration, winding):
+                    if g.label != "straight":
+                        label = _label(duration, winding, base_winding(problem), g.label)
+                        guesses.append(Guess(label, duration, tuple(winding), g.bump))
+    # Straight-shape starts of every class and duration come first; then the
+    # other shapes ranked by the cost of following them (cheap to compute).
+    head = [g for g in guesses if g.label.endswith("straight")]
+    rest = sorted((g for g in guesses if not g.label.endswith("straight")), key=lambda g: guess_cost(problem, g))
+    return head + rest
+
+
+def random_guesses(problem: Problem, count: int, seed: int, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
+    """``count`` seeded random starts: a random allowed class (nearer ones likelier),
+    random bump and wave, and for a free duration a log-uniform duration."""
+    rng = np.random.default_rng(seed)
+    classes = winding_classes(problem, defaults.turns)
+    weights = np.array([1.0 / (1 + i) for i in range(len(classes))])
+    weights /= weights.sum()
+    d = problem.duration
+    guesses = []
+    for i in range(count):
+        winding = classes[int(rng.choice(len(classes), p=weights))]
+        duration = float(np.exp(rng.uniform(np.log(d.min * 1.03), np.log(d.max * 0.97)))) if d.free else float(d.value)
+        bump = tuple(float(v) for v in rng.normal(0.0, defaults.random_spread, 2))
+        wave = tuple(float(v) for v in rng.normal(0.0, defaults.random_spread, 2))
+        guesses.append(Guess(_label(duration, winding, base_winding(problem), f"random {i}"), duration, tuple(winding), bump, wave))
+    return guesses
+
+
+def global_starts(problem: Problem, starts: int | None, seed: int, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
+    """The starts of a global search: exactly ``starts`` of them if given (the
+    structured ones first, then random ones), else all structured plus
+    ``defaults.random_starts`` random ones."""
+    structured = structured_guesses(problem, defaults)
+    if starts is None:
+        return structured + random_guesses(problem, defaults.random_starts, seed, defaults)
+    starts = int(starts)
+    if starts <= len(structured):
+        return structured[:starts]
+    return structured + random_guesses(problem, starts - len(structured), seed, defaults)
+
+
+#: A plain reach is searched when another class's or shape's cost of following
+#: (inverse dynamics along the guess) is below this multiple of the direct
+#: reach's. Measured: those guess costs run 2x to 7x their classes' optima; the
+#: basic reach's nearest rival guess is at 1.85x (its optimum 170 against 111).
+COMPETITIVE = 1.5
+
+
+def has_alternatives(problem: Problem) -> str | None:
+    """Why this problem may have several local optima worth a search, or None.
+
+    Free durations, obstacles and torque or velocity limits always may. A plain
+    fixed-duration reach does when another class or shape is not clearly
+    costlier to follow than the direct reach of the nearest class (an upper
+    bound on its optimum): a weak-motor swing-up, or a long duration that makes
+    a swing through the hanging pose cheap.
+    """
+    if problem.duration.free:
+        return "free duration"
+    if problem.obstacles:
+        return "obstacles"
+    if problem.limits.torque is not None or problem.limits.velocity is not None:
+        return "torque or velocity limits"
+    duration = float(problem.duration.value)
+    k0 = base_winding(problem)
+    direct = guess_cost(problem, Guess("direct", duration, k0))
+    for winding in winding_classes(problem):
+        for shape in SHAPES:
+            if winding == k0 and shape == "straight":
+                continue
+            if guess_cost(problem, _shaped(problem, duration, winding, shape, DEFAULTS.amplitude)) < COMPETITIVE * direct:
+                return f"class {winding[0] - k0[0]:+d},{winding[1] - k0[1]:+d} {shape} is competitive"
+    return None
+
+
+# ---------------------------------------------------------------------- the search
+class LocalSolver(Protocol):
+    """What the planner hands the search: one NLP structure, ready to solve."""
+
+    intervals: int
+
+    def solve_guesses(self, guesses: list[Guess], workers: int, deadline: float | None) -> list: ...
+
+    def solve_from(self, source: "LocalSolver", outcome, guess: Guess): ...
+
+    def duration_of(self, outcome) -> float: ...
+
+
+@dataclass
+class Optimum:
+    """A distinct local optimum: its class (a, b) relative to the nearest, duration
+    [s], cost, and which start found it."""
+
+    winding: tuple[int, int]
+    duration: float
+    cost: float
+    start: str
+    status: str = "optimal"
+    coarse_cost: float = float("nan")
+    #: the fine mesh's outcome (for the planner), not serialised
+    outcome: object = field(default=None, repr=False)
+    guess: Guess | None = field(default=None, repr=False)
+    #: its trajectory (the planner sets it for the best few, for the figures)
+    trajectory: object = field(default=None, repr=False)
+
+    def to_dict(self) -> dict:
+        return {"class": list(self.winding), "duration": self.duration, "cost": self.cost, "start": self.start, "status": self.status}
+
+
+@dataclass
+class SearchReport:
+    mode: str
+    reason: str | None
+    starts_run: int
+    converged: int
+    optima: list  # of Optimum, best first, on the problem's mesh
+    coarse_intervals: int
+    time_s: float
+    budget_exhausted: bool = False
+    seed: int = 0
+    outcomes: list = field(default_factory=list, repr=False)  # (guess, coarse outcome)
+
+    @property
+    def distinct(self) -> int:
+        return len(self.optima)
+
+    def to_dict(self) -> dict:
+        return {
+            "mode": self.mode,
+            "reason": self.reason,
+            "seed": self.seed,
+            "starts": self.starts_run,
+            "converged": self.converged,
+            "distinct": self.distinct,
+            "coarse_intervals": self.coarse_intervals,
+            "time_s": self.time_s,
+            "budget_exhausted": self.budget_exhausted,
+            "optima": [o.to_dict() for o in self.optima],
+        }
+
+
+def _distinct(items, key_cost, key_class, rel: float):
+    """Keep the first (cheapest) of each (class, cost within ``rel``) group."""
+    kept = []
+    for item in sorted(items, key=key_cost):
+        if all(key_class(item) != key_class(k) or abs(key_cost(item) - key_cost(k)) > rel * max(1.0, abs(key_cost(k))) for k in kept):
+            kept.append(item)
+    return kept
+
+
+def global_search(
+    problem: Problem,
+    coarse: LocalSolver,
+    fine: LocalSolver,
+    guesses: list[Guess],
+    *,
+    workers: int = 1,
+    budget_s: float = DEFAULTS.budget_s,
+    seed: int = 0,
+    reason: str | None = None,
+    defaults: SearchDefaults = DEFAULTS,
+) -> SearchReport:
+    """Screen ``guesses`` on ``coarse``, refine the best distinct ones on ``fine``."""
+    started = time.perf_counter()
+    deadline = started + budget_s
+    k0 = np.array(base_winding(problem))
+    outcomes = coarse.solve_guesses(guesses, workers, deadline)
+    ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
+    converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
+    exhausted = len(ran) < len(guesses)
+    # The cheapest of each class and cost, then the best few (and any close one).
+    pool = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
+    chosen = []
+    if pool:
+        best = pool[0][1].f
+        chosen = [go for i, go in enumerate(pool) if i < defaults.refine or go[1].f <= best * (1 + defaults.refine_within) + 1e-12]
+        chosen = chosen[: 2 * defaults.refine]
+    optima = []
+    for guess, outcome in chosen:
+        refined = fine.solve_from(coarse, outcome, guess)
+        if refined.status not in SUCCESS:
+            # The coarse optimum did not carry over: the guess itself on the fine mesh.
+            again = fine.solve_guesses([guess], 1, None)[0]
+            refined = again if again is not None and (again.status in SUCCESS or refined.status not in SUCCESS) else refined
+        optima.append(
+            Optimum(
+                tuple(int(v) for v in np.array(guess.turns) - k0),
+                fine.duration_of(refined),
+                refined.f,
+                guess.label,
+                refined.status,
+                outcome.f,
+                refined,
+                guess,
+            )
+        )
+    good = [o for o in optima if o.status in SUCCESS and math.isfinite(o.cost)]
+    rest = [o for o in optima if o not in good]
+    good = _distinct(good, key_cost=lambda o: o.cost, key_class=lambda o: o.winding, rel=defaults.distinct_rel)
+    return SearchReport(
+        mode="global",
+        reason=reason,
+        starts_run=len(ran),
+        converged=len(converged),
+        optima=good + rest,
+        coarse_intervals=coarse.intervals,
+        time_s=time.perf_counter() - started,
+        budget_exhausted=exhausted,
+        seed=seed,
+        outcomes=ran,
+    )

@@ -1,0 +1,98 @@
+"""``armopt bench --global``: the default search against a brute-force best.
+
+The set lives in ``bench/global/``: multi-modal problems (``*.yaml``) and
+``reference.json``, the best optimum that at least 300 seeded random local
+starts found for each, computed once by ``bench/global/brute_force.py``
+(see its README). For each problem this measures, in one run:
+
+- the default ``armopt.solve`` (the global search): its cost, the relative gap
+  to the brute-force best, the starts it ran and its wall time;
+- one local solve of the same problem (``search: {mode: local}`` with one
+  start) for the ratio of the two wall times. Both start with an empty NLP
+  cache, so both include their construction.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+from . import nlp
+from .planner import solve
+from .problem import load_problem
+
+#: A search reaches the brute-force best when its cost is within this (relative).
+HIT = 1e-3
+
+
+def run_global(folder: Path = Path("bench/global"), out: Path | None = None, names: list[str] | None = None, progress=print) -> tuple[str, list[dict]]:
+    """Measure every problem of ``folder`` (or those in ``names``); returns the
+    markdown table and the rows. Writes ``out/global_bench.md`` if ``out``."""
+    folder = Path(folder)
+    reference = json.loads((folder / "reference.json").read_text())["problems"]
+    rows = []
+    for path in sorted(folder.glob("*.yaml")):
+        name = path.stem
+        if name not in reference or (names and name not in names):
+            continue
+        problem = load_problem(path)
+        best = float(reference[name]["best_cost"])
+        nlp.build.cache_clear()
+        started = time.perf_counter()
+        local = solve(problem, mode="local", starts=1)
+        local_wall = time.perf_counter() - started
+        nlp.build.cache_clear()
+        started = time.perf_counter()
+        plan = solve(problem)
+        wall = time.perf_counter() - started
+        gap = (plan.cost - best) / abs(best) if math.isfinite(plan.cost) else math.inf
+        report = plan.search
+        row = {
+            "name": name,
+            "best": best,
+            "cost": plan.cost,
+            "gap": gap,
+            "hit": gap <= HIT,
+            "status": plan.status,
+            "starts": report.starts_run,
+            "converged": report.converged,
+            "distinct": report.distinct,
+            "searched": report.reason is not None and report.mode == "global" and bool(report.optima),
+            "wall_s": wall,
+            "local_cost": local.cost,
+            "local_wall_s": local_wall,
+            "ratio": wall / local_wall,
+        }
+        rows.append(row)
+        if progress:
+            progress(f"{name}: cost {plan.cost:.4f} (best {best:.4f}, gap {gap:+.2e}), {report.starts_run} starts, {wall:.2f} s ({row['ratio']:.1f}x one local solve)")
+    table = _table(rows)
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "global_bench.md").write_text(table + "\n")
+    return table, rows
+
+
+def _table(rows: list[dict]) -> str:
+    lines = [
+        "| problem | brute-force best | default cost | gap | local solve cost | starts | converged | distinct | wall [s] | x one local solve |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['name']} | {r['best']:.4f} | {r['cost']:.4f} | {r['gap']:+.1e} | {r['local_cost']:.4f} | {r['starts']} | "
+            f"{r['converged']} | {r['distinct']} | {r['wall_s']:.2f} | {r['ratio']:.1f} |"
+        )
+    hits = sum(r["hit"] for r in rows)
+    walls = sorted(r["wall_s"] for r in rows)
+    ratios = sorted(r["ratio"] for r in rows)
+    if rows:
+        lines.append("")
+        lines.append(
+            f"Reached the brute-force best (within {HIT:g} relative, or better) on {hits} of {len(rows)}; "
+            f"wall time median {walls[len(walls) // 2]:.2f} s, max {walls[-1]:.2f} s; "
+            f"x one local solve median {ratios[len(ratios) // 2]:.1f}, max {ratios[-1]:.1f}."
+        )
+    return "\n".join(lines)

@@ -1,0 +1,165 @@
+"""The global search as optimisation: it finds better classes than a local solve,
+its optima are distinct and sound, it respects the elbow range, it is
+reproducible, and it runs the starts it is asked to."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import armopt
+from armopt import search
+from armopt.audit import audit
+from armopt.planner import solve
+
+from conftest import ROOT, make_problem
+
+HORIZONTAL = ROOT / "problems" / "horizontal.yaml"
+
+
+@pytest.fixture(scope="module")
+def horizontal():
+    return armopt.load_problem(HORIZONTAL)
+
+
+@pytest.fixture(scope="module")
+def horizontal_global(horizontal):
+    return solve(horizontal)
+
+
+def test_the_global_search_finds_a_cheaper_class_than_a_local_solve(horizontal, horizontal_global):
+    local = solve(horizontal, mode="local")
+    found = horizontal_global
+    assert local.success and found.success
+    # Measured: 75.59 in class (0, +1) against 108.69 in the nearest class.
+    assert found.cost < 0.9 * local.cost
+    assert found.winding != local.winding
+    # The cheaper plan is a real motion: the torques replayed open loop land on the goal.
+    assert found.audit.replay_error < 1e-3
+    assert found.audit.max_violation <= 1e-9
+
+
+def test_the_distinct_optima_are_distinct_and_each_passes_the_audit(horizontal, horizontal_global):
+    optima = [o for o in horizontal_global.search.optima if o.status in search.SUCCESS]
+    assert len(optima) >= 2
+    assert optima[0].cost == pytest.approx(horizontal_global.cost, rel=1e-12)
+    for i, a in enumerate(optima):
+        for b in optima[i + 1 :]:
+            assert a.winding != b.winding or abs(a.cost - b.cost) > 1e-6 * abs(a.cost)
+        assert a.cost >= optima[0].cost
+        goal = search.goal_state(horizontal, np.array(a.winding) + np.array(search.base_winding(horizontal)))
+        check = audit(horizontal, a.trajectory, goal)
+        # Each optimum reaches its own class's goal and meets the dynamics.
+        np.testing.assert_allclose(a.trajectory.state([a.trajectory.duration])[0], goal, atol=1e-8)
+        assert check.replay_error < 1e-2, a
+
+
+def test_a_plain_reach_is_one_local_solve_and_brute_force_agrees():
+    problem = make_problem(search={"mode": "global"}, transcription={"intervals": 20})
+    plan = solve(problem)
+    assert plan.search.reason.startswith("nothing to search")
+    assert len(plan.starts) == 1
+    # Every class and shape the search would have tried, solved locally: none is cheaper.
+    k0 = search.base_winding(problem)
+    costs = []
+    for winding in search.winding_classes(problem):
+        for shape in search.SHAPES:
+            guess = search._shaped(problem, 1.0, winding, shape, search.DEFAULTS.amplitude)
+            other = solve(problem, guess=guess, solver="ipopt")
+            if other.success:
+                costs.append(other.cost)
+    assert len(costs) >= 40
+    assert min(costs) >= plan.cost * (1 - 1e-9)
+    assert plan.winding == (0, 0) and k0 == search.base_winding(problem)
+
+
+def test_the_elbow_range_excludes_classes_and_holds_densely():
+    problem = make_problem(
+        search={"mode": "global", "starts": 24},
+        limits={"elbow": [0.1, 3.0], "torque": [60, 60]},
+        transcription={"intervals": 30},
+    )
+    classes = search.winding_classes(problem)
+    assert classes
+    for a, b in classes:
+        goal = search.goal_state(problem, (a, b))
+        assert 0.1 <= goal[1] - goal[0] <= 3.0
+    # b - a is fixed by the range: the elbow cannot wind.
+    assert len({b - a for a, b in classes}) == 1
+    plan = solve(problem)
+    assert plan.success
+    for guess, _ in plan.search.outcomes:
+        assert guess.turns in classes
+    theta = np.diff(plan.trajectory.state(plan.trajectory.sample(20))[:, :2], axis=1).ravel()
+    assert theta.min() >= 0.1 - 1e-6 and theta.max() <= 3.0 + 1e-6
+
+
+def test_the_same_seed_gives_the_same_plan(horizontal):
+    first = solve(horizontal, starts=30, seed=4)
+    again = solve(horizontal, starts=30, seed=4)
+    assert first.cost == again.cost
+    assert first.winding == again.winding
+    np.testing.assert_array_equal(first.tau, again.tau)
+    assert [g.label for g, _ in first.search.outcomes] == [g.label for g, _ in again.search.outcomes]
+
+
+@pytest.mark.parametrize("count", [5, 90])
+def test_starts_k_runs_exactly_k_starts(horizontal, count):
+    plan = solve(horizontal, starts=count, seed=1)
+    assert plan.search.starts_run == count
+    assert len(plan.search.outcomes) == count
+    labels = [g.label for g, _ in plan.search.outcomes]
+    assert len(set(labels)) == count
+    if count > len(search.structured_guesses(horizontal)):
+        assert any("random" in label for label in labels)
+
+
+def test_winding_classes_are_per_joint():
+    problem = make_problem(search={"mode": "global"})
+    classes = search.winding_classes(problem)
+    assert (0, 0) == classes[0]
+    assert any(a != b for a, b in classes)  # the elbow can make a net turn
+    assert len(classes) == 9
+
+
+def test_guess_shapes_keep_the_end_states():
+    problem = make_problem()
+    for shape in search.SHAPES:
+        guess = search._shaped(problem, 1.3, (0, -1), shape, 2.0)
+        q, qd, qdd = search.guess_motion(problem, guess, np.array([0.0, 1.3]))
+        np.testing.assert_allclose(q[0], problem.start.q, atol=1e-12)
+        np.testing.assert_allclose(q[1], search.goal_state(problem, (0, -1))[:2], atol=1e-12)
+        np.testing.assert_allclose(qd, 0.0, atol=1e-12)
+        np.testing.assert_allclose(qdd, 0.0, atol=1e-9)
+        # ... and the accelerations are the rates' derivative (central differences).
+        t = np.linspace(0.1, 1.2, 7)
+        h = 1e-6
+        _, qd_p, _ = search.guess_motion(problem, guess, t + h)
+        _, qd_m, _ = search.guess_motion(problem, guess, t - h)
+        _, _, qdd_t = search.guess_motion(problem, guess, t)
+        np.testing.assert_allclose((qd_p - qd_m) / (2 * h), qdd_t, rtol=1e-6, atol=1e-5)
+
+
+def test_the_cli_reports_the_search_and_draws_the_alternatives(tmp_path):
+    out = tmp_path / "out"
+    run = subprocess.run(
+        [sys.executable, "-m", "armopt", "solve", str(HORIZONTAL), "--out", str(out), "--starts", "12", "--seed", "2"],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "global search: 12 starts ran" in run.stdout
+    summary = json.loads((out / "horizontal" / "summary.json").read_text())
+    assert summary["search"]["starts"] == 12 and summary["search"]["seed"] == 2
+    optima = summary["search"]["optima"]
+    assert optima and all({"class", "duration", "cost", "start"} <= set(o) for o in optima)
+    assert math.isclose(optima[0]["cost"], summary["cost"], rel_tol=1e-12)
+    assert (out / "horizontal" / "alternatives.png").stat().st_size > 10_000
+    local = subprocess.run(
+        [sys.executable, "-m", "armopt", "solve", str(HORIZONTAL), "--out", str(out), "--local", "--no-figures"],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert local.returncode == 0, local.stderr
+    assert json.loads((out / "horizontal" / "summary.json").read_text())["search"]["mode"] == "local"
