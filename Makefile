@@ -10,7 +10,7 @@ export MPLBACKEND := Agg
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,dask]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,dask,mujoco]'
 	touch $(STAMP)
 
 demo: $(STAMP)
