@@ -86,6 +86,12 @@ def _cmd_track(args) -> int:
     from .results import write_json
     from .tracking import track
 
+    if args.engine in ("mujoco", "both"):
+        from .mujoco_engine import INSTALL_HINT, available
+
+        if not available():
+            print(f"armopt: error: --engine {args.engine}: mujoco is not installed: {INSTALL_HINT}", file=sys.stderr)
+            return EXIT_INPUT
     problems, code = _load_all(args.files)
     for problem in problems:
         plan, folder = _plan_and_write(problem, args)
@@ -94,7 +100,7 @@ def _cmd_track(args) -> int:
             code = max(code, EXIT_FAILED)
             print("  not tracked: the plan did not converge")
             continue
-        results = track(plan, rate_hz=args.rate)
+        results = track(plan, rate_hz=args.rate, engine=args.engine)
         for r in results:
             for warning in r.warnings:
                 print(f"  warning: {r.label}: {warning}", file=sys.stderr)
@@ -108,6 +114,15 @@ def _cmd_track(args) -> int:
 
             animate(plan, folder / "animation.gif", results)
         print(describe_tracking(results))
+    return code
+
+
+def _cmd_export(args) -> int:
+    from .mjcf import export
+
+    problems, code = _load_all([args.file])
+    for problem in problems:
+        print(f"wrote {export(problem, args.mjcf)}")
     return code
 
 
@@ -200,7 +215,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_plan_options(track)
     track.add_argument("--rate", type=float, metavar="HZ", help="control rate [Hz] (default: tracking.rate_hz, else 1000)")
+    track.add_argument(
+        "--engine", choices=["builtin", "mujoco", "both"],
+        help="simulator that steps the plant (default: tracking.engine, else builtin); both: each controller under each, side by side",
+    )
     track.set_defaults(func=_cmd_track)
+
+    export = commands.add_parser("export", help="write the problem's arm and obstacles as a MuJoCo model (MJCF)")
+    export.add_argument("file", metavar="FILE", help="a problem file (YAML)")
+    export.add_argument("--mjcf", required=True, metavar="PATH", help="the MJCF file to write")
+    export.set_defaults(func=_cmd_export)
 
     batch = commands.add_parser(
         "batch", help="plan many problems in parallel: files, folders and sweep files; writes batch.csv"
