@@ -8,7 +8,7 @@ import numpy as np
 
 from . import controllers as ctl
 from .planner import Plan
-from .simulate import Run, simulate
+from .simulate import ENGINES, Run, simulate
 
 #: An end-effector error below this [m] counts as settled.
 SETTLE_TOLERANCE = 1e-3
@@ -26,6 +26,7 @@ class TrackingResult:
     peak_torque: list
     saturated_time_s: float
     warnings: list = field(default_factory=list)
+    engine: str = "builtin"
     run: Run | None = None
     desired_xy: np.ndarray | None = None
     actual_xy: np.ndarray | None = None
@@ -42,6 +43,7 @@ class TrackingResult:
             "peak_torque": self.peak_torque,
             "saturated_time_s": self.saturated_time_s,
             "warnings": self.warnings,
+            "engine": self.engine,
         }
 
 
@@ -68,10 +70,29 @@ def controllers_of(plan: Plan) -> list:
     return [ctl.from_spec(spec) for spec in tracking.controllers]
 
 
-def track(plan: Plan, controller_list=None, rate_hz=None, plant=None, disturbance=None, settle=None, noise=None, seed=None) -> list[TrackingResult]:
-    """Replay ``plan`` under each controller; arguments default to the problem's ``tracking``."""
+def engines_of(engine) -> tuple[str, ...]:
+    """``"builtin"``, ``"mujoco"``, ``"both"`` or a sequence of engines, as a tuple."""
+    names = ENGINES if engine == "both" else ((engine,) if isinstance(engine, str) else tuple(engine))
+    for name in names:
+        if name not in ENGINES:
+            raise ValueError(f"engine must be one of {', '.join(ENGINES)} or both, got {name!r}")
+    return names
+
+
+def track(
+    plan: Plan, controller_list=None, rate_hz=None, plant=None, disturbance=None, settle=None, noise=None, seed=None, engine=None
+) -> list[TrackingResult]:
+    """Replay ``plan`` under each controller; arguments default to the problem's ``tracking``.
+
+    ``engine``: the simulator that steps the plant, ``"builtin"`` or ``"mujoco"``
+    (default: ``tracking.engine``, else builtin), or ``"both"`` (or a sequence)
+    for each controller under each engine in turn, side by side.
+    """
     problem = plan.problem
     spec = problem.tracking
+    if engine is None:
+        engine = spec.engine if spec else "builtin"
+    engines = engines_of(engine)
     rate_hz = rate_hz or (spec.rate_hz if spec else 1000.0)
     settle = settle if settle is not None else (spec.settle if spec else 0.5)
     noise = noise if noise is not None else (spec.noise if spec else 0.0)
@@ -100,8 +121,10 @@ def track(plan: Plan, controller_list=None, rate_hz=None, plant=None, disturbanc
     results = []
     for controller in controller_list:
         warnings = ctl.stability_limit(controller, problem.arm, configurations, dt)
-        run = simulate(controller, problem.arm, plant, x0, ref, dt, tau_max, forces, sensor)
-        results.append(_metrics(plan, controller, run, times, warnings, tau_max, dt))
+        for name in engines:
+            run = simulate(controller, problem.arm, plant, x0, ref, dt, tau_max, forces, sensor, engine=name, obstacles=problem.obstacles)
+            extra = [f"the arm touched an obstacle in MuJoCo for {run.contact_ticks * dt:.3g} s"] if run.contact_ticks else []
+            results.append(_metrics(plan, controller, run, times, warnings + extra, tau_max, dt))
     return results
 
 
@@ -130,7 +153,7 @@ def _metrics(plan, controller, run: Run, times, warnings, tau_max, dt) -> Tracki
         saturated = float(np.sum(np.any(np.abs(run.tau) >= np.array(tau_max) * (1 - 1e-9), axis=1)) * dt)
     return TrackingResult(
         kind=controller.kind,
-        label=controller.label(),
+        label=controller.label() + ("" if run.engine == "builtin" else f" [{run.engine}]"),
         rms_error_m=float(np.sqrt(np.mean(error**2))) if finite else float("inf"),
         max_error_m=float(error.max()),
         final_error_m=float(error[-1]),
@@ -139,6 +162,7 @@ def _metrics(plan, controller, run: Run, times, warnings, tau_max, dt) -> Tracki
         peak_torque=np.abs(run.tau).max(axis=0).tolist() if finite else [float("inf")] * 2,
         saturated_time_s=saturated,
         warnings=warnings,
+        engine=run.engine,
         run=run,
         desired_xy=desired,
         actual_xy=actual,
