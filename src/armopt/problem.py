@@ -25,6 +25,7 @@ from .transcription import METHODS
 SOLVERS = ("auto", "ipopt", "fatrop")
 DYNAMICS = ("implicit", "explicit")
 CONTROLLER_KINDS = ("virtual-spring", "joint-pd", "computed-torque")
+ENGINES = ("builtin", "mujoco")  # tracking.engine; mujoco is an optional extra
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,7 @@ class Tracking:
     settle: float = 0.5  # [s] simulated past the plan's end
     noise: float = 0.0  # std of angle measurement noise [rad]
     seed: int = 0
+    engine: str = "builtin"  # the simulator that steps the plant: builtin | mujoco
 
 
 @dataclass(frozen=True)
@@ -325,8 +327,14 @@ def _controller(source, key, data) -> Controller:
 
 
 def _tracking(source, data) -> Tracking:
-    r = _reader(source, "tracking", data, ("rate_hz", "controllers", "plant", "disturbance", "settle", "noise", "seed"))
+    r = _reader(source, "tracking", data, ("rate_hz", "engine", "controllers", "plant", "disturbance", "settle", "noise", "seed"))
     rate = r.number("rate_hz", default=1000.0, minimum=1.0)
+    engine = r.choice("engine", ENGINES, default="builtin")
+    if engine == "mujoco":
+        from .mujoco_engine import INSTALL_HINT, available
+
+        if not available():
+            r.fail(f"mujoco is not installed: {INSTALL_HINT}", "tracking.engine")
     controllers = ()
     raw = r.raw("controllers")
     if raw is not None:
@@ -360,7 +368,9 @@ def _tracking(source, data) -> Tracking:
     noise = r.number("noise", default=0.0, minimum=0.0)
     seed = r.number("seed", default=0, minimum=0, integer=True)
     r.done()
-    return Tracking(rate_hz=rate, controllers=controllers, plant=plant, disturbance=disturbance, settle=settle, noise=noise, seed=seed)
+    return Tracking(
+        rate_hz=rate, controllers=controllers, plant=plant, disturbance=disturbance, settle=settle, noise=noise, seed=seed, engine=engine
+    )
 
 
 TOP_KEYS = ("name", "arm", "start", "goal", "duration", "cost", "limits", "obstacles", "transcription", "tracking")
