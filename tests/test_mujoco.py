@@ -180,6 +180,20 @@ def test_halving_mujocos_step_hardly_changes_the_closed_loop():
     assert np.abs(default - halved).max() < 1e-9  # against a 0.1 mm tracking error
 
 
+@pytest.mark.parametrize("actuation", ACTUATIONS)
+def test_without_torque_mujocos_plant_conserves_energy(actuation):
+    arm = armopt.Arm(actuation=actuation)
+    plant = mujoco_engine.Plant(arm)
+    x0 = np.array([0.3, 2.0, 1.5, -2.0])
+    plant.set_state(x0)
+    energy, kinetic = [arm.energy(x0[:2], x0[2:])], arm.energies(x0[:2], x0[2:])[0]
+    for _ in range(200):  # 2 s in ticks of 10 ms
+        plant.step(np.zeros(2), 40)
+        x = plant.state()
+        energy.append(arm.energy(x[:2], x[2:]))
+    assert np.abs(np.array(energy) - energy[0]).max() / kinetic < 1e-9
+
+
 # ---------------------------------------------------------------------- the model file
 @dataclass(frozen=True)
 class ThickArm:
@@ -224,6 +238,20 @@ def test_a_thick_arm_falling_onto_an_obstacle_rests_on_it_in_mujoco():
     assert -0.35 < q1 < -0.2 and abs(qd1) < 0.01
     (q1_free, _, qd1_free, _), touched_free = fall([])
     assert not touched_free and abs(qd1_free) > 1.0
+
+
+def test_tracking_warns_when_the_arm_touches_an_obstacle_only_mujoco_can_see():
+    # The planner keeps the tip clear of the obstacle; link 1 sweeps through it.
+    problem = make_problem(obstacles=[{"center": [0.5, 0.0], "radius": 0.1}], transcription={"intervals": 20})
+    plan = armopt.solve(problem, starts=1)
+    assert plan.success
+    thin = track(plan, [SPRING], engine="mujoco")[0]
+    assert thin.run.contact_ticks == 0 and not thin.warnings and thin.rms_error_m < 1e-3
+    thick = ThickArm(lengths=(1.0, 1.0), masses=(1.0, 1.0), actuation="absolute", link_radius=(0.05, 0.05))
+    stopped = track(plan, [SPRING], engine="mujoco", plant=thick)[0]
+    assert stopped.run.contact_ticks > 0
+    assert any("touched an obstacle in MuJoCo" in w for w in stopped.warnings)
+    assert stopped.rms_error_m > 0.1
 
 
 def test_obstacle_shapes_become_geoms_in_their_place():
