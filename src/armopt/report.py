@@ -70,13 +70,14 @@ def describe_plan(plan, folder=None) -> str:
 
 
 def describe_tracking(results) -> str:
-    """A comparison table of the controllers."""
-    header = f"  {'controller':<44} {'rms [mm]':>9} {'max [mm]':>9} {'final [mm]':>10} {'settle [s]':>10} {'effort':>8} {'sat [s]':>7}"
+    """A comparison table of the controllers (and engines: MuJoCo's rows are labelled ``[mujoco]``)."""
+    width = max([44] + [len(r.label) for r in results])
+    header = f"  {'controller':<{width}} {'rms [mm]':>9} {'max [mm]':>9} {'final [mm]':>10} {'settle [s]':>10} {'effort':>8} {'sat [s]':>7}"
     lines = [header]
     for r in results:
         settle = "-" if r.settle_time_s is None else f"{r.settle_time_s:.3f}"
         lines.append(
-            f"  {r.label:<44} {r.rms_error_m * 1e3:9.3g} {r.max_error_m * 1e3:9.3g} {r.final_error_m * 1e3:10.3g} "
+            f"  {r.label:<{width}} {r.rms_error_m * 1e3:9.3g} {r.max_error_m * 1e3:9.3g} {r.final_error_m * 1e3:10.3g} "
             f"{settle:>10} {r.effort:8.4g} {r.saturated_time_s:7.3g}"
         )
     return "\n".join(lines)
