@@ -168,9 +168,10 @@ def to_xml(arm, obstacles=(), name: str = "armopt", timestep: float = TIMESTEP, 
     """The MJCF text of ``arm`` and ``obstacles`` (see :func:`model_element`)."""
     root = model_element(arm, obstacles, name, timestep, torque_limits)
     ET.indent(root)
+    # (the name stays out of the comment: a "--" in it would end the comment)
     comment = (
-        f"<!-- armopt: {name}. {arm.actuation} actuation. qpos = (q1, q2 - q1) of armopt's absolute angles "
-        "(docs/model.md, MuJoCo). -->\n"
+        f"<!-- written by armopt; {arm.actuation} actuation; qpos = (q1, q2 - q1) of armopt's absolute "
+        "angles (docs/model.md, MuJoCo) -->\n"
     )
     return comment + ET.tostring(root, encoding="unicode") + "\n"
 
