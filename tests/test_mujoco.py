@@ -180,6 +180,27 @@ def test_halving_mujocos_step_hardly_changes_the_closed_loop():
     assert np.abs(default - halved).max() < 1e-9  # against a 0.1 mm tracking error
 
 
+def test_the_buffered_controller_gives_the_torques_of_a_plain_call():
+    function = controller_function(SPRING, "relative")
+    arm = armopt.Arm(actuation="relative")
+    rng = np.random.default_rng(5)
+    buffered = mujoco_engine._Controller(function, arm.parameters, np.array([30.0, 8.0]))
+
+    class Unbuffered:  # a CasADi Function without .buffer (older CasADi) takes the plain path
+        size1_in = function.size1_in
+
+        def __call__(self, *args):
+            return function(*args)
+
+    plain = mujoco_engine._Controller(Unbuffered(), arm.parameters, np.array([30.0, 8.0]))
+    assert buffered._trigger is not None and plain._trigger is None
+    for _ in range(5):
+        x, ref, noise = rng.normal(size=4), rng.normal(size=12), rng.normal(scale=1e-3, size=4)
+        expected = np.asarray(function(x, ref, noise, arm.parameters, [30.0, 8.0])).ravel()
+        np.testing.assert_array_equal(buffered(x, ref, noise), expected)
+        np.testing.assert_array_equal(plain(x, ref, noise), expected)
+
+
 @pytest.mark.parametrize("actuation", ACTUATIONS)
 def test_without_torque_mujocos_plant_conserves_energy(actuation):
     arm = armopt.Arm(actuation=actuation)
