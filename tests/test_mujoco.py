@@ -241,6 +241,22 @@ def test_capsules_take_link_radius_and_collide_while_thin_rods_only_show():
     np.testing.assert_array_equal(thick.body_inertia[:, 2], thin.body_inertia[:, 2])
 
 
+def test_skipping_contacts_where_nothing_can_collide_changes_no_number():
+    obstacle = SimpleNamespace(center=(1.0, -0.5), radius=0.2)
+    arm = armopt.Arm()
+    finals = []
+    for skip in (False, True):
+        model = mujoco.MjModel.from_xml_string(mjcf.to_xml(arm, [obstacle], skip_contacts=skip))
+        data = mujoco.MjData(model)
+        data.qpos[:], data.ctrl[:] = (0.3, 1.0), (2.0, -1.0)
+        mujoco.mj_step(model, data, nstep=2000)
+        finals.append(np.concatenate([data.qpos, data.qvel]))
+    np.testing.assert_array_equal(finals[0], finals[1])
+    assert not mjcf.can_collide(arm, [obstacle]) and mjcf.can_collide(ThickArm(), [obstacle])
+    with pytest.raises(ValueError, match="can touch"):
+        mjcf.to_xml(ThickArm(), [obstacle], skip_contacts=True)
+
+
 def test_a_thick_arm_falling_onto_an_obstacle_rests_on_it_in_mujoco():
     below = SimpleNamespace(center=(0.5, -0.4), radius=0.2)  # under link 1, held out level
 

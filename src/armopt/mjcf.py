@@ -119,17 +119,30 @@ def _obstacle_geom(parent, index: int, obstacle):
         raise ValueError(f"obstacles[{index}]: shape {shape!r} has no MJCF geom")
 
 
-def model_element(arm, obstacles=(), name: str = "armopt", timestep: float = TIMESTEP, torque_limits=None) -> ET.Element:
+def can_collide(arm, obstacles) -> bool:
+    """Whether any geom of the model can touch another: a link of real thickness and an obstacle."""
+    return bool(obstacles) and any(r > 0 for r in link_radii(arm))
+
+
+def model_element(
+    arm, obstacles=(), name: str = "armopt", timestep: float = TIMESTEP, torque_limits=None, skip_contacts: bool = False
+) -> ET.Element:
     """The MJCF tree of ``arm`` (an :class:`armopt.Arm`) and ``obstacles``.
 
     ``torque_limits``: (2,) motor torque limits [N m] written as the motors'
-    ``ctrlrange``, or None for unlimited motors.
+    ``ctrlrange``, or None for unlimited motors. ``skip_contacts`` turns off
+    MuJoCo's collision and constraint stages, a quarter of a step's time, for a
+    model where nothing can collide (:func:`can_collide`); it changes no number.
     """
     (l1, l2), (m1, m2) = arm.lengths, arm.masses
     r1, r2 = link_radii(arm)
     root = ET.Element("mujoco", model=name)
     ET.SubElement(root, "compiler", angle="radian", inertiafromgeom="false", autolimits="true")
-    ET.SubElement(root, "option", timestep=_f(timestep), integrator=INTEGRATOR, gravity=_v(0, -arm.gravity, 0))
+    option = ET.SubElement(root, "option", timestep=_f(timestep), integrator=INTEGRATOR, gravity=_v(0, -arm.gravity, 0))
+    if skip_contacts:
+        if can_collide(arm, obstacles):
+            raise ValueError("skip_contacts: this arm can touch its obstacles")
+        ET.SubElement(option, "flag", contact="disable", constraint="disable")
     world = ET.SubElement(root, "worldbody")
     ET.SubElement(world, "light", pos="0 0 5", dir="0 0 -1", directional="true")
     ET.SubElement(world, "geom", name="base", type="cylinder", size=_v(0.05, 0.03), rgba="0.3 0.3 0.3 1", contype="0", conaffinity="0")
@@ -164,9 +177,9 @@ def model_element(arm, obstacles=(), name: str = "armopt", timestep: float = TIM
     return root
 
 
-def to_xml(arm, obstacles=(), name: str = "armopt", timestep: float = TIMESTEP, torque_limits=None) -> str:
+def to_xml(arm, obstacles=(), name: str = "armopt", timestep: float = TIMESTEP, torque_limits=None, skip_contacts: bool = False) -> str:
     """The MJCF text of ``arm`` and ``obstacles`` (see :func:`model_element`)."""
-    root = model_element(arm, obstacles, name, timestep, torque_limits)
+    root = model_element(arm, obstacles, name, timestep, torque_limits, skip_contacts)
     ET.indent(root)
     # (the name stays out of the comment: a "--" in it would end the comment)
     comment = (

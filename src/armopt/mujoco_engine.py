@@ -91,7 +91,8 @@ class Plant:
         mujoco = require()
         self._mujoco = mujoco
         self.arm = arm
-        self.model = _compiled(mjcf.to_xml(arm, obstacles, timestep=timestep))
+        skip = not mjcf.can_collide(arm, obstacles)
+        self.model = _compiled(mjcf.to_xml(arm, obstacles, timestep=timestep, skip_contacts=skip))
         self.data = mujoco.MjData(self.model)
         self._link2 = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "link2")
         self._tip = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "tip")
