@@ -100,9 +100,14 @@ def test_compiling_leaves_no_files_behind(tmp_path, monkeypatch):
     import tempfile
 
     monkeypatch.chdir(tmp_path)
-    before = set(glob.glob(os.path.join(tempfile.gettempdir(), "armopt-jit-*")))
+    # A temporary folder of this test's own, so other processes' builds do not count.
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))
+    monkeypatch.setattr(tempfile, "tempdir", None)  # re-read TMPDIR
     problem = make_problem(transcription={"method": "trapezoidal", "intervals": 5})
     built = nlp.build(dataclasses.replace(structure_of(problem, "ipopt"), jit=True))
     assert built.solver is not None
-    assert os.listdir(tmp_path) == []
-    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "armopt-jit-*"))) == before
+    assert sorted(os.listdir(tmp_path)) == ["tmp"]
+    assert glob.glob(os.path.join(tempfile.gettempdir(), "armopt-jit-*")) == []
+    assert tempfile.gettempdir() == str(scratch)
