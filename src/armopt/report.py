@@ -50,10 +50,21 @@ def describe_plan(plan, folder=None) -> str:
     ]
     if plan.fallback:
         lines.append(f"  fallback: {plan.fallback}")
-    if len(plan.starts) > 1:
+    report = plan.search
+    if report is not None and report.mode == "global" and report.optima:
+        lines.append(
+            f"  global search: {report.starts_run} starts ran on a {report.coarse_intervals}-interval mesh, {report.converged} converged, "
+            f"{report.distinct} distinct optima refined, {report.time_s:.2f} s"
+            + (" (budget spent: not every start ran)" if report.budget_exhausted else "")
+        )
+        for o in report.optima[:4]:
+            lines.append(f"    cost {_g(o.cost, 8)}  T {_g(o.duration)} s  class {o.winding[0]:+d},{o.winding[1]:+d}  from '{o.start}'")
+    elif report is not None and report.mode == "global":
+        lines.append(f"  global search: {report.reason}")
+    elif len(plan.starts) > 1:
         optima = plan.distinct_optima()
         lines.append(
-            f"  multi-start: {len(plan.starts)} guesses, {sum(s.status in ('optimal', 'acceptable') for s in plan.starts)} converged, "
+            f"  local multi-start: {len(plan.starts)} guesses, {sum(s.status in ('optimal', 'acceptable') for s in plan.starts)} converged, "
             f"{len(optima)} distinct optima; best from '{plan.best_start}'"
         )
         for s in optima[:4]:
@@ -72,13 +83,14 @@ def describe_plan(plan, folder=None) -> str:
 
 
 def describe_tracking(results) -> str:
-    """A comparison table of the controllers."""
-    header = f"  {'controller':<44} {'rms [mm]':>9} {'max [mm]':>9} {'final [mm]':>10} {'settle [s]':>10} {'effort':>8} {'sat [s]':>7}"
+    """A comparison table of the controllers (and engines: MuJoCo's rows are labelled ``[mujoco]``)."""
+    width = max([44] + [len(r.label) for r in results])
+    header = f"  {'controller':<{width}} {'rms [mm]':>9} {'max [mm]':>9} {'final [mm]':>10} {'settle [s]':>10} {'effort':>8} {'sat [s]':>7}"
     lines = [header]
     for r in results:
         settle = "-" if r.settle_time_s is None else f"{r.settle_time_s:.3f}"
         lines.append(
-            f"  {r.label:<44} {r.rms_error_m * 1e3:9.3g} {r.max_error_m * 1e3:9.3g} {r.final_error_m * 1e3:10.3g} "
+            f"  {r.label:<{width}} {r.rms_error_m * 1e3:9.3g} {r.max_error_m * 1e3:9.3g} {r.final_error_m * 1e3:10.3g} "
             f"{settle:>10} {r.effort:8.4g} {r.saturated_time_s:7.3g}"
         )
     return "\n".join(lines)
