@@ -171,7 +171,9 @@ def dense_clearance(plan) -> float:
 
 @pytest.mark.parametrize("path", [p for p in PROBLEMS if load_problem(p).obstacles], ids=lambda p: p.stem)
 def test_every_bundled_obstacle_problem_clears_densely(path):
-    plan = solve(load_problem(path))
+    """Denser than the audit (100 samples per interval); the local search, since
+    tests/test_planner.py already runs the default global one on every file."""
+    plan = solve(load_problem(path), mode="local")
     assert plan.success, plan.message
     assert dense_clearance(plan) >= -CLEARANCE_TOLERANCE
     assert plan.audit.clearance >= -CLEARANCE_TOLERANCE
@@ -181,8 +183,8 @@ def test_whole_arm_costs_more_than_the_tip_alone():
     """On obstacle.yaml the tip-only plan's forearm sweeps through the post; the
     whole-arm plan goes round it, touching it, and pays for that."""
     problem = load_problem(ROOT / "problems" / "obstacle.yaml")
-    arm = solve(problem)
-    tip = solve(problem.with_changes(collision="end-effector"))
+    arm = solve(problem, mode="local")
+    tip = solve(problem.with_changes(collision="end-effector"), mode="local")
     assert arm.success and tip.success
     assert geometry.clearance(problem, tip.trajectory.state(tip.trajectory.sample(40))[:, :2]).min() < -0.1
     assert arm.cost > tip.cost * 1.02
@@ -282,7 +284,7 @@ def _opti_hermite_simpson(problem, plan, margins):
 def test_cost_agrees_with_an_independent_opti_solve():
     problem = load_problem(ROOT / "problems" / "obstacle.yaml")
     problem = problem.with_changes(transcription=dataclasses.replace(problem.transcription, intervals=20))
-    plan = solve(problem, solver="ipopt")
+    plan = solve(problem, solver="ipopt", mode="local")
     assert plan.success and plan.method == "hermite-simpson"
     solution = _opti_hermite_simpson(problem, plan, plan.obstacle_margins)
     assert solution.stats()["return_status"] == "Solve_Succeeded"
@@ -309,7 +311,7 @@ def test_a_tunnelling_plan_is_caught_by_the_dense_audit():
     checked = audit(problem, trajectory, _goal_state(problem, guess.winding))
     assert checked.clearance < -0.01 and checked.violations["obstacle"] > 0.01
     assert checked.contact.body in ("link 1", "link 2")
-    plan = solve(problem)
+    plan = solve(problem, mode="local")
     assert (not plan.success) or dense_clearance(plan) >= -CLEARANCE_TOLERANCE
     assert plan.success  # the swept rows and the dense clearing make it pass
 
