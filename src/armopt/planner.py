@@ -97,7 +97,8 @@ class Plan:
     fallback: str | None = None
     #: the plan's winding class (a, b): whole turns of q1, q2 beyond the nearest class
     winding: tuple = (0, 0)
-    #: how much the obstacles were inflated [m] to clear them between the nodes
+    #: how much each body's required clearance from each obstacle was raised [m] to clear
+    #: them between the nodes: one row per body (link 1, link 2; or the tip), one column per obstacle
     obstacle_margins: list | None = None
     #: what the search ran and the distinct optima it found (armopt.search.SearchReport)
     search: object = None
