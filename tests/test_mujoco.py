@@ -278,8 +278,8 @@ def test_a_thick_arm_falling_onto_an_obstacle_rests_on_it_in_mujoco():
 
 
 def test_tracking_warns_when_the_arm_touches_an_obstacle_only_mujoco_can_see():
-    # The planner keeps the tip clear of the obstacle; link 1 sweeps through it.
-    problem = make_problem(obstacles=[{"center": [0.5, 0.0], "radius": 0.1}], transcription={"intervals": 20})
+    # The planner keeps the tip clear of the obstacle (collision: end-effector); link 1 sweeps through it.
+    problem = make_problem(obstacles=[{"center": [0.5, 0.0], "radius": 0.1}], collision="end-effector", transcription={"intervals": 20})
     plan = armopt.solve(problem, starts=1)
     assert plan.success
     thin = track(plan, [SPRING], engine="mujoco")[0]
