@@ -20,7 +20,7 @@ import numpy as np
 from . import dynamics, nlp
 from .audit import Audit, audit
 from .errors import ArmoptError, ProblemError
-from .problem import Duration, Problem
+from .problem import Problem
 from . import search
 from .search import Guess, _goal_state, base_winding, candidate_guesses, guess_motion
 from .trajectory import PiecewisePolynomial, Trajectory
@@ -264,8 +264,6 @@ class _Outcome:
     message: str
     iterations: int
     solve_time_s: float
-    #: the duration a held-duration screen solved at [s]
-    duration: float | None = None
 
 
 def _status(solver_name: str, stats: dict) -> tuple[str, str]:
@@ -323,13 +321,14 @@ def _worker_run(args):
     return _run_start(nlp.build(structure), *rest)
 
 
-def _solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadline=None):
-    """One outcome per guess (None for a start the ``deadline`` [time.monotonic()] cut off)."""
+def _solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadline=None, hold_first=True):
+    """One outcome per guess (None for a start the ``deadline`` [time.monotonic()] cut off).
+    ``hold_first``: a free duration is first held at the guess's (see :func:`_run_start`)."""
     jobs = []
     for guess in guesses:
         duration = guess.duration if problem.duration.free else problem.duration.value
         p = _parameters(built, problem, guess.winding, duration, margins)
-        held = guess.duration if problem.duration.free else None
+        held = guess.duration if problem.duration.free and hold_first else None
         jobs.append((built.structure, deadline, p, lbx, ubx, _initial_vector(built, problem, guess), held))
     if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
         # Forked workers inherit the built solver: no construction in them.
@@ -420,49 +419,32 @@ class LocalSolve:
     local optimum is found, from guesses or from another structure's solution.
     It is what :func:`armopt.search.global_search` drives."""
 
-    def __init__(self, problem: Problem, structure: nlp.Structure):
+    def __init__(self, problem: Problem, structure: nlp.Structure, hold_first: bool = True):
         self.problem = problem
-        #: a fixed-duration structure of a free-duration problem (the search's
-        #: screen): each guess's duration is held, and the time price added to f
-        self.held = problem.duration.free and not structure.free_duration
-        self.posed = problem.with_changes(duration=Duration(free=False, value=problem.duration.guess)) if self.held else problem
         self.built, self.build_time_s = _built(structure, problem)
-        self.lbx, self.ubx = _bounds(self.built, self.posed)
+        self.lbx, self.ubx = _bounds(self.built, problem)
         self.intervals = structure.intervals
         self.solve_time_s = 0.0
+        #: a free duration held at the guess's before it goes free (a local
+        #: solve's protocol). The screen goes free at once: on the bench set's
+        #: free-duration problems, the same or better optima in 10% fewer iterations.
+        self.hold_first = hold_first
 
     @property
     def structure(self) -> nlp.Structure:
         return self.built.structure
 
     def solve_guesses(self, guesses, workers: int = 1, deadline: float | None = None) -> list:
-        if not self.held:
-            outcomes = _solve_starts(self.built, self.problem, guesses, self.lbx, self.ubx, workers, deadline=deadline)
-        else:
-            outcomes = [None] * len(guesses)
-            by_duration: dict = {}
-            for i, g in enumerate(guesses):
-                by_duration.setdefault(g.duration, []).append(i)
-            # One call per duration: the data differ, the structure does not.
-            for duration, indices in by_duration.items():
-                posed = self.problem.with_changes(duration=Duration(free=False, value=duration))
-                results = _solve_starts(self.built, posed, [guesses[i] for i in indices], self.lbx, self.ubx, workers, deadline=deadline)
-                for i, o in zip(indices, results):
-                    if o is not None:
-                        o.f += self.problem.cost.time * duration
-                        o.duration = duration
-                    outcomes[i] = o
+        outcomes = _solve_starts(self.built, self.problem, guesses, self.lbx, self.ubx, workers, deadline=deadline, hold_first=self.hold_first)
         self.solve_time_s += sum(o.solve_time_s for o in outcomes if o is not None)
         return outcomes
 
     def duration_of(self, outcome) -> float:
-        if self.held:
-            return float(outcome.duration)
         return _duration(self.built, self.problem, outcome.x)
 
     def trajectory_of(self, outcome, guess: Guess) -> Trajectory:
         duration = self.duration_of(outcome)
-        return _trajectory(self.built, outcome.x, _parameters(self.built, self.posed, guess.winding, duration), duration)
+        return _trajectory(self.built, outcome.x, _parameters(self.built, self.problem, guess.winding, duration), duration)
 
     def solve_from(self, source: "LocalSolve", outcome, guess: Guess) -> _Outcome:
         """Solve starting from ``source``'s solution (another mesh), interpolated
@@ -483,7 +465,9 @@ class LocalSolve:
 
 def _coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
     """The screening mesh: few intervals, explicit dynamics (fewest iterations),
-    IPOPT (it holds a duration fixed for the first phase), few iterations."""
+    IPOPT (fatrop can spin past its iteration limit on wild starts: measured on
+    a goal given in degrees), a loose tolerance and few iterations: the
+    refinement on the problem's mesh does the polishing."""
     from dataclasses import replace
 
     return replace(
@@ -491,7 +475,7 @@ def _coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
         intervals=min(fine.intervals, search.DEFAULTS.coarse_intervals),
         dynamics="explicit",
         solver="ipopt",
-        options=tuple(sorted({"max_iter": search.DEFAULTS.coarse_max_iter}.items())),
+        options=tuple(sorted(search.DEFAULTS.coarse_options().items())),
         jit=False,
         expand=False,
     )
@@ -563,7 +547,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     started = time.perf_counter()
     fine_solver = choose_solver(problem, solver, starts=1, reuse=reuse)
     fine = LocalSolve(problem, structure_of(problem, fine_solver, options, expand))
-    coarse = LocalSolve(problem, _coarse_structure(problem, fine.structure))
+    coarse = LocalSolve(problem, _coarse_structure(problem, fine.structure), hold_first=False)
     guesses = search.global_starts(problem, starts, seed)
     report = search.global_search(problem, coarse, fine, guesses, workers=workers, budget_s=budget, seed=seed, reason=reason)
     fallback = None

@@ -40,8 +40,14 @@ SUCCESS = ("optimal", "acceptable")
 class SearchDefaults:
     #: intervals of the screening mesh (the problem's own if it has fewer)
     coarse_intervals: int = 20
-    #: IPOPT iterations allowed to one screening start (failures are cheap)
-    coarse_max_iter: int = 150
+    #: IPOPT iterations allowed to one screening start: measured on the bench
+    #: set, the starts past 60 took 27% to 76% of the screen's iterations while
+    #: nearly all of the ten best coarse optima converged within it
+    coarse_max_iter: int = 60
+    #: the screen's tolerance: its optima are polished on the problem's mesh
+    coarse_tol: float = 1e-4
+    #: wall time allowed to one screening start [s]
+    coarse_max_wall_s: float = 2.0
     #: distinct coarse optima refined on the problem's mesh
     refine: int = 4
     #: ... and any other within this relative cost of the best coarse one
@@ -52,6 +58,11 @@ class SearchDefaults:
     amplitude: float = 2.0
     #: durations of a free window screened (log-spaced, end points included)
     durations: int = 3
+    #: the shapes screened at a free window's other durations
+    window_shapes: tuple = ("straight", "back-swing")
+    #: classes whose cheapest start costs more than this multiple of the
+    #: cheapest class's (to follow) are not screened
+    class_prune: float = 10.0
     #: seeded random starts added to the structured ones
     random_starts: int = 16
     #: spread of the random bumps [rad]
@@ -60,6 +71,16 @@ class SearchDefaults:
     budget_s: float = 30.0
     #: relative cost difference above which two optima of a class are distinct
     distinct_rel: float = 1e-6
+
+
+    def coarse_options(self) -> dict:
+        """IPOPT's options for a screening start."""
+        return {
+            "max_iter": self.coarse_max_iter,
+            "tol": self.coarse_tol,
+            "acceptable_tol": 10 * self.coarse_tol,
+            "max_wall_time": self.coarse_max_wall_s,
+        }
 
 
 DEFAULTS = SearchDefaults()
@@ -153,7 +174,6 @@ SHAPES = {
     "shoulder back-swing": ((-1.0, 0.0), (0.0, 0.0)),
     "elbow back-swing": ((0.0, -1.0), (0.0, 0.0)),
     "late swing": ((0.0, 0.0), (-1.0, -1.0)),
-    "over-swing": ((1.0, 1.0), (0.0, 0.0)),
 }
 
 
@@ -330,15 +350,33 @@ def _shaped(problem: Problem, duration: float, winding, shape: str, amplitude: f
     return Guess(label, duration, tuple(winding), tuple(bump * direction), tuple(wave * direction))
 
 
+def _classes_worth_trying(problem: Problem, classes, durations, defaults: SearchDefaults) -> list:
+    """The classes whose cheapest start (any shape, any screened duration) costs
+    at most ``defaults.class_prune`` times the cheapest class's to follow (guess
+    costs bound their optima from above at 2x to 7x, measured). Over every
+    duration: on the issue's example the best class costs 14x the cheapest to
+    follow at the guessed 1 s, and is the cheapest at 3.9 s."""
+    cost = {
+        w: min(guess_cost(problem, _shaped(problem, d, w, shape, defaults.amplitude)) for shape in SHAPES for d in durations)
+        for w in classes
+    }
+    best = min(cost.values())
+    return [w for w in classes if cost[w] <= defaults.class_prune * best]
+
+
 def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
     """Classes x shapes x durations, in an order a small budget still profits from:
-    the nearest classes and the straight shape first, every class before the
-    next shape, every duration of a free window interleaved."""
-    classes = winding_classes(problem, defaults.turns)
+    the straight shape of every class first, then the other shapes ranked by
+    their cost to follow. A free window's other durations get the straight and
+    back-swing shapes only (measured: the winners of the bench set came from
+    the guess's duration or the straight and back-swing shapes)."""
     durations = _durations(problem, defaults.durations)
+    classes = _classes_worth_trying(problem, winding_classes(problem, defaults.turns), durations, defaults)
     guesses: list[Guess] = []
     for shape in SHAPES:
         for duration in durations:
+            if duration != durations[0] and shape not in defaults.window_shapes:
+                continue
             for winding in classes:
                 guesses.append(_shaped(problem, duration, winding, shape, defaults.amplitude))
     if problem.obstacles:
@@ -348,8 +386,6 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
                     if g.label != "straight":
                         label = _label(duration, winding, base_winding(problem), g.label)
                         guesses.append(Guess(label, duration, tuple(winding), g.bump))
-    # Straight-shape starts of every class and duration come first; then the
-    # other shapes ranked by the cost of following them (cheap to compute).
     head = [g for g in guesses if g.label.endswith("straight")]
     rest = sorted((g for g in guesses if not g.label.endswith("straight")), key=lambda g: guess_cost(problem, g))
     return head + rest
