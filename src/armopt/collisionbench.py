@@ -51,18 +51,21 @@ def main(argv=None) -> int:
         for name, p in variants.items():  # build outside the timing
             solve(p, solver=solver, guess=guesses[name])
         times = {name: [] for name in variants}
+        first = {name: [] for name in variants}
         iterations = {}
         for _ in range(args.repeats):
             for name, p in variants.items():
                 plan = solve(p, solver=solver, guess=guesses[name])
                 times[name].append(plan.solve_time_s)
-                iterations[name] = (plan.iterations, plan.status)
-        medians = {name: statistics.median(v) for name, v in times.items()}
-        print(
-            f"N = {args.intervals}, {solver}: tip only {medians['end-effector'] * 1e3:.1f} ms {iterations['end-effector']}, "
-            f"whole arm {medians['arm'] * 1e3:.1f} ms {iterations['arm']}: ratio {medians['arm'] / medians['end-effector']:.2f} "
-            f"(median of {args.repeats} interleaved)"
-        )
+                first[name].append(plan.starts[0].solve_time_s)
+                iterations[name] = (plan.starts[0].iterations, plan.status)
+        for label, table in (("the NLP from the guess", first), ("with the dense clearing", times)):
+            medians = {name: statistics.median(v) for name, v in table.items()}
+            print(
+                f"N = {args.intervals}, {solver}, {label}: tip only {medians['end-effector'] * 1e3:.1f} ms, "
+                f"whole arm {medians['arm'] * 1e3:.1f} ms: ratio {medians['arm'] / medians['end-effector']:.2f} "
+                f"(median of {args.repeats} interleaved; iterations {iterations['end-effector'][0]} and {iterations['arm'][0]})"
+            )
     return 0
 
 
