@@ -106,8 +106,11 @@ def test_reverse_reach_costs_the_same(basic):
 
 def test_free_duration_is_no_worse_than_any_fixed_duration():
     weight = 20.0
+    # The default global search: a local multi-start can end in a worse basin
+    # than a fixed-duration solve (measured with explicit dynamics: 78.24 against 77.99).
     free = solve(
-        make_problem(duration={"free": True, "min": 0.5, "max": 3.0, "guess": 1.0}, cost={"effort": 1.0, "time": weight})
+        make_problem(duration={"free": True, "min": 0.5, "max": 3.0, "guess": 1.0}, cost={"effort": 1.0, "time": weight}),
+        mode="global",
     )
     assert free.success
     assert 0.5 - 1e-9 <= free.duration <= 3.0 + 1e-9
@@ -116,7 +119,8 @@ def test_free_duration_is_no_worse_than_any_fixed_duration():
         assert fixed.success
         assert free.cost <= fixed.effort + weight * T + 1e-6 * free.cost, T
     # Distinct local optima were found and reported; the best is kept.
-    assert free.cost == min(s.cost for s in free.starts if s.status == "optimal")
+    assert free.search.distinct >= 2
+    assert free.cost == min(o.cost for o in free.search.optima if o.status == "optimal")
 
 
 def test_an_active_torque_limit_holds_densely():

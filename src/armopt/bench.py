@@ -76,6 +76,141 @@ def bare_script(intervals=50):
     return build, solve_s, float(solution["f"])
 
 
+#: The best bare CasADi + IPOPT script of the basic reach we can write, as a
+#: standalone program (it imports only casadi and numpy, so it can be timed in a
+#: fresh process too): closed-form M, c, G typed in, explicit dynamics,
+#: Hermite-Simpson in separated form, one SX NLP, IPOPT's exact Hessian, and a
+#: good guess (a quintic in joint space, torques by inverse dynamics along it).
+CAREFUL_SCRIPT = """
+import math, time
+import casadi as ca
+import numpy as np
+
+def build(N=50, T=1.0):
+    t0 = time.perf_counter()
+    l1 = l2 = 1.0; m1 = m2 = 1.0; g = 9.81
+    def ik(x, y):
+        c = (x * x + y * y - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+        rel = math.acos(max(-1.0, min(1.0, c)))
+        q1 = math.atan2(y, x) - math.atan2(l2 * math.sin(rel), l1 + l2 * math.cos(rel))
+        return np.array([q1, q1 + rel])
+    def terms(q, qd):
+        s, c = ca.sin(q[1] - q[0]), ca.cos(q[1] - q[0])
+        a, b, d = (m1 / 3 + m2) * l1 ** 2, m2 * l1 * l2 / 2 * c, m2 * l2 ** 2 / 3
+        bias = ca.vertcat(-(m2 * l1 * l2 / 2) * s * qd[1] ** 2, (m2 * l1 * l2 / 2) * s * qd[0] ** 2)
+        grav = ca.vertcat((m1 / 2 + m2) * g * l1 * ca.cos(q[0]), m2 * g * l2 / 2 * ca.cos(q[1]))
+        return a, b, d, bias, grav
+    def f(x, u):
+        a, b, d, bias, grav = terms(x[:2], x[2:])
+        r = u - bias - grav
+        det = a * d - b * b
+        return ca.vertcat(x[2:], (d * r[0] - b * r[1]) / det, (a * r[1] - b * r[0]) / det)
+    qs, qg = ik(1.2, -0.6), ik(-0.4, 1.3)
+    h = T / N
+    X, U = ca.SX.sym("X", 4, N + 1), ca.SX.sym("U", 2, N + 1)
+    Xm, Um = ca.SX.sym("Xm", 4, N), ca.SX.sym("Um", 2, N)
+    F = [f(X[:, k], U[:, k]) for k in range(N + 1)]
+    cons, J = [X[:, 0] - ca.DM([*qs, 0, 0])], 0
+    for k in range(N):
+        cons.append(Xm[:, k] - (X[:, k] + X[:, k + 1]) / 2 - h / 8 * (F[k] - F[k + 1]))
+        cons.append(X[:, k + 1] - X[:, k] - h / 6 * (F[k] + 4 * f(Xm[:, k], Um[:, k]) + F[k + 1]))
+        J += h / 6 * (ca.sumsqr(U[:, k]) + 4 * ca.sumsqr(Um[:, k]) + ca.sumsqr(U[:, k + 1]))
+    cons.append(X[:, N] - ca.DM([*qg, 0, 0]))
+    x = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um))
+    solver = ca.nlpsol("careful", "ipopt", {"x": x, "f": J, "g": ca.vertcat(*cons)},
+                       {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes"}})
+    # The guess: a quintic rest-to-rest motion, torques by inverse dynamics.
+    def motion(t):
+        s = t / T
+        d = qg - qs
+        q = qs + d * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+        qd = d * (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T
+        qdd = d * (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2
+        a, b, dd, bias, grav = terms(ca.DM(q), ca.DM(qd))
+        M = np.array([[float(a), float(b)], [float(b), float(dd)]])
+        u = M @ qdd + np.array(bias).ravel() + np.array(grav).ravel()
+        return np.concatenate([q, qd]), u
+    nodes = [motion(k * h) for k in range(N + 1)]
+    mids = [motion((k + 0.5) * h) for k in range(N)]
+    x0 = np.concatenate([np.concatenate([n[0] for n in nodes]), np.concatenate([n[1] for n in nodes]),
+                         np.concatenate([m[0] for m in mids]), np.concatenate([m[1] for m in mids])])
+    return solver, x0, time.perf_counter() - t0
+
+def solve(solver, x0):
+    t1 = time.perf_counter()
+    solution = solver(x0=x0, lbg=0, ubg=0)
+    return time.perf_counter() - t1, float(solution["f"]), int(solver.stats()["iter_count"])
+
+def careful(N=50, T=1.0, repeats=7):
+    solver, x0, build_s = build(N, T)
+    runs = [solve(solver, x0) for _ in range(repeats)]
+    return build_s, [r[0] for r in runs], runs[-1][1], runs[-1][2]
+
+if __name__ == "__main__":
+    started = time.perf_counter()
+    build_s, times, cost, iterations = careful(50, 1.0, 1)
+    print(f"{time.perf_counter() - started:.6f} {cost:.10f} {iterations}")
+"""
+
+
+def careful_script(intervals=50, repeats=7):
+    """Run :data:`CAREFUL_SCRIPT` here: (build_s, [solve_s per repeat], cost, iterations)."""
+    namespace: dict = {}
+    exec(compile(CAREFUL_SCRIPT, "<careful script>", "exec"), namespace)
+    return namespace["careful"](intervals, 1.0, repeats)
+
+
+def _careful_namespace() -> dict:
+    namespace: dict = {"__name__": "careful"}
+    exec(compile(CAREFUL_SCRIPT, "<careful script>", "exec"), namespace)
+    return namespace
+
+
+def versus_careful(repeats=15):
+    """A repeated ``armopt.solve`` of the basic reach (one local solve, audit
+    included, as a user calls it) against the careful script's IPOPT solve, the
+    repeats interleaved in one process; medians [s], costs and iterations."""
+    careful = _careful_namespace()
+    solver, x0, careful_build = careful["build"](50, 1.0)
+    pr = problem()
+    nlp.build.cache_clear()
+    started = time.perf_counter()
+    first = solve(pr)
+    first_s = time.perf_counter() - started
+    ours, theirs = [], []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        plan = solve(pr)
+        ours.append(time.perf_counter() - started)
+        elapsed, careful_cost, careful_iterations = careful["solve"](solver, x0)
+        theirs.append(elapsed)
+    return {
+        "armopt_s": float(np.median(ours)), "careful_s": float(np.median(theirs)),
+        "armopt_solver_s": plan.solve_time_s,
+        "armopt_cost": plan.cost, "careful_cost": careful_cost,
+        "armopt_iterations": plan.iterations, "careful_iterations": careful_iterations,
+        "armopt_build_s": first.build_time_s, "armopt_first_s": first_s, "careful_build_s": careful_build,
+    }
+
+
+def fresh_processes(repeats=5, problem_file="problems/reach.yaml"):
+    """Whole fresh processes, interleaved: ``import armopt``, load, build, solve
+    (one local solve) against the careful script's own process (imports, build,
+    solve). Medians [s]."""
+    ours_code = (
+        "import time; t = time.perf_counter(); import armopt; "
+        f"p = armopt.load_problem({problem_file!r}); plan = armopt.solve(p, mode='local'); "
+        "print(time.perf_counter() - t, plan.cost)"
+    )
+    ours, theirs = [], []
+    for _ in range(repeats):
+        for code, into in ((ours_code, ours), (CAREFUL_SCRIPT, theirs)):
+            started = time.perf_counter()
+            subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=300)
+            into.append(time.perf_counter() - started)
+    return {"armopt_process_s": float(np.median(ours)), "careful_process_s": float(np.median(theirs))}
+
+
 def opti_script(intervals=50, solver="ipopt", degree=3):
     """A second reference: the reach as a plain ``casadi.Opti`` script in the
     style of CasADi's examples (Radau collocation, explicit dynamics, one

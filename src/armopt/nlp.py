@@ -48,7 +48,7 @@ class Structure:
     expand: bool = False
     #: ``implicit``: accelerations are variables and ``M qdd + c + G = S tau`` holds
     #: at each point; ``explicit``: ``qdd = M^-1 (S tau - c - G)`` is substituted.
-    dynamics: str = "implicit"
+    dynamics: str = "explicit"
     #: compile the per-stage functions (the hot part of every evaluation) to C
     #: with the system's compiler: ~1 s more to build, solves 1.2x to 1.4x faster.
     jit: bool = False

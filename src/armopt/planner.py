@@ -146,24 +146,30 @@ def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndar
 
 def _initial_vector_from(built: nlp.Built, sample, duration: float) -> np.ndarray:
     """A motion on the NLP's blocks: ``sample(t)`` gives states (n, 4),
-    accelerations (n, 2) and motor torques (n, 2) at times ``t`` [s]."""
+    accelerations (n, 2) and motor torques (n, 2) at times ``t`` [s]; it is
+    called once, on every block's times together."""
     N = built.structure.intervals
     T = duration
     x0 = np.zeros(built.nx)
     blocks = [(c, built.index[name], np.arange(N) / N) for name, c in built.components.items()]
     blocks += [(built.components[name], idx[None, :], np.array([1.0])) for name, idx in built.last.items()]
-    for component, idx, t_nodes in blocks:
-        t = (t_nodes + component.offset / N) * T
+    timed = [(component, idx, (t_nodes + component.offset / N) * T) for component, idx, t_nodes in blocks if component.kind != "duration"]
+    for component, idx, _ in blocks:
         if component.kind == "duration":
             x0[idx] = T
-            continue
-        state, accel, torque = sample(t)
+    if not timed:
+        return x0
+    state, accel, torque = sample(np.concatenate([t for _, _, t in timed]))
+    start = 0
+    for component, idx, t in timed:
+        rows = slice(start, start + len(t))
+        start += len(t)
         if component.kind == "state":
-            x0[idx] = state
+            x0[idx] = state[rows]
         elif component.kind == "accel":
-            x0[idx] = accel
+            x0[idx] = accel[rows]
         elif component.kind == "torque":
-            x0[idx] = torque
+            x0[idx] = torque[rows]
     return x0
 
 

@@ -82,7 +82,7 @@ class Transcription:
     intervals: int = 50
     degree: int | None = None  # radau only; default 3
     solver: str = "auto"  # auto | ipopt | fatrop (see armopt.planner.choose_solver)
-    dynamics: str = "implicit"  # implicit (accelerations as variables) | explicit
+    dynamics: str = "explicit"  # explicit (qdd = M^-1 (S tau - c - G) substituted; the default) | implicit
     jit: bool = False  # compile the NLP's functions to C (needs a C compiler; see armopt.nlp)
 
 
@@ -464,7 +464,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
             intervals=r.number("intervals", default=50, minimum=1, maximum=5000, integer=True),
             degree=degree if degree is not None else (3 if method == "radau" else None),
             solver=r.choice("solver", SOLVERS, default="auto"),
-            dynamics=r.choice("dynamics", DYNAMICS, default="implicit"),
+            dynamics=r.choice("dynamics", DYNAMICS, default="explicit"),
             jit=r.boolean("jit", False),
         )
         r.done()
