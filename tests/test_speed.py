@@ -1,0 +1,57 @@
+"""What the speed work must not break: the build cache's bookkeeping, the careful
+reference agreeing with armopt, one sampling call for the whole initial vector.
+(Timings are measured by `armopt bench`, never asserted.)"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from armopt import bench, nlp
+from armopt.planner import _initial_vector, _initial_vector_from, solve, structure_of
+from armopt.search import Guess
+
+from conftest import make_problem
+
+
+def test_a_fresh_build_reports_its_time_when_the_cache_is_full():
+    # The cache held 64 structures; a build past that used to report 0 s.
+    nlp.build.cache_clear()
+    base = structure_of(make_problem(transcription={"method": "trapezoidal", "intervals": 2}), "ipopt")
+    for n in range(2, 2 + nlp.build.cache_info().maxsize):
+        nlp.build(dataclasses.replace(base, intervals=n))
+    assert nlp.build.cache_info().currsize == nlp.build.cache_info().maxsize
+    plan = solve(make_problem(transcription={"method": "trapezoidal", "intervals": 90}))
+    assert plan.build_time_s > 0
+    again = solve(make_problem(transcription={"method": "trapezoidal", "intervals": 90}))
+    assert again.build_time_s == 0
+
+
+def test_the_careful_script_reaches_armopts_optimum():
+    namespace = bench._careful_namespace()
+    solver, x0, _ = namespace["build"](50, 1.0)
+    _, cost, iterations = namespace["solve"](solver, x0)
+    plan = solve(bench.problem())
+    assert plan.cost == pytest.approx(cost, rel=1e-8)
+    assert plan.iterations <= iterations + 1
+
+
+def test_the_initial_vector_samples_every_block_in_one_call():
+    problem = make_problem(transcription={"method": "radau", "intervals": 7, "degree": 3, "dynamics": "implicit"})
+    built = nlp.build(structure_of(problem, "ipopt"))
+    guess = Guess("g", 1.0, (0, 0), (0.3, -0.2))
+    calls = []
+    reference = _initial_vector(built, problem, guess)
+
+    def sample(t):
+        calls.append(len(t))
+        # A motion known in closed form: the state at each time is the time itself.
+        t = np.asarray(t)
+        return np.repeat(t[:, None], 4, axis=1), np.repeat(2 * t[:, None], 2, axis=1), np.repeat(3 * t[:, None], 2, axis=1)
+
+    x0 = _initial_vector_from(built, sample, 1.0)
+    assert len(calls) == 1
+    # Each block holds its own time: the state block of stage k starts at k h.
+    state = x0[built.index["x"]]
+    np.testing.assert_allclose(state[:, 0], np.arange(7) / 7)
+    assert np.all(np.isfinite(reference)) and reference.shape == x0.shape
