@@ -554,14 +554,13 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     fine_solver = choose_solver(problem, solver, starts=1, reuse=reuse)
     fine = LocalSolve(problem, structure_of(problem, fine_solver, options, expand))
     coarse = LocalSolve(problem, _coarse_structure(problem, fine.structure), hold_first=False)
-    guesses = search.global_starts(problem, starts, seed)
-    report = search.global_search(problem, coarse, fine, guesses, workers=workers, budget_s=budget, seed=seed, reason=reason)
+    report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason)
     fallback = None
     if fine.structure.solver == "fatrop" and not any(o.status in SUCCESS for o in report.optima):
         # fatrop lost every refinement: IPOPT refines the same coarse optima.
         fallback = "fatrop did not converge; refined again with ipopt"
         fine = LocalSolve(problem, structure_of(problem, "ipopt", options, expand))
-        report = search.global_search(problem, coarse, fine, [g for g, _ in report.outcomes], workers=workers, budget_s=budget, seed=seed, reason=reason)
+        report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason)
     candidates = [(o.outcome, o.guess) for o in report.optima]
     if warm_start is not None and warm_start.structure == fine.structure and warm_start.solution is not None:
         duration = float(warm_start.duration) if problem.duration.free else problem.duration.value

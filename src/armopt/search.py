@@ -67,6 +67,13 @@ class SearchDefaults:
     random_starts: int = 16
     #: spread of the random bumps [rad]
     random_spread: float = 2.0
+    #: basin-hopping: the best few distinct coarse optima, each perturbed this
+    #: many times (seeded) and screened again
+    hop_from: int = 6
+    hops: int = 8
+    #: spread of a hop's bump and wave [rad], and of its log-duration
+    hop_spread: float = 1.5
+    hop_duration_spread: float = 0.25
     #: wall-time budget of a search [s] when the problem gives none
     budget_s: float = 30.0
     #: relative cost difference above which two optima of a class are distinct
@@ -158,6 +165,9 @@ class Guess:
     winding: tuple = (0, 0)
     bump: tuple[float, float] = (0.0, 0.0)
     wave: tuple[float, float] = (0.0, 0.0)
+    #: a trajectory to perturb instead of the quintic (basin-hopping): it is
+    #: stretched to ``duration`` and the bump and wave are added to it
+    base: object = field(default=None, compare=False, repr=False)
 
     @property
     def turns(self) -> tuple[int, int]:
@@ -216,7 +226,14 @@ def guess_motion(problem: Problem, guess: Guess, t: np.ndarray):
     """Angles, rates and accelerations of a guess at times ``t``: each shape (len(t), 2)."""
     start, goal = problem.start.state, goal_state(problem, guess.winding)
     T = guess.duration
-    q, qd, qdd = _quintic(start[:2], start[2:], goal[:2], goal[2:], T, t)
+    if guess.base is not None:
+        # The base motion stretched to T: rates scale with T_base / T.
+        ratio = guess.base.duration / T
+        tb = np.clip(np.asarray(t, dtype=float) * ratio, 0.0, guess.base.duration)
+        x, rate = guess.base.state(tb), guess.base.state_rate(tb)
+        q, qd, qdd = x[:, :2], x[:, 2:] * ratio, rate[:, 2:] * ratio**2
+    else:
+        q, qd, qdd = _quintic(start[:2], start[2:], goal[:2], goal[2:], T, t)
     s = np.asarray(t)[:, None] / T
     for amplitude, terms in ((guess.bump, _bump_terms), (guess.wave, _wave_terms)):
         if any(amplitude):
@@ -391,7 +408,7 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     return head + rest
 
 
-def random_guesses(problem: Problem, count: int, seed: int, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
+def random_guesses(problem: Problem, count: int, seed: int, defaults: SearchDefaults = DEFAULTS, first: int = 0) -> list[Guess]:
     """``count`` seeded random starts: a random allowed class (nearer ones likelier),
     random bump and wave, and for a free duration a log-uniform duration."""
     rng = np.random.default_rng(seed)
@@ -405,7 +422,7 @@ def random_guesses(problem: Problem, count: int, seed: int, defaults: SearchDefa
         duration = float(np.exp(rng.uniform(np.log(d.min * 1.03), np.log(d.max * 0.97)))) if d.free else float(d.value)
         bump = tuple(float(v) for v in rng.normal(0.0, defaults.random_spread, 2))
         wave = tuple(float(v) for v in rng.normal(0.0, defaults.random_spread, 2))
-        guesses.append(Guess(_label(duration, winding, base_winding(problem), f"random {i}"), duration, tuple(winding), bump, wave))
+        guesses.append(Guess(_label(duration, winding, base_winding(problem), f"random {first + i}"), duration, tuple(winding), bump, wave))
     return guesses
 
 
@@ -465,6 +482,8 @@ class LocalSolver(Protocol):
     def solve_guesses(self, guesses: list[Guess], workers: int, deadline: float | None) -> list: ...
 
     def solve_from(self, source: "LocalSolver", outcome, guess: Guess): ...
+
+    def trajectory_of(self, outcome, guess: Guess): ...
 
     def duration_of(self, outcome) -> float: ...
 
@@ -531,11 +550,53 @@ def _distinct(items, key_cost, key_class, rel: float):
     return kept
 
 
+def hop_count(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> int:
+    """How many of a search's starts are hops: all of them by default, else a
+    quarter of ``starts`` at most (none below 8 starts)."""
+    full = defaults.hop_from * defaults.hops
+    if starts is None:
+        return full
+    return 0 if starts < 8 else min(full, int(starts) // 4)
+
+
+def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, count: int, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
+    """``count`` seeded perturbations of the best ``defaults.hop_from`` distinct
+    converged coarse optima of ``ran`` ((guess, outcome) pairs), shared out in
+    turn: each one's trajectory, its duration scaled (a free window) and a
+    random bump and wave added. With no converged optimum, random starts instead."""
+    if count <= 0:
+        return []
+    converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
+    parents = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)[: defaults.hop_from]
+    rng = np.random.default_rng([seed, 1])
+    d = problem.duration
+    if not parents:
+        return random_guesses(problem, count, seed + 1, defaults, first=10_000)
+    bases = [coarse.trajectory_of(outcome, guess) for guess, outcome in parents]
+    hops = []
+    for i in range(count):
+        rank = i % len(parents)
+        guess, base = parents[rank][0], bases[rank]
+        duration = base.duration
+        if d.free:
+            duration = float(np.clip(duration * np.exp(rng.normal(0.0, defaults.hop_duration_spread)), d.min * 1.03, d.max * 0.97))
+        bump = tuple(float(v) for v in rng.normal(0.0, defaults.hop_spread, 2))
+        wave = tuple(float(v) for v in rng.normal(0.0, defaults.hop_spread, 2))
+        label = f"T={duration:.3g}s, class {_class_text(problem, guess.winding)}, hop {i // len(parents)} from coarse optimum {rank}"
+        hops.append(Guess(label, duration, tuple(guess.winding), bump, wave, base=base))
+    return hops
+
+
+def _class_text(problem: Problem, winding) -> str:
+    turns = tuple(int(w - k) for w, k in zip(_winding(winding), base_winding(problem)))
+    return f"{turns[0]:+d},{turns[1]:+d}"
+
+
 def global_search(
     problem: Problem,
     coarse: LocalSolver,
     fine: LocalSolver,
-    guesses: list[Guess],
+    starts: int | None = None,
     *,
     workers: int = 1,
     budget_s: float = DEFAULTS.budget_s,
@@ -543,14 +604,22 @@ def global_search(
     reason: str | None = None,
     defaults: SearchDefaults = DEFAULTS,
 ) -> SearchReport:
-    """Screen ``guesses`` on ``coarse``, refine the best distinct ones on ``fine``."""
+    """Screen the starts on ``coarse`` (``starts`` of them exactly, hops included,
+    if given), refine the best distinct ones on ``fine``."""
     started = time.perf_counter()
-    deadline = started + budget_s
+    deadline = time.monotonic() + budget_s
+    n_hops = hop_count(starts, defaults)
+    guesses = global_starts(problem, None if starts is None else int(starts) - n_hops, seed, defaults)
     k0 = np.array(base_winding(problem))
     outcomes = coarse.solve_guesses(guesses, workers, deadline)
     ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
+    # Basin-hopping: perturb the best distinct coarse optima and screen again.
+    hops = hop_guesses(problem, coarse, ran, seed, n_hops, defaults)
+    if hops and time.monotonic() < deadline:
+        hop_outcomes = coarse.solve_guesses(hops, workers, deadline)
+        ran += [(g, o) for g, o in zip(hops, hop_outcomes) if o is not None]
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
-    exhausted = len(ran) < len(guesses)
+    exhausted = len(ran) < len(guesses) + len(hops)
     # The cheapest of each class and cost, then the best few (and any close one).
     pool = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
     chosen = []
