@@ -1,0 +1,298 @@
+"""Brute-force reference for the global-search benchmark (issue 10).
+
+For every problem in bench/global/*.yaml: many seeded random LOCAL solves through
+the public API, each from a random winding class (a, b), a random joint-space bump
+and (free duration) a random duration log-uniform over the window. The best
+converged cost is the reference the global search is measured against.
+
+This script does not use any global search: each start is one
+``solve(shifted, guess=Guess(...), solver="ipopt", workers=1)``, where ``shifted`` is
+the problem with its goal angles moved by whole turns per joint,
+``goal.q + 2 pi (a, b)``, given as ``q`` (so nothing re-chooses the winding).
+
+Run from the repository root:
+
+    python bench/global/brute_force.py                 # all problems, 300 starts each
+    python bench/global/brute_force.py --only swingup_weak_fixed --starts 50 --out /tmp/x.json
+
+Writes bench/global/reference.json (the summary per problem) and
+bench/global/starts/<name>.csv (every start). One process, one worker.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import platform
+import subprocess
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+import armopt
+from armopt import load_problem, solve
+from armopt.search import Guess
+
+HERE = Path(__file__).resolve().parent
+TWO_PI = 2 * math.pi
+SUCCESS = ("optimal", "acceptable")
+TURNS = range(-2, 3)  # a, b in -2..2
+MAX_BUMP = 4.0  # [rad], magnitude of the random bump pair
+DISTINCT_RTOL = 1e-6
+TOP = 10
+
+
+def git(*args) -> str:
+    try:
+        return subprocess.run(["git", *args], cwd=HERE, capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def allowed_classes(problem) -> list[tuple[int, int]]:
+    """Winding classes (a, b) whose goal elbow angle q2 - q1 lies in limits.elbow."""
+    q1, q2 = problem.goal.q
+    classes = []
+    for a in TURNS:
+        for b in TURNS:
+            if problem.limits.elbow is not None:
+                low, high = problem.limits.elbow
+                theta = (q2 + TWO_PI * b) - (q1 + TWO_PI * a)
+                if not low <= theta <= high:
+                    continue
+            classes.append((a, b))
+    return classes
+
+
+def shifted(problem, a: int, b: int):
+    q = (problem.goal.q[0] + TWO_PI * a, problem.goal.q[1] + TWO_PI * b)
+    return problem.with_changes(goal=dataclasses.replace(problem.goal, q=q, xy=None))
+
+
+def class_of(problem, plan) -> tuple[int, int]:
+    """The winding class a plan ends in, from its final angles (works for any plan)."""
+    turns = (np.asarray(plan.q[-1]) - np.asarray(problem.goal.q)) / TWO_PI
+    return int(np.round(turns[0])), int(np.round(turns[1]))
+
+
+def excursion(plan) -> list[float]:
+    """Per joint, how far [rad] the path leaves the interval between its start and end
+    angles: > 0 means a back-swing or an over-swing."""
+    q = np.asarray(plan.trajectory.state(plan.trajectory.sample(10))[:, :2])
+    out = []
+    for j in range(2):
+        lo, hi = sorted((q[0, j], q[-1, j]))
+        out.append(float(max(lo - q[:, j].min(), q[:, j].max() - hi, 0.0)))
+    return out
+
+
+def backswing(plan) -> list[float]:
+    """Per joint, how far [rad] the path first moves against its net direction."""
+    q = np.asarray(plan.trajectory.state(plan.trajectory.sample(10))[:, :2])
+    out = []
+    for j in range(2):
+        net = q[-1, j] - q[0, j]
+        against = (q[:, j] - q[0, j]) * (-np.sign(net) if net != 0 else 1.0)
+        out.append(float(max(against.max(), 0.0)))
+    return out
+
+
+def audit_of(plan) -> dict:
+    a = plan.audit
+    if a is None:
+        return {"max_defect": None, "replay_error": None, "max_violation": None}
+    return {"max_defect": a.max_defect, "replay_error": a.replay_error, "max_violation": a.max_violation}
+
+
+def run_problem(path: Path, starts: int, seed: int, log) -> tuple[dict, list[dict]]:
+    problem = load_problem(path)
+    rng = np.random.default_rng([seed, zlib.crc32(problem.name.encode())])
+    classes = allowed_classes(problem)
+    free = problem.duration.free
+    d = problem.duration
+
+    # Today's default, for the gap.
+    t0 = time.perf_counter()
+    default = solve(problem, workers=1)
+    default_wall = time.perf_counter() - t0
+    default_record = {
+        "cost": default.cost if default.success else None,
+        "status": default.status,
+        "class": list(class_of(problem, default)),
+        "duration": default.duration,
+        "starts": len(default.starts),
+        "wall_s": default_wall,
+        "audit": audit_of(default),
+    }
+
+    rows: list[dict] = []
+    best_plan, best_row = None, None
+    wall0 = time.perf_counter()
+    for i in range(starts):
+        a, b = classes[rng.integers(len(classes))]
+        angle = rng.uniform(0, TWO_PI)
+        magnitude = rng.uniform(0, MAX_BUMP)
+        bump = (float(magnitude * math.cos(angle)), float(magnitude * math.sin(angle)))
+        T0 = float(math.exp(rng.uniform(math.log(d.min), math.log(d.max)))) if free else float(d.value)
+        label = f"start {i}: class ({a:+d},{b:+d}), T0={T0:.3f}, bump=({bump[0]:+.2f},{bump[1]:+.2f})"
+        t = time.perf_counter()
+        plan = solve(shifted(problem, a, b), guess=Guess(label, T0, 0, bump), solver="ipopt", workers=1)
+        wall = time.perf_counter() - t
+        ok = plan.status in SUCCESS and math.isfinite(plan.cost)
+        row = {
+            "start": i,
+            "a": a,
+            "b": b,
+            "guess_duration": T0,
+            "bump1": bump[0],
+            "bump2": bump[1],
+            "status": plan.status,
+            "converged": ok,
+            "cost": plan.cost if math.isfinite(plan.cost) else None,
+            "duration": plan.duration,
+            "iterations": plan.iterations,
+            "solve_time_s": plan.solve_time_s,
+            "wall_s": wall,
+            **audit_of(plan),
+        }
+        rows.append(row)
+        if ok and (best_row is None or plan.cost < best_row["cost"]):
+            best_plan, best_row = plan, row
+    brute_wall = time.perf_counter() - wall0
+
+    converged = [r for r in rows if r["converged"]]
+    optima: list[dict] = []
+    for r in sorted(converged, key=lambda r: r["cost"]):
+        same = next(
+            (o for o in optima if (o["class"] == [r["a"], r["b"]]) and abs(r["cost"] - o["cost"]) <= DISTINCT_RTOL * max(1.0, abs(o["cost"]))),
+            None,
+        )
+        if same is not None:
+            same["hits"] += 1
+            continue
+        optima.append(
+            {
+                "cost": r["cost"],
+                "class": [r["a"], r["b"]],
+                "duration": r["duration"],
+                "found_by": r["start"],
+                "guess_duration": r["guess_duration"],
+                "bump": [r["bump1"], r["bump2"]],
+                "hits": 1,
+                "max_defect": r["max_defect"],
+                "replay_error": r["replay_error"],
+                "max_violation": r["max_violation"],
+            }
+        )
+    best_cost = best_row["cost"] if best_row else None
+    gap = None
+    if best_cost is not None and default_record["cost"] is not None:
+        gap = (default_record["cost"] - best_cost) / abs(best_cost)
+    record = {
+        "name": problem.name,
+        "file": str(path.relative_to(HERE.parent.parent)) if path.is_relative_to(HERE.parent.parent) else str(path),
+        "intervals": problem.transcription.intervals,
+        "method": problem.transcription.method,
+        "free_duration": free,
+        "classes_allowed": [list(c) for c in classes],
+        "seed": seed,
+        "starts": starts,
+        "converged": len(converged),
+        "distinct_optima": len(optima),
+        "best_cost": best_cost,
+        "best_class": [best_row["a"], best_row["b"]] if best_row else None,
+        "best_duration": best_row["duration"] if best_row else None,
+        "best_start": best_row["start"] if best_row else None,
+        "best_hits": optima[0]["hits"] if optima else 0,
+        "best_audit": audit_of(best_plan) if best_plan else None,
+        "best_excursion": excursion(best_plan) if best_plan else None,
+        "best_backswing": backswing(best_plan) if best_plan else None,
+        "top_optima": optima[:TOP],
+        "default": default_record,
+        "default_gap": gap,
+        "brute_force_wall_s": brute_wall,
+        "mean_start_wall_s": brute_wall / starts,
+    }
+    finalize(record)
+    log(
+        f"{problem.name:26s} best {best_cost:10.4f} class {record['best_class']} T={record['best_duration']:.3f} "
+        f"| default {default_record['cost']} gap {gap if gap is None else f'{gap:.2%}'} "
+        f"| {len(converged)}/{starts} conv, {len(optima)} optima, {brute_wall:.0f} s"
+    )
+    return record, rows
+
+
+def finalize(record: dict) -> dict:
+    """Derived fields: the best known cost, the smaller of the brute force's best and
+    today's default (the default's few guesses sometimes find what random starts miss),
+    and the default's gap to it. Needs no solve: ``--finalize`` reapplies it to a file."""
+    best, default = record["best_cost"], record["default"]["cost"]
+    candidates = [(c, s) for c, s in ((best, "brute-force"), (default, "default")) if c is not None]
+    cost, source = min(candidates) if candidates else (None, None)
+    record["best_known_cost"], record["best_known_source"] = cost, source
+    record["default_gap_to_best_known"] = None if default is None or cost is None else (default - cost) / abs(cost)
+    record["brute_force_gap_to_default"] = None if default is None or best is None else (best - default) / abs(default)
+    return record
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--starts", type=int, default=300)
+    parser.add_argument("--seed", type=int, default=10)
+    parser.add_argument("--only", nargs="*", help="problem names (file stems) to run")
+    parser.add_argument("--out", default=str(HERE / "reference.json"))
+    parser.add_argument("--starts-dir", default=str(HERE / "starts"))
+    parser.add_argument("--finalize", action="store_true", help="only recompute the derived fields of --out, no solves")
+    args = parser.parse_args(argv)
+    if args.finalize:
+        out = Path(args.out)
+        reference = json.loads(out.read_text())
+        for record in reference["problems"].values():
+            finalize(record)
+        out.write_text(json.dumps(reference, indent=1) + "\n")
+        return
+
+    files = sorted(HERE.glob("*.yaml"))
+    if args.only:
+        files = [f for f in files if f.stem in args.only]
+    # The issue's example first.
+    files.sort(key=lambda f: f.stem != "free_duration_example")
+    out, starts_dir = Path(args.out), Path(args.starts_dir)
+    starts_dir.mkdir(parents=True, exist_ok=True)
+    reference = {
+        "armopt_commit": git("rev-parse", "HEAD"),
+        "armopt_src_clean": git("status", "--porcelain", "--", "src") == "",
+        "armopt_version": armopt.__version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "starts_per_problem": args.starts,
+        "seed": args.seed,
+        "turns_per_joint": [min(TURNS), max(TURNS)],
+        "max_bump_rad": MAX_BUMP,
+        "distinct_rtol": DISTINCT_RTOL,
+        "command": "python bench/global/brute_force.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "problems": {},
+    }
+    total0 = time.perf_counter()
+    for path in files:
+        record, rows = run_problem(path, args.starts, args.seed, lambda s: print(s, flush=True))
+        reference["problems"][record["name"]] = record
+        with open(starts_dir / f"{record['name']}.csv", "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            writer.writeheader()
+            for row in rows:
+                writer.writerow({k: (f"{v:.10g}" if isinstance(v, float) else v) for k, v in row.items()})
+        reference["total_wall_s"] = time.perf_counter() - total0
+        out.write_text(json.dumps(reference, indent=1) + "\n")  # after each problem: partial results survive
+    print(f"total {time.perf_counter() - total0:.0f} s -> {out}")
+
+
+if __name__ == "__main__":
+    main()
