@@ -195,8 +195,9 @@ def test_whole_arm_costs_more_than_the_tip_alone():
 
 
 # Costs of the pre-issue-12 code (commit aabcd5c) on a tip-only problem with two
-# circles, N = 20: the NLP from each guess, and the whole solve with its dense
-# clearing. Measured with that commit's src on PYTHONPATH.
+# circles, N = 20, implicit dynamics (that commit's default): the NLP from each
+# guess, and the whole solve with its dense clearing. Measured with that
+# commit's src on PYTHONPATH.
 BEFORE = {
     ("ipopt", 0, (0.0, 0.0)): (112.56015602933344, 112.87210853437884),
     ("ipopt", 0, (0.8, -0.6)): (112.60327716485313, 112.87045519838264),
@@ -213,7 +214,7 @@ def test_end_effector_collision_reproduces_the_costs_before(key):
         duration=1.2,
         obstacles=[{"center": [0.3, 0.45], "radius": 0.2}, {"center": [-1.0, -1.0], "radius": 0.3}],
         collision="end-effector",
-        transcription={"intervals": 20},
+        transcription={"intervals": 20, "dynamics": "implicit"},  # the default before issue 12
     )
     guess = Guess("before", 1.2, winding, bump)
     built = nlp.build(structure_of(problem, solver))

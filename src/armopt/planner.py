@@ -147,27 +147,33 @@ def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndar
 
 def _initial_vector_from(built: nlp.Built, sample, duration: float, problem: Problem | None = None) -> np.ndarray:
     """A motion on the NLP's blocks: ``sample(t)`` gives states (n, 4),
-    accelerations (n, 2) and motor torques (n, 2) at times ``t`` [s]. With
-    obstacles, ``problem`` gives the separating lines' guess (:func:`separation_guess`)."""
+    accelerations (n, 2) and motor torques (n, 2) at times ``t`` [s]; it is
+    called once, on every block's times together. With obstacles, ``problem``
+    gives the separating lines' guess (:func:`separation_guess`)."""
     N = built.structure.intervals
     T = duration
     x0 = np.zeros(built.nx)
     blocks = [(c, built.index[name], np.arange(N) / N) for name, c in built.components.items()]
     blocks += [(built.components[name], idx[None, :], np.array([1.0])) for name, idx in built.last.items()]
-    for component, idx, t_nodes in blocks:
-        t = (t_nodes + component.offset / N) * T
+    timed = [(component, idx, (t_nodes + component.offset / N) * T) for component, idx, t_nodes in blocks if component.kind != "duration"]
+    for component, idx, _ in blocks:
         if component.kind == "duration":
             x0[idx] = T
-            continue
-        state, accel, torque = sample(t)
+    if not timed:
+        return x0
+    state, accel, torque = sample(np.concatenate([t for _, _, t in timed]))
+    start = 0
+    for component, idx, t in timed:
+        rows = slice(start, start + len(t))
+        start += len(t)
         if component.kind == "separation":
-            x0[idx] = separation_guess(built.structure, problem, state[:, :2])
+            x0[idx] = separation_guess(built.structure, problem, state[rows, :2])
         elif component.kind == "state":
-            x0[idx] = state
+            x0[idx] = state[rows]
         elif component.kind == "accel":
-            x0[idx] = accel
+            x0[idx] = accel[rows]
         elif component.kind == "torque":
-            x0[idx] = torque
+            x0[idx] = torque[rows]
     return x0
 
 
@@ -653,14 +659,13 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     fine_solver = choose_solver(problem, solver, starts=1, reuse=reuse)
     fine = LocalSolve(problem, structure_of(problem, fine_solver, options, expand))
     coarse = LocalSolve(problem, _coarse_structure(problem, fine.structure), hold_first=False)
-    guesses = _passable(problem, search.global_starts(problem, starts, seed))
-    report = search.global_search(problem, coarse, fine, guesses, workers=workers, budget_s=budget, seed=seed, reason=reason)
+    report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason)
     fallback = None
     if fine.structure.solver == "fatrop" and not any(o.status in SUCCESS for o in report.optima):
         # fatrop lost every refinement: IPOPT refines the same coarse optima.
         fallback = "fatrop did not converge; refined again with ipopt"
         fine = LocalSolve(problem, structure_of(problem, "ipopt", options, expand))
-        report = search.global_search(problem, coarse, fine, [g for g, _ in report.outcomes], workers=workers, budget_s=budget, seed=seed, reason=reason)
+        report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason)
     candidates = [(o.outcome, o.guess) for o in report.optima]
     if warm_start is not None and warm_start.structure == fine.structure and warm_start.solution is not None:
         duration = float(warm_start.duration) if problem.duration.free else problem.duration.value
