@@ -38,7 +38,7 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
         if name not in reference or (names and name not in names):
             continue
         problem = load_problem(path)
-        best = float(reference[name]["best_cost"])
+        best = float(reference[name].get("best_known_cost", reference[name]["best_cost"]))
         nlp.build.cache_clear()
         started = time.perf_counter()
         local = solve(problem, mode="local", starts=1)
