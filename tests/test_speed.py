@@ -55,3 +55,10 @@ def test_the_initial_vector_samples_every_block_in_one_call():
     state = x0[built.index["x"]]
     np.testing.assert_allclose(state[:, 0], np.arange(7) / 7)
     assert np.all(np.isfinite(reference)) and reference.shape == x0.shape
+
+
+def test_every_solve_stops_at_its_wall_time_limit():
+    plan = solve(make_problem(), solver="ipopt", solver_options={"max_wall_time": 1e-4})
+    assert plan.status == "time-limit" and not plan.success
+    assert "WallTime" in plan.message
+    assert nlp.MAX_WALL_TIME_S > 0

@@ -26,6 +26,9 @@ from .errors import ArmoptError
 from .transcription import NU, NX
 
 INF = np.inf
+#: IPOPT's wall-time limit for one solve [s] (``solver_options`` may change it);
+#: a solve that reaches it returns with status ``time-limit``.
+MAX_WALL_TIME_S = 120.0
 
 
 @dataclass(frozen=True)
@@ -150,6 +153,8 @@ def _solver_options(structure: Structure, equality: list[bool]) -> dict:
                 "tol": 1e-8,
                 "acceptable_tol": 1e-6,
                 "max_iter": 500,
+                # Every solve has a bound in time as well as in iterations.
+                "max_wall_time": MAX_WALL_TIME_S,
                 "mu_strategy": "adaptive",
                 "hessian_approximation": "exact",
             },

@@ -41,12 +41,18 @@ def _g(value, digits=4) -> str:
 def describe_plan(plan, folder=None) -> str:
     """A short human summary of a plan and its audit."""
     audit = plan.audit
+    searched = plan.search is not None and plan.search.mode == "global" and bool(plan.search.optima)
     lines = [
         f"{plan.problem.name}: {plan.status} ({plan.message})",
         f"  cost {_g(plan.cost, 8)}   effort {_g(plan.effort, 8)} N^2 m^2 s   duration {_g(plan.duration)} s",
         f"  {plan.method} N={plan.intervals}{f' degree {plan.degree}' if plan.degree else ''}, {plan.solver}"
         f"{' (compiled functions)' if plan.jit else ''}: "
-        f"{plan.iterations} iterations, solve {plan.solve_time_s * 1e3:.1f} ms, build {plan.build_time_s * 1e3:.0f} ms",
+        + (
+            f"{plan.iterations} iterations to refine the best start; solver time of all starts {plan.solve_time_s * 1e3:.0f} ms "
+            f"(summed over the workers), build {plan.build_time_s * 1e3:.0f} ms"
+            if searched
+            else f"{plan.iterations} iterations, solve {plan.solve_time_s * 1e3:.1f} ms, build {plan.build_time_s * 1e3:.0f} ms"
+        ),
     ]
     if plan.fallback:
         lines.append(f"  fallback: {plan.fallback}")
