@@ -163,3 +163,22 @@ def test_the_cli_reports_the_search_and_draws_the_alternatives(tmp_path):
     )
     assert local.returncode == 0, local.stderr
     assert json.loads((out / "horizontal" / "summary.json").read_text())["search"]["mode"] == "local"
+
+
+def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path):
+    from armopt.globalbench import run_global
+
+    stored = json.loads((ROOT / "bench" / "global" / "reference.json").read_text())
+    names = ["single_class_reach", "horizontal_classes"]
+    for name in names:
+        (tmp_path / f"{name}.yaml").write_text((ROOT / "bench" / "global" / f"{name}.yaml").read_text())
+    (tmp_path / "reference.json").write_text(json.dumps({"problems": {n: stored["problems"][n] for n in names}}))
+    table, rows = run_global(tmp_path, tmp_path / "out", progress=None)
+    assert [r["name"] for r in rows] == names
+    for r in rows:
+        assert r["hit"], r  # within 1e-3 of 300 random starts' best, or better
+        assert r["cost"] <= r["local_cost"] * (1 + 1e-9)
+    by_name = {r["name"]: r for r in rows}
+    assert by_name["single_class_reach"]["starts"] == 1  # nothing to search
+    assert by_name["horizontal_classes"]["cost"] < 0.8 * by_name["horizontal_classes"]["local_cost"]
+    assert "on 2 of 2" in table and (tmp_path / "out" / "global_bench.md").exists()

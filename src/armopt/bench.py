@@ -526,6 +526,30 @@ def run(out: Path, quick: bool = False) -> str:
             [[r["method"], str(r["intervals"]), f"{r['cost']:.10f}", f"{r['relative_error']:.2e}", f"{r['replay_error']:.2e}", f"{r['solve_ms']:.1f}"] for r in rows],
         )
     )
+    v = versus_careful(7 if quick else 21)
+    f = fresh_processes(2 if quick else 5)
+    sections.append("\n### `armopt.solve` against the careful bare script, basic reach, Hermite-Simpson N = 50\n")
+    sections.append(
+        "The careful script (`armopt.bench.CAREFUL_SCRIPT`): closed-form M, c, G typed in, explicit dynamics, "
+        "one SX NLP, IPOPT's exact Hessian, a quintic guess with inverse-dynamics torques. armopt: a repeated "
+        "`armopt.solve` as a user calls it (one local solve, audit included). Repeats interleaved, medians.\n"
+    )
+    sections.append(
+        _fmt_table(
+            ["", "per call [ms]", "iterations", "cost", "build [ms]", "fresh process: import, build, solve [ms]"],
+            [
+                ["armopt.solve", f"{v['armopt_s'] * 1e3:.1f}", str(v["armopt_iterations"]), f"{v['armopt_cost']:.10f}",
+                 f"{v['armopt_build_s'] * 1e3:.0f}", f"{f['armopt_process_s'] * 1e3:.0f}"],
+                ["careful script (IPOPT solve)", f"{v['careful_s'] * 1e3:.1f}", str(v["careful_iterations"]), f"{v['careful_cost']:.10f}",
+                 f"{v['careful_build_s'] * 1e3:.0f}", f"{f['careful_process_s'] * 1e3:.0f}"],
+            ],
+        )
+    )
+    sections.append(
+        f"\nRatios: a repeated solve {v['armopt_s'] / v['careful_s']:.2f}x the careful script's solve; a fresh process "
+        f"{f['armopt_process_s'] / f['careful_process_s']:.2f}x; costs differ by "
+        f"{abs(v['armopt_cost'] - v['careful_cost']) / abs(v['careful_cost']):.1e} relative."
+    )
     s = speed(3 if quick else 7)
     sections.append("\n### Speed, Hermite-Simpson N = 50 (best of repeats)\n")
     sections.append(
