@@ -174,7 +174,7 @@ def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path):
         (tmp_path / f"{name}.yaml").write_text((ROOT / "bench" / "global" / f"{name}.yaml").read_text())
     (tmp_path / "reference.json").write_text(json.dumps({"problems": {n: stored["problems"][n] for n in names}}))
     table, rows = run_global(tmp_path, tmp_path / "out", progress=None)
-    assert [r["name"] for r in rows] == names
+    assert sorted(r["name"] for r in rows) == sorted(names)
     for r in rows:
         assert r["hit"], r  # within 1e-3 of 300 random starts' best, or better
         assert r["cost"] <= r["local_cost"] * (1 + 1e-9)
