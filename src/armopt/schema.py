@@ -1,0 +1,422 @@
+"""The problem-file format as one table: every key, its type, unit, default and meaning.
+
+``docs/problem-format.md`` (its key tables) and ``docs/problem.schema.json`` (for
+editors) are generated from :data:`KEYS`; ``tests/test_newcomer.py`` checks that
+both are up to date and that the loader (:mod:`armopt.problem`) accepts exactly
+these keys, so a key added to the loader and not here fails the suite.
+
+To add a key, add one :class:`Key` row below (its parent's row first), then run
+
+    python -m armopt.schema --write
+
+Paths are dotted; ``[]`` marks the items of a list (``obstacles[].radius``).
+Keys of list items that depend on a discriminating key (a controller's
+``kind``, later an obstacle's ``shape``) name the values they go with in
+``only``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+#: Value types and how the docs spell them.
+TYPES = {
+    "mapping": "mapping",
+    "list": "list of mappings",
+    "number": "number",
+    "integer": "whole number",
+    "boolean": "true / false",
+    "string": "string",
+    "choice": "one of",
+    "pair": "list of 2 numbers",
+    "number-or-pair": "number, or list of 2 numbers",
+    "number-or-mapping": "number, or mapping",
+}
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of a problem file.
+
+    ``default``: ``None`` for a required key, else the text the docs show
+    (``"-"`` for "absent: no such constraint"). ``example``: a value that
+    the loader accepts for this key in the basic reach (with ``context``,
+    dotted keys set or, with value ``None``, removed beside it).
+    ``minimum``/``exclusive``: the bound the loader enforces (JSON Schema).
+    """
+
+    path: str
+    type: str
+    unit: str = ""
+    default: str | None = "-"
+    description: str = ""
+    example: Any = None
+    choices: tuple = ()
+    minimum: float | None = None
+    exclusive: bool = False
+    maximum: float | None = None
+    only: tuple = ()
+    context: tuple = ()  # ((dotted key, value or None), ...)
+
+    @property
+    def required(self) -> bool:
+        return self.default is None
+
+    @property
+    def parent(self) -> str:
+        return self.path.rsplit(".", 1)[0] if "." in self.path else ""
+
+    @property
+    def name(self) -> str:
+        return self.path.rsplit(".", 1)[-1]
+
+
+ELBOWS = ("positive", "negative")
+CONTROLLER_KINDS = ("virtual-spring", "joint-pd", "computed-torque")
+FEEDBACK = ("virtual-spring", "joint-pd")
+METHODS = ("trapezoidal", "hermite-simpson", "radau")
+FREE = {"free": True, "min": 0.3, "max": 4.0}
+
+KEYS: tuple[Key, ...] = (
+    Key("name", "string", default="the file's stem", example="my_reach",
+        description="The problem's name; results go to `DIR/NAME/`. No `/` or `\\`."),
+    # ------------------------------------------------------------------ arm
+    Key("arm", "mapping", default=None, description="The arm: two uniform rods; q1, q2 are their absolute angles (docs/model.md)."),
+    Key("arm.lengths", "pair", "m", None, "Link lengths l1, l2.", [1.0, 1.0], minimum=0, exclusive=True),
+    Key("arm.masses", "pair", "kg", None, "Link masses m1, m2 (uniform rods).", [1.0, 1.0],
+        minimum=0, exclusive=True),
+    Key("arm.gravity", "number", "m/s^2", "9.81", "Gravity along -y; 0 for an arm moving in a horizontal plane.", 9.81,
+        minimum=0),
+    Key("arm.actuation", "choice", "", "absolute",
+        "Where the motors sit: `absolute` (both at the base, driving the links' absolute angles, e.g. by a belt) "
+        "or `relative` (shoulder and elbow motors, the common serial arm). See docs/model.md, Actuation.", "relative",
+        choices=("absolute", "relative")),
+    # ------------------------------------------------------------------ start and goal
+    *(
+        key
+        for which, word in (("start", "Where the motion starts"), ("goal", "Where the motion ends"))
+        for key in (
+            Key(which, "mapping", default=None,
+                description=f"{word}: give exactly one of `xy` (a point) or `q` (angles)."),
+            Key(f"{which}.xy", "pair", "m", "-", "End-effector point (x, y), solved by inverse kinematics.", [0.8, 0.9]),
+            Key(f"{which}.q", "pair", "rad", "-", "Absolute link angles (q1, q2) from the +x axis, anticlockwise; "
+                "instead of `xy`.", [0.3, 1.2], context=((f"{which}.xy", None), (f"{which}.elbow", None))),
+            Key(f"{which}.elbow", "choice", "", "positive",
+                "IK branch, the sign of q2 - q1 (with `xy` only).", "negative", choices=ELBOWS),
+            Key(f"{which}.velocity", "pair", "rad/s", "[0, 0]", "Absolute angular velocities (qd1, qd2).", [0.1, 0.0]),
+        )
+    ),
+    # ------------------------------------------------------------------ duration
+    Key("duration", "number-or-mapping", "s", None,
+        "A fixed duration (a number > 0), or a free one: `{free: true, min, max, guess}`.", 1.5,
+        minimum=0, exclusive=True),
+    Key("duration.free", "boolean", "", None, "Must be `true`: the planner chooses the duration.", True,
+        context=(("duration", FREE),)),
+    Key("duration.min", "number", "s", "0.2", "Shortest duration allowed.", 0.3, minimum=0, exclusive=True,
+        context=(("duration", FREE),)),
+    Key("duration.max", "number", "s", "5.0", "Longest duration allowed.", 4.0, minimum=0, exclusive=True,
+        context=(("duration", FREE),)),
+    Key("duration.guess", "number", "s", "sqrt(min * max)", "Where the search for the duration starts.", 1.0,
+        minimum=0, exclusive=True, context=(("duration", FREE),)),
+    # ------------------------------------------------------------------ cost
+    Key("cost", "mapping", description="The objective: `effort` * integral of tau^T tau dt + `time` * duration."),
+    Key("cost.effort", "number", "1/(N^2 m^2 s)", "1.0", "Weight of the torque integral (motor torques).", 2.0,
+        minimum=0),
+    Key("cost.time", "number", "1/s", "0.0", "Weight of the duration; needs a free duration.", 5.0, minimum=0,
+        context=(("duration", FREE),)),
+    # ------------------------------------------------------------------ limits
+    Key("limits", "mapping", description="Bounds held at the nodes and checked between them by the audit."),
+    Key("limits.torque", "pair", "N m", "-", "|tau_i| <= limit, motor torques.", [40.0, 40.0], minimum=0,
+        exclusive=True),
+    Key("limits.velocity", "pair", "rad/s", "-", "|qd_i| <= limit, absolute angular velocities.", [8.0, 8.0],
+        minimum=0, exclusive=True),
+    Key("limits.elbow", "pair", "rad", "-", "Lower and upper bound on the elbow angle q2 - q1.", [0.1, 3.0]),
+    # ------------------------------------------------------------------ obstacles
+    Key("obstacles", "list", default="[]", description="Keep-out circles for the end effector.",
+        example=[{"center": [0.2, -1.0], "radius": 0.2}]),
+    Key("obstacles[].center", "pair", "m", None, "Centre (x, y).", [0.2, -1.0]),
+    Key("obstacles[].radius", "number", "m", None, "Radius.", 0.2, minimum=0, exclusive=True),
+    # ------------------------------------------------------------------ transcription
+    Key("transcription", "mapping", description="How the problem becomes a nonlinear program (docs/transcription.md)."),
+    Key("transcription.method", "choice", "", "hermite-simpson", "Collocation scheme.", "trapezoidal", choices=METHODS),
+    Key("transcription.intervals", "integer", "", "50", "Mesh intervals N (N + 1 nodes).", 40, minimum=1,
+        maximum=5000),
+    Key("transcription.degree", "integer", "", "3 (radau)", "Collocation points per interval, with `method: radau` "
+        "only.", 4, minimum=1, maximum=9, context=(("transcription.method", "radau"),)),
+    Key("transcription.solver", "choice", "", "auto", "NLP solver; `auto` takes fatrop for several starts or a batch "
+        "up to N = 100 with a fixed duration, IPOPT otherwise.", "ipopt", choices=("auto", "ipopt", "fatrop")),
+    Key("transcription.dynamics", "choice", "", "implicit", "`implicit`: the accelerations are variables; "
+        "`explicit`: substituted by forward dynamics.", "explicit", choices=("implicit", "explicit")),
+    Key("transcription.jit", "boolean", "", "false", "Compile the NLP's functions to C with `$CC` (default gcc): "
+        "about 1 s more to build, faster solves. Also `--jit`.", False),
+    # ------------------------------------------------------------------ tracking
+    Key("tracking", "mapping", description="How `armopt track` replays the plan in closed loop."),
+    Key("tracking.rate_hz", "number", "Hz", "1000", "Control loop rate; torques are held between ticks.", 500,
+        minimum=1),
+    Key("tracking.controllers", "list", default="the three defaults",
+        description="Controllers to compare, each a mapping with `kind`. Default: virtual-spring K=400 D=40, "
+        "joint-pd Kp=200 Kd=20 and computed-torque Kp=100 Kd=20, with their default flags.",
+        example=[{"kind": "joint-pd", "kp": [200, 200], "kd": 20}]),
+    Key("tracking.controllers[].kind", "choice", "", None, "The controller (docs/model.md).", "computed-torque",
+        choices=CONTROLLER_KINDS),
+    Key("tracking.controllers[].stiffness", "number-or-pair", "N/m", "400", "Cartesian spring stiffness per axis.",
+        1600, minimum=0, only=("virtual-spring",)),
+    Key("tracking.controllers[].damping", "number-or-pair", "N s/m", "40", "Cartesian damping per axis.", [80, 80],
+        minimum=0, only=("virtual-spring",)),
+    Key("tracking.controllers[].kp", "number-or-pair", "N m/rad | 1/s^2", "200 | 100",
+        "Proportional gain per joint: [N m/rad] for joint-pd (default 200), [1/s^2] for computed-torque "
+        "(default 100).", [200, 200], minimum=0, only=("joint-pd", "computed-torque")),
+    Key("tracking.controllers[].kd", "number-or-pair", "N m s/rad | 1/s", "20",
+        "Derivative gain per joint: [N m s/rad] for joint-pd, [1/s] for computed-torque.", 20, minimum=0,
+        only=("joint-pd", "computed-torque")),
+    Key("tracking.controllers[].feedforward", "boolean", "", "true", "Add the plan's torques.", False,
+        only=FEEDBACK),
+    Key("tracking.controllers[].gravity_compensation", "boolean", "", "true (spring) | false (pd)",
+        "Add the model's gravity torques at the measured angles.", True, only=FEEDBACK),
+    Key("tracking.plant", "mapping", description="Model mismatch: the simulated arm's values that differ from `arm`."),
+    Key("tracking.plant.lengths", "pair", "m", "arm.lengths", "The plant's link lengths.", [1.0, 1.05], minimum=0,
+        exclusive=True),
+    Key("tracking.plant.masses", "pair", "kg", "arm.masses", "The plant's masses.", [1.3, 1.3], minimum=0,
+        exclusive=True),
+    Key("tracking.plant.gravity", "number", "m/s^2", "arm.gravity", "The plant's gravity.", 9.5, minimum=0),
+    Key("tracking.disturbance", "mapping", description="An end-effector force pulse."),
+    Key("tracking.disturbance.force", "pair", "N", None, "Force (Fx, Fy) during the pulse.", [5.0, 0.0]),
+    Key("tracking.disturbance.start", "number", "s", None, "When the pulse starts.", 0.4, minimum=0),
+    Key("tracking.disturbance.duration", "number", "s", None, "How long it lasts.", 0.05, minimum=0, exclusive=True),
+    Key("tracking.settle", "number", "s", "0.5", "Time simulated after the plan ends, holding the goal.", 1.0,
+        minimum=0),
+    Key("tracking.noise", "number", "rad", "0", "Standard deviation of the angle measurement noise.", 0.001,
+        minimum=0),
+    Key("tracking.seed", "integer", "", "0", "Seed of the noise.", 3, minimum=0),
+)
+
+BY_PATH = {key.path: key for key in KEYS}
+
+
+def children(parent: str, only: str | None = None) -> list[Key]:
+    """The keys directly under ``parent`` (``""``: the top level; ``"obstacles[]"``: an
+    item of the list). With ``only``, the keys of an item of that kind."""
+    return [
+        k for k in KEYS
+        if k.parent == parent and (only is None or not k.only or only in k.only)
+    ]
+
+
+def mappings() -> list[tuple[str, str | None]]:
+    """Every mapping of the format, as (parent path, kind of item or None)."""
+    out = [("", None)]
+    for key in KEYS:
+        if key.type in ("mapping", "number-or-mapping"):
+            out.append((key.path, None))
+        elif key.type == "list":
+            kinds = {c.name: c for c in children(key.path + "[]")}
+            discriminator = next((c for c in kinds.values() if c.required and c.type == "choice"), None)
+            if discriminator is not None and any(c.only for c in kinds.values()):
+                out.extend((key.path + "[]", kind) for kind in discriminator.choices)
+            else:
+                out.append((key.path + "[]", None))
+    return out
+
+
+# ---------------------------------------------------------------------- the docs' tables
+BEGIN = "<!-- keys: generated from src/armopt/schema.py by `python -m armopt.schema --write`; edit there -->"
+END = "<!-- end of generated keys -->"
+
+
+def _value(value) -> str:
+    return json.dumps(value).replace('"', "") if not isinstance(value, str) else value
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def _type_text(key: Key) -> str:
+    text = TYPES[key.type]
+    if key.choices:
+        text += " " + ", ".join(f"`{c}`" for c in key.choices)
+    bound = []
+    if key.minimum is not None:
+        bound.append(f"{'>' if key.exclusive else '>='} {key.minimum:g}")
+    if key.maximum is not None:
+        bound.append(f"<= {key.maximum:g}")
+    if bound:
+        text += " (" + ", ".join(bound) + (" each" if "pair" in key.type else "") + ")"
+    return text
+
+
+def markdown_tables() -> str:
+    """The key tables of docs/problem-format.md, one per section."""
+    sections: dict[str, list[Key]] = {}
+    for key in KEYS:
+        top = key.path.split(".")[0].split("[")[0]
+        sections.setdefault(top, []).append(key)
+    lines = [BEGIN, ""]
+    for top, keys in sections.items():
+        lines += [f"### `{top}`", "", "| key | type | unit | default | meaning | example |", "|---|---|---|---|---|---|"]
+        for key in keys:
+            default = "**required**" if key.required else _cell(key.default)
+            description = key.description + (f" (kind: {', '.join(key.only)})" if key.only else "")
+            example = "" if key.example is None else f"`{_cell(_value(key.example))}`"
+            lines.append(
+                f"| `{key.path}` | {_cell(_type_text(key))} | {_cell(key.unit)} | {default} | {_cell(description)} | {example} |"
+            )
+        lines.append("")
+    lines.append(END)
+    return "\n".join(lines)
+
+
+def update_markdown(text: str) -> str:
+    """``text`` with its generated region replaced by :func:`markdown_tables`."""
+    head, _, rest = text.partition(BEGIN)
+    _, found, tail = rest.partition(END)
+    if not found:
+        raise ValueError("docs/problem-format.md has lost its generated-region markers")
+    return head + markdown_tables() + tail
+
+
+# ---------------------------------------------------------------------- JSON Schema
+def _leaf(key: Key) -> dict:
+    bound = {}
+    if key.minimum is not None:
+        bound["exclusiveMinimum" if key.exclusive else "minimum"] = key.minimum
+    if key.maximum is not None:
+        bound["maximum"] = key.maximum
+    number = {"type": "number", **bound}
+    pair = {"type": "array", "items": number, "minItems": 2, "maxItems": 2}
+    schema = {
+        "number": number,
+        "integer": {"type": "integer", **bound},
+        "boolean": {"type": "boolean"},
+        "string": {"type": "string", "minLength": 1},
+        "choice": {"enum": list(key.choices)},
+        "pair": pair,
+        "number-or-pair": {"oneOf": [number, pair]},
+    }[key.type]
+    return {"description": _plain(key), **schema}
+
+
+def _plain(key: Key) -> str:
+    unit = f" [{key.unit}]" if key.unit else ""
+    default = "" if key.required or key.default == "-" else f" Default: {key.default}."
+    return f"{key.description.replace('`', '')}{unit}{default}"
+
+
+def _object(parent: str, only: str | None = None) -> dict:
+    properties, required = {}, []
+    for key in children(parent, only):
+        if key.type == "mapping":
+            node = _object(key.path)
+        elif key.type == "list":
+            node = _list(key.path)
+        elif key.type == "number-or-mapping":
+            node = {"oneOf": [_leaf(Key(key.path, "number", minimum=key.minimum, exclusive=key.exclusive)), _object(key.path)]}
+        else:
+            node = _leaf(key)
+        if only is not None and key.type == "choice" and key.required:
+            node = {"description": _plain(key), "const": only}
+        node.setdefault("description", _plain(key))
+        properties[key.name] = node
+        if key.required:
+            required.append(key.name)
+    out = {"type": "object", "properties": properties, "additionalProperties": False}
+    if required:
+        out["required"] = required
+    if {"xy", "q"} <= set(properties):
+        out["oneOf"] = [{"required": ["xy"]}, {"required": ["q"]}]
+    return out
+
+
+def _list(path: str) -> dict:
+    item = path + "[]"
+    kinds = [kind for parent, kind in mappings() if parent == item and kind is not None]
+    items = {"oneOf": [_object(item, kind) for kind in kinds]} if kinds else _object(item)
+    return {"type": "array", "items": items}
+
+
+def json_schema() -> dict:
+    """A JSON Schema (draft 2020-12) of the problem file, for editors' YAML support."""
+    out = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "armopt problem file",
+        "description": "A planar two-link arm motion-planning problem; see docs/problem-format.md.",
+    }
+    out.update(_object(""))
+    return out
+
+
+def json_text() -> str:
+    return json.dumps(json_schema(), indent=2) + "\n"
+
+
+# ---------------------------------------------------------------------- command
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+
+
+def write(docs: Path = DOCS) -> list[Path]:
+    """Regenerate the docs' key tables and the JSON Schema in ``docs``."""
+    markdown = docs / "problem-format.md"
+    markdown.write_text(update_markdown(markdown.read_text()))
+    schema = docs / "problem.schema.json"
+    schema.write_text(json_text())
+    return [markdown, schema]
+
+
+if __name__ == "__main__":
+    if "--write" in sys.argv[1:]:
+        for path in write():
+            print(f"wrote {path}")
+    else:
+        print(markdown_tables())
+
+
+# ---------------------------------------------------------------------- `armopt init`
+TEMPLATE = """\
+# {name}: a problem file for armopt (every key: docs/problem-format.md).
+# Check it with `armopt check {file}`, solve it with `armopt solve {file} --report`.
+# Units: m, kg, s, rad, N, N m. Angles are absolute: from the +x axis, anticlockwise.
+name: {name}
+arm:
+  lengths: [1.0, 1.0]      # l1, l2 [m]
+  masses: [1.0, 1.0]       # m1, m2 [kg], uniform rods
+  gravity: 9.81            # [m/s^2] along -y; 0 for a horizontal arm
+  actuation: absolute      # absolute (motors at the base) | relative (shoulder and elbow motors)
+start:
+  xy: [1.2, -0.6]          # end-effector point [m], solved by inverse kinematics ...
+  elbow: positive          # positive | negative: the sign of q2 - q1
+  # q: [-1.3, 0.37]        # ... or the absolute link angles [rad] instead of xy and elbow
+  # velocity: [0.0, 0.0]   # [rad/s]; default: at rest
+goal:
+  xy: [-0.4, 1.3]
+  elbow: positive
+duration: 1.0              # [s]; or free: {{free: true, min: 0.3, max: 4.0}} with cost.time > 0
+cost:
+  effort: 1.0              # weight of the integral of tau^T tau [N^2 m^2 s]
+  # time: 0.0              # weight of the duration [1/s]; needs a free duration
+limits:                    # each optional; held at the nodes, checked between them
+  torque: [40.0, 40.0]     # |tau_i| <= [N m]
+  # velocity: [8.0, 8.0]   # |qd_i| <= [rad/s]
+  # elbow: [0.1, 3.0]      # bounds on q2 - q1 [rad]
+# obstacles:               # keep-out circles for the end effector
+#   - {{center: [0.2, -1.0], radius: 0.2}}   # [m]
+transcription:
+  method: hermite-simpson  # trapezoidal | hermite-simpson | radau
+  intervals: 50            # mesh intervals N
+tracking:                  # used by `armopt track`
+  rate_hz: 1000            # control loop rate [Hz]
+  controllers:
+    - {{kind: virtual-spring, stiffness: 400, damping: 40, feedforward: true, gravity_compensation: true}}
+    - {{kind: joint-pd, kp: [200, 200], kd: [20, 20], feedforward: true}}
+    - {{kind: computed-torque, kp: 100, kd: 20}}
+  # plant: {{masses: [1.3, 1.3]}}                               # model mismatch [kg]
+  # disturbance: {{force: [5.0, 0.0], start: 0.4, duration: 0.05}}   # [N], [s], [s]
+"""
+
+
+def template(name: str, file: str | None = None) -> str:
+    """The commented problem file that ``armopt init NAME`` writes."""
+    return TEMPLATE.format(name=name, file=file or f"{name}.yaml")
