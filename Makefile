@@ -1,27 +1,39 @@
 # Everything sets itself up: a local virtual environment is made and armopt
 # installed into it on first use (and again whenever pyproject.toml changes).
+# The browser test of the HTML report needs Debian's chromium and its driver:
+# `make test` installs them with apt-get, only when they are missing.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+OUT ?= out
 export MPLBACKEND := Agg
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench browser clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,dask]'
 	touch $(STAMP)
 
-demo: $(STAMP)
-	$(BIN)/armopt track problems/reach.yaml --out results --animate
-	@echo "figures: results/reach/*.png, animation: results/reach/animation.gif"
+# Skipped when both programs are already there; sudo only when not root.
+browser:
+	@if command -v chromium >/dev/null 2>&1 && command -v chromedriver >/dev/null 2>&1; then :; else \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  echo "installing Debian's chromium and chromium-driver for the report's browser test"; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends chromium chromium-driver; \
+	fi
 
-test: $(STAMP)
+# Writes into $(OUT)/ (git-ignored), never over the committed results/.
+demo: $(STAMP)
+	$(BIN)/armopt track problems/reach.yaml --out $(OUT) --animate --report
+	@echo "open $(OUT)/reach/report.html (figures: $(OUT)/reach/*.png, animation: $(OUT)/reach/animation.gif)"
+
+test: $(STAMP) browser
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/armopt bench
 
 clean:
-	rm -rf $(VENV) .pytest_cache build src/*.egg-info
+	rm -rf $(VENV) .pytest_cache build src/*.egg-info $(OUT)
