@@ -1,75 +1,96 @@
 """Figures. They read plans and tracking results and never solve anything.
 
+Each ``plot_*`` function draws into the axes it is given (``ax=`` or ``axes=``;
+new ones in a new figure when not) and returns the figure; saving, naming and
+dpi are the caller's (:func:`save`, :func:`plot_plan`, :func:`plot_tracking`).
 Built on matplotlib's object-oriented API (``Figure``), so no display or
 backend choice is needed.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
+from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle
+from matplotlib.patches import Circle, Patch
 
 from .planner import Plan
 
 COLOURS = tuple(f"tab:{c}" for c in ("blue", "orange", "green", "red", "purple", "brown", "pink", "gray", "olive", "cyan"))
+JOINT_STYLES = ("--", ":")
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def save(fig: Figure, path: Path, dpi: int = 110) -> Path:
+    """Write ``fig`` to ``path`` through a temporary name (never a half-written PNG)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(temporary, dpi=110, bbox_inches="tight")
+    fig.savefig(temporary, dpi=dpi, bbox_inches="tight")
     temporary.replace(path)
     return path
 
 
-def _limit_lines(ax, limit, colour="0.4"):
+_save = save
+
+
+def _axes(ax, rows: int = 1, cols: int = 1, figsize=(6.5, 6.5), **options):
+    """``(figure, axes)``: the given axes and their figure, or new ones."""
+    if ax is not None:
+        axes = np.atleast_1d(ax)
+        return axes.flat[0].figure, (axes if axes.size > 1 else axes.flat[0])
+    fig = Figure(figsize=figsize, **options)
+    return fig, fig.subplots(rows, cols, **({"sharex": True} if rows > 1 and cols == 1 else {}))
+
+
+def _limit_lines(ax, limit, unit: str, what: str, colour="0.35"):
+    """Dashed (joint 1) and dotted (joint 2) lines at +-limit, labelled in the legend."""
     if limit is None:
         return
-    for i, value in enumerate(np.atleast_1d(limit)):
-        style = "--" if i == 0 else ":"
-        ax.axhline(value, color=colour, lw=0.8, ls=style)
-        ax.axhline(-value, color=colour, lw=0.8, ls=style)
+    values = np.atleast_1d(limit)
+    same = len(values) == 2 and values[0] == values[1]
+    for i, value in enumerate(values[:1] if same else values):
+        label = f"{what} limit ±{value:g} {unit}" + ("" if same else f" (joint {i + 1})")
+        ax.axhline(value, color=colour, lw=0.9, ls=JOINT_STYLES[i], label=label)
+        ax.axhline(-value, color=colour, lw=0.9, ls=JOINT_STYLES[i])
 
 
-def plot_joints(plan: Plan, path: Path) -> Path:
-    """Joint angles, velocities and motor torques against time, limits dashed."""
+def plot_joints(plan: Plan, axes=None) -> Figure:
+    """Joint angles, velocities and motor torques against time; limits as labelled lines."""
+    fig, axes = _axes(axes, 3, 1, figsize=(7.5, 7.5))
     traj = plan.trajectory
     t = traj.sample(10)
     x, tau = traj.state(t), traj.torque(t)
-    fig = Figure(figsize=(7.5, 7.0))
-    axes = fig.subplots(3, 1, sharex=True)
-    labels = ("1", "2")
     for i in range(2):
-        axes[0].plot(t, x[:, i], color=COLOURS[i], label=f"q{labels[i]}")
+        axes[0].plot(t, x[:, i], color=COLOURS[i], label=f"q{i + 1}")
         axes[0].plot(plan.t, plan.q[:, i], ".", color=COLOURS[i], ms=3)
-        axes[1].plot(t, x[:, 2 + i], color=COLOURS[i], label=f"qd{labels[i]}")
-        axes[2].plot(t, tau[:, i], color=COLOURS[i], label=f"tau{labels[i]}")
+        axes[1].plot(t, x[:, 2 + i], color=COLOURS[i], label=f"qd{i + 1}")
+        axes[2].plot(t, tau[:, i], color=COLOURS[i], label=f"tau{i + 1}")
         axes[2].plot(plan.t, plan.tau[:, i], ".", color=COLOURS[i], ms=3)
     limits = plan.problem.limits
-    _limit_lines(axes[1], limits.velocity)
-    _limit_lines(axes[2], limits.torque)
+    _limit_lines(axes[1], limits.velocity, "rad/s", "velocity")
+    _limit_lines(axes[2], limits.torque, "N m", "torque")
     if limits.elbow is not None:
-        axes[0].plot(t, x[:, 1] - x[:, 0], color="0.5", lw=0.8, label="q2 - q1")
-        for bound in limits.elbow:
-            axes[0].axhline(bound, color="0.4", lw=0.8, ls="--")
+        axes[0].plot(t, x[:, 1] - x[:, 0], color="0.5", lw=0.8, label="elbow q2 - q1")
+        low, high = limits.elbow
+        axes[0].axhline(low, color="0.35", lw=0.9, ls="--", label=f"elbow limits [{low:g}, {high:g}] rad")
+        axes[0].axhline(high, color="0.35", lw=0.9, ls="--")
     actuation = plan.problem.arm.actuation
     axes[0].set_ylabel("absolute angle [rad]")
     axes[1].set_ylabel("angular velocity [rad/s]")
     axes[2].set_ylabel(f"motor torque [N m]\n({actuation} actuation)")
-    axes[2].set_xlabel("time [s]")
+    axes[2].set_xlabel("time [s]   (dots: mesh nodes)")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0)
     fig.suptitle(
         f"{plan.problem.name}: {plan.status}, cost {plan.cost:.4g}, T = {plan.duration:.3g} s "
-        f"({plan.method}, N = {plan.intervals}; dots: nodes)",
+        f"({plan.method}, N = {plan.intervals})",
         fontsize=10,
     )
-    return _save(fig, path)
+    return fig
 
 
 def draw_workspace(ax, problem, extra_margin: float = 0.1):
@@ -96,78 +117,176 @@ def arm_points(arm, q) -> np.ndarray:
     return np.array([[0.0, 0.0], elbow, arm.fk(q)])
 
 
-def plot_workspace(plan: Plan, path: Path, snapshots: int = 6) -> Path:
-    """End-effector path in the workspace, with the arm drawn at several instants."""
+def requested_point(problem, which: str) -> np.ndarray:
+    """The start or goal as the problem asks for it [m] (not where a plan ended)."""
+    endpoint = getattr(problem, which)
+    return np.array(endpoint.xy) if endpoint.xy is not None else problem.arm.fk(endpoint.q)
+
+
+def _time_labels(ax, tips, times, spacing: float):
+    """Label the snapshots' tips with their time, outward from the base, skipping any
+    that would sit within ``spacing`` [m] of a label already drawn."""
+    placed = []
+    for tip, ti in zip(tips, times):
+        if any(np.hypot(*(tip - p)) < spacing for p in placed):
+            continue
+        placed.append(tip)
+        direction = tip / max(np.hypot(*tip), 1e-9)
+        ax.annotate(f"{ti:.2f} s", tip, textcoords="offset points", xytext=tuple(12 * direction), fontsize=7,
+                    color="0.25", ha="left" if direction[0] >= 0 else "right", va="bottom" if direction[1] >= 0 else "top")
+
+
+def plot_workspace(plan: Plan, ax=None, snapshots: int = 6) -> Figure:
+    """End-effector path in the workspace, the arm at several instants, the start and
+    the requested goal (and where the plan ended, if that is elsewhere)."""
+    fig, ax = _axes(ax)
     problem = plan.problem
     traj = plan.trajectory
-    t = traj.sample(10)
-    q = traj.state(t)[:, :2]
+    q = traj.state(traj.sample(10))[:, :2]
     tip = problem.arm.fk_many(q)
-    fig = Figure(figsize=(6.5, 6.5))
-    ax = fig.subplots()
     draw_workspace(ax, problem)
-    for i, ti in enumerate(np.linspace(0, plan.duration, snapshots)):
+    times = np.linspace(0, plan.duration, snapshots)
+    tips = []
+    for i, ti in enumerate(times):
         shade = 0.75 - 0.6 * i / max(1, snapshots - 1)
         points = arm_points(problem.arm, traj.state([ti])[0, :2])
         ax.plot(points[:, 0], points[:, 1], "-o", color=str(shade), lw=2.5, ms=4, zorder=2)
-        ax.annotate(f"{ti:.2f} s", points[-1], textcoords="offset points", xytext=(4, 4), fontsize=7, color="0.3")
+        tips.append(points[-1])
+    _time_labels(ax, tips, times, spacing=0.12 * sum(problem.arm.lengths))
     ax.plot(tip[:, 0], tip[:, 1], color="tab:blue", lw=1.8, label="end-effector path", zorder=3)
-    ax.plot(*tip[0], "o", color="tab:green", label="start", zorder=4)
-    ax.plot(*tip[-1], "*", color="tab:red", ms=12, label="goal", zorder=4)
+    start, goal = requested_point(problem, "start"), requested_point(problem, "goal")
+    ax.plot(*start, "o", color="tab:green", ms=8, label="start", zorder=4)
+    ax.plot(*goal, "*", color="tab:red", ms=14, label="goal (requested)", zorder=5)
+    miss = np.hypot(*(tip[-1] - goal))
+    if miss > 1e-3 * sum(problem.arm.lengths):
+        ax.plot(*tip[-1], "x", color="k", ms=9, mew=2, label=f"plan's end, {miss:.3g} m from the goal", zorder=6)
     ax.legend(loc="lower left", fontsize=8)
     ax.set_title(f"{problem.name}: {plan.status}, T = {plan.duration:.3g} s, effort {plan.effort:.4g} N^2 m^2 s", fontsize=10)
-    return _save(fig, path)
+    return fig
 
 
 def plot_plan(plan: Plan, folder: Path) -> list[Path]:
+    """Draw and save ``joints.png`` and ``workspace.png`` into ``folder``."""
     folder = Path(folder)
-    return [plot_joints(plan, folder / "joints.png"), plot_workspace(plan, folder / "workspace.png")]
+    return [save(plot_joints(plan), folder / "joints.png"), save(plot_workspace(plan), folder / "workspace.png")]
 
 
-def plot_tracking(plan: Plan, results, folder: Path) -> list[Path]:
-    """Desired and actual end-effector paths, error and torques against time, per controller."""
-    folder = Path(folder)
+# ---------------------------------------------------------------------- tracking
+def _magnification(results, reach: float) -> float:
+    """A round factor that shows the median controller's largest error as about 8% of
+    the reach (a controller far worse than the others would hide the rest)."""
+    errors = [r.max_error_m for r in results if math.isfinite(r.max_error_m) and r.max_error_m > 0]
+    if not errors:
+        return 1.0
+    factor = 0.08 * reach / float(np.median(errors))
+    if factor <= 1:
+        return 1.0
+    exponent = math.floor(math.log10(factor))
+    mantissa = max(m for m in (1, 2, 5) if m * 10**exponent <= factor)
+    return float(mantissa * 10**exponent)
+
+
+def plot_tracking_paths(plan: Plan, results, axes=None) -> Figure:
+    """Left: the paths at workspace scale. Right: each controller's deviation from the
+    plan magnified (plan point + M x error), so that millimetre errors show; a
+    controller whose magnified error would leave the workspace is left out there."""
+    fig, axes = _axes(axes, 1, 2, figsize=(12.0, 6.0), layout="constrained")
     problem = plan.problem
-    fig = Figure(figsize=(6.5, 6.5))
-    ax = fig.subplots()
-    draw_workspace(ax, problem)
+    reach = sum(problem.arm.lengths)
     desired = results[0].desired_xy
-    ax.plot(desired[:, 0], desired[:, 1], color="k", lw=3, alpha=0.25, label="plan")
-    for i, r in enumerate(results):
-        ok = np.isfinite(r.actual_xy).all(axis=1)
-        ax.plot(r.actual_xy[ok, 0], r.actual_xy[ok, 1], color=COLOURS[i % len(COLOURS)], lw=1.2, label=f"{r.label}: rms {r.rms_error_m * 1e3:.3g} mm")
-    ax.legend(loc="lower left", fontsize=7)
-    ax.set_title(f"{problem.name}: end-effector paths in closed loop", fontsize=10)
-    paths = [_save(fig, folder / "tracking_paths.png")]
+    scale = _magnification(results, reach)
+    left_out = []
+    for ax, magnified in zip(axes, (False, True)):
+        draw_workspace(ax, problem)
+        ax.plot(desired[:, 0], desired[:, 1], color="k", lw=1.0, ls="--", label="plan", zorder=5)
+        for i, r in enumerate(results):
+            colour = COLOURS[i % len(COLOURS)]
+            ok = np.isfinite(r.actual_xy).all(axis=1)
+            if magnified:
+                if not math.isfinite(r.max_error_m) or scale * r.max_error_m > 0.3 * reach:
+                    left_out.append((colour, r))
+                    continue
+                shown = r.desired_xy + scale * (r.actual_xy - r.desired_xy)
+                label = f"max {r.max_error_m * 1e3:.3g} mm"
+            else:
+                shown, label = r.actual_xy, f"{r.label}: rms {r.rms_error_m * 1e3:.3g} mm"
+            ax.plot(shown[ok, 0], shown[ok, 1], color=colour, lw=1.4, alpha=0.85, label=label)
+        ax.plot(*requested_point(problem, "goal"), "*", color="tab:red", ms=12, zorder=6)
+    for colour, r in left_out:
+        axes[1].plot([], [], color=colour, lw=1.4, label=f"not shown: max {r.max_error_m * 1e3:.3g} mm, too large at x{scale:g}")
+    for ax in axes:
+        ax.legend(loc="lower left", fontsize=7)
+    axes[0].set_title(f"{problem.name}: end-effector paths in closed loop (to scale)", fontsize=10)
+    axes[1].set_title(f"errors magnified x{scale:g}: plan + {scale:g} x (actual - plan)", fontsize=10)
+    return fig
 
-    fig = Figure(figsize=(7.5, 6.5))
-    axes = fig.subplots(2, 1, sharex=True)
+
+def _smooth(values: np.ndarray, window: int) -> np.ndarray:
+    """Moving mean over ``window`` samples (same length; the ends use what they have)."""
+    if window <= 1:
+        return values
+    kernel = np.ones(window)
+    total = np.apply_along_axis(lambda v: np.convolve(v, kernel, mode="same"), 0, values)
+    count = np.convolve(np.ones(len(values)), kernel, mode="same")[:, None]
+    return total / count
+
+
+def plot_tracking_error(plan: Plan, results, axes=None) -> Figure:
+    """End-effector error (log scale) and each joint's motor torque in a panel of its
+    own, against time; with measurement noise the torques are shown as a 20 ms mean."""
+    fig, axes = _axes(axes, 3, 1, figsize=(8.0, 8.5))
+    problem = plan.problem
+    spec = problem.tracking
+    noisy = bool(spec and spec.noise > 0)
     for i, r in enumerate(results):
         colour = COLOURS[i % len(COLOURS)]
         t = r.run.t[1:]
         error = np.hypot(*(r.actual_xy - r.desired_xy).T)
         axes[0].semilogy(t, np.maximum(error * 1e3, 1e-6), color=colour, lw=1, label=r.label)
-        axes[1].plot(r.run.t[:-1], r.run.tau[:, 0], color=colour, lw=1)
-        axes[1].plot(r.run.t[:-1], r.run.tau[:, 1], color=colour, lw=1, ls="--")
+        dt = r.run.t[1] - r.run.t[0]
+        tau = _smooth(r.run.tau, int(round(0.02 / dt)) if noisy else 1)
+        for joint in range(2):
+            axes[1 + joint].plot(r.run.t[:-1], tau[:, joint], color=colour, lw=1)
+    planned_t = plan.trajectory.sample(10)
+    planned_tau = plan.trajectory.torque(planned_t)
+    for joint in range(2):
+        ax = axes[1 + joint]
+        ax.plot(planned_t, planned_tau[:, joint], color="k", lw=1.0, ls="--", label="plan")
+        limit = problem.limits.torque
+        if limit is not None:
+            ax.axhline(limit[joint], color="0.35", lw=0.9, ls=":", label=f"limit ±{limit[joint]:g} N m")
+            ax.axhline(-limit[joint], color="0.35", lw=0.9, ls=":")
+        ax.set_ylabel(f"motor {joint + 1} torque [N m]" + ("\n(20 ms mean)" if noisy else ""))
+        ax.legend(loc="upper right", fontsize=7)
+    from .tracking import SETTLE_TOLERANCE
+
+    axes[0].axhline(SETTLE_TOLERANCE * 1e3, color="0.5", lw=0.8, ls="-.", label=f"settle tolerance {SETTLE_TOLERANCE * 1e3:g} mm")
     for ax in axes:
         ax.axvline(plan.duration, color="0.5", lw=0.8, ls=":")
         ax.grid(alpha=0.3)
-    _limit_lines(axes[1], problem.limits.torque)
-    spec = problem.tracking
     if spec and spec.disturbance:
         for ax in axes:
-            ax.axvspan(spec.disturbance.start, spec.disturbance.start + spec.disturbance.duration, color="tab:red", alpha=0.15)
+            ax.axvspan(spec.disturbance.start, spec.disturbance.start + spec.disturbance.duration, color="tab:red",
+                       alpha=0.15, label="push" if ax is axes[0] else None)
     axes[0].set_ylabel("end-effector error [mm]")
-    axes[0].legend(fontsize=7)
-    axes[1].set_ylabel(f"motor torque [N m]\n(solid: 1, dashed: 2; {problem.arm.actuation})")
-    axes[1].set_xlabel("time [s] (dotted: end of plan)")
-    paths.append(_save(fig, folder / "tracking_error.png"))
-    return paths
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    axes[2].set_xlabel(f"time [s]   (dotted: end of the plan; {problem.arm.actuation} actuation)")
+    fig.suptitle(f"{problem.name}: tracking error and motor torques", fontsize=10)
+    return fig
 
 
-def animate(plan: Plan, path: Path, results=None, frames: int = 60) -> Path:
-    """A GIF of the arm following the plan: the planned arm faint, the simulated one
-    (of the first controller, if given) solid."""
+def plot_tracking(plan: Plan, results, folder: Path) -> list[Path]:
+    """Draw and save ``tracking_paths.png`` and ``tracking_error.png`` into ``folder``."""
+    folder = Path(folder)
+    return [
+        save(plot_tracking_paths(plan, results), folder / "tracking_paths.png"),
+        save(plot_tracking_error(plan, results), folder / "tracking_error.png"),
+    ]
+
+
+def animate(plan: Plan, path: Path, results=None, fps: int = 20, progress: bool = False) -> Path:
+    """A GIF of the arm at real speed (``fps`` frames per simulated second): the tracked
+    arm (first controller, if given) solid, the plan's arm dashed on top of it."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     problem = plan.problem
@@ -175,36 +294,49 @@ def animate(plan: Plan, path: Path, results=None, frames: int = 60) -> Path:
     ax = fig.subplots()
     draw_workspace(ax, problem)
     end = plan.duration if not results else results[0].run.t[-1]
+    frames = max(2, int(math.ceil(end * fps)) + 1)
     times = np.linspace(0, end, frames)
-    (planned,) = ax.plot([], [], "-o", color="0.6", alpha=0.5, lw=4, ms=5, label="plan")
-    (actual,) = ax.plot([], [], "-o", color="tab:blue", lw=2, ms=4, label=results[0].label if results else None)
+    (actual,) = ax.plot([], [], "-o", color="tab:blue", lw=3.5, ms=6, label=results[0].label if results else "plan")
+    (planned,) = ax.plot([], [], "o--", color="k", lw=1.2, ms=3, label="plan" if results else None, zorder=5)
     (trace,) = ax.plot([], [], color="tab:blue", lw=0.8)
+    ax.plot(*requested_point(problem, "goal"), "*", color="tab:red", ms=12, label="goal")
     title = ax.set_title("")
     ax.legend(loc="lower left", fontsize=7)
     trail = []
 
     def update(i):
         t = times[i]
-        q_plan = plan.trajectory.state([min(t, plan.duration)])[0, :2]
-        pts = arm_points(problem.arm, q_plan)
-        planned.set_data(pts[:, 0], pts[:, 1])
+        plan_points = arm_points(problem.arm, plan.trajectory.state([min(t, plan.duration)])[0, :2])
+        points = plan_points
         if results:
             run = results[0].run
             k = min(int(round(t / (run.t[1] - run.t[0]))), len(run.x) - 1)
-            pts = arm_points(problem.arm, run.x[k, :2])
-        actual.set_data(pts[:, 0], pts[:, 1])
-        trail.append(pts[-1])
+            points = arm_points(problem.arm, run.x[k, :2])
+            planned.set_data(plan_points[:, 0], plan_points[:, 1])
+        actual.set_data(points[:, 0], points[:, 1])
+        trail.append(points[-1])
         trace.set_data(*np.array(trail).T)
-        title.set_text(f"{problem.name}: t = {t:.2f} s")
+        title.set_text(f"{problem.name}: t = {t:.2f} s (real speed)")
         return planned, actual, trace, title
 
     animation = FuncAnimation(fig, update, frames=frames, blit=False)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    animation.save(path, writer=PillowWriter(fps=20), dpi=70)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=frames, unit="frame", desc=f"{path.name}", leave=False)
+    try:
+        animation.save(path, writer=PillowWriter(fps=fps), dpi=70,
+                       progress_callback=(lambda i, n: bar.update(1)) if bar else None)
+    finally:
+        if bar is not None:
+            bar.close()
     return path
 
 
+# ---------------------------------------------------------------------- batches
 def _read_batch(folder: Path):
     import csv
 
@@ -219,10 +351,14 @@ def _float(value):
         return float("nan")
 
 
+def is_unreachable(row: dict) -> bool:
+    """A batch row whose goal (or start) lies outside the arm's reach."""
+    return row.get("status") == "unreachable" or "outside the reachable annulus" in (row.get("error") or "")
+
+
 def plot_batch(folder: Path) -> list[Path]:
-    """Views of a sweep, from ``batch.csv``: an effort map over the workspace for a
-    grid of goals (per elbow branch and the better of the two), and the
-    effort-duration curve for a sweep of durations."""
+    """Draw and save the views of a sweep, from ``batch.csv``: an effort map over the
+    workspace for a grid of goals, and effort against duration for a duration sweep."""
     folder = Path(folder)
     rows = _read_batch(folder)
     if not rows:
@@ -230,51 +366,71 @@ def plot_batch(folder: Path) -> list[Path]:
     import json
 
     try:
-        swept = set(json.loads((folder / "batch.json").read_text()).get("swept", []))
+        swept = list(json.loads((folder / "batch.json").read_text()).get("swept", []))
     except (OSError, ValueError):
-        swept = set(rows[0].keys())
+        swept = list(rows[0].keys())
     paths = []
-    if {"goal.xy[0]", "goal.xy[1]"} <= swept:
-        paths.append(_effort_map(folder, rows))
+    if {"goal.xy[0]", "goal.xy[1]"} <= set(swept):
+        paths.append(save(plot_effort_map(rows, folder), folder / "effort_map.png"))
     if "duration" in swept:
-        paths.append(_effort_duration(folder, rows))
+        paths.append(save(plot_effort_duration(rows, [k for k in swept if k != "duration"]), folder / "effort_duration.png"))
     return paths
 
 
-def _effort_map(folder, rows) -> Path:
+def plot_effort_map(rows, folder: Path | None = None, axes=None) -> Figure:
+    """Minimum effort per goal cell, per goal elbow and the better of the two. The colour
+    scale spans the 2nd to 98th percentile, with arrows where values lie beyond it;
+    unreachable cells are light grey, cells that did not converge are marked red."""
     rows = [r for r in rows if np.isfinite(_float(r.get("goal.xy[0]"))) and np.isfinite(_float(r.get("goal.xy[1]")))]
     elbows = sorted({r.get("goal.elbow") or "positive" for r in rows})
     xs = sorted({_float(r["goal.xy[0]"]) for r in rows})
     ys = sorted({_float(r["goal.xy[1]"]) for r in rows})
-    grids = {}
+    grids, states = {}, {}
     for elbow in elbows:
         grid = np.full((len(ys), len(xs)), np.nan)
+        state = np.zeros((len(ys), len(xs)))  # 0 solved, 1 unreachable, 2 not converged or other error
         for r in rows:
-            if (r.get("goal.elbow") or "positive") != elbow or r.get("success") != "True":
+            if (r.get("goal.elbow") or "positive") != elbow:
                 continue
-            grid[ys.index(_float(r["goal.xy[1]"])), xs.index(_float(r["goal.xy[0]"]))] = _float(r["effort"])
-        grids[elbow] = grid
-    panels = list(grids.items())
+            cell = ys.index(_float(r["goal.xy[1]"])), xs.index(_float(r["goal.xy[0]"]))
+            if r.get("success") == "True":
+                grid[cell] = _float(r["effort"])
+            else:
+                state[cell] = 1 if is_unreachable(r) else 2
+        grids[elbow], states[elbow] = grid, state
+    panels = [(e, grids[e], states[e]) for e in elbows]
     if len(grids) > 1:
         with np.errstate(invalid="ignore"):
-            panels.append(("better of the two", np.fmin(*grids.values())))
-    finite = np.concatenate([g[np.isfinite(g)] for _, g in panels]) if panels else np.array([1.0])
-    low, high = (np.percentile(finite, 2), np.percentile(finite, 98)) if finite.size else (0, 1)
-    fig = Figure(figsize=(5.0 * len(panels) + 1.0, 5.0), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(1, len(panels)))
-    # The arm of a solved problem, for the reachable annulus and the start point.
-    first = next((r for r in rows if r.get("success") == "True"), None)
+            best = np.fmin(*grids.values())
+        state = np.where(np.isfinite(best), 0, np.where(np.all([s == 1 for s in states.values()], axis=0), 1, 2))
+        panels.append(("better of the two", best, state))
+    finite = np.concatenate([g[np.isfinite(g)] for _, g, _ in panels]) if panels else np.array([])
+    low, high = (np.percentile(finite, 2), np.percentile(finite, 98)) if finite.size else (0.0, 1.0)
+    extend = {(False, False): "neither", (True, False): "min", (False, True): "max", (True, True): "both"}[
+        (bool(finite.size and finite.min() < low), bool(finite.size and finite.max() > high))
+    ]
+    fig, axes = _axes(axes, 1, len(panels), figsize=(5.0 * len(panels) + 1.0, 5.4), layout="constrained")
+    axes = np.atleast_1d(axes)
     summary = None
-    if first is not None:
+    first = next((r for r in rows if r.get("success") == "True"), None)
+    if first is not None and folder is not None:
         import json
 
-        summary = json.loads((folder / first["name"] / "summary.json").read_text())
+        try:
+            summary = json.loads((Path(folder) / first["name"] / "summary.json").read_text())
+        except (OSError, ValueError):
+            summary = None
     dx = (xs[1] - xs[0]) if len(xs) > 1 else 0.1
     dy = (ys[1] - ys[0]) if len(ys) > 1 else 0.1
     extent = (xs[0] - dx / 2, xs[-1] + dx / 2, ys[0] - dy / 2, ys[-1] + dy / 2)
     image = None
-    for ax, (title, grid) in zip(axes, panels):
+    for ax, (title, grid, state) in zip(axes, panels):
+        ax.imshow(np.where(state == 1, 1.0, np.nan), origin="lower", extent=extent, cmap=ListedColormap(["0.88"]),
+                  vmin=0, vmax=1, interpolation="nearest")
         image = ax.imshow(grid, origin="lower", extent=extent, cmap="viridis", vmin=low, vmax=high, interpolation="nearest")
+        failed = np.argwhere(state == 2)
+        if len(failed):
+            ax.plot(np.array(xs)[failed[:, 1]], np.array(ys)[failed[:, 0]], "x", color="tab:red", ms=5, mew=1.5)
         ax.set_title(f"goal elbow: {title}" if title in ("positive", "negative") else title, fontsize=10)
         ax.set_xlabel("goal x [m]")
         ax.set_ylabel("goal y [m]")
@@ -283,33 +439,50 @@ def _effort_map(folder, rows) -> Path:
         if summary is not None and summary.get("arm"):
             l1, l2 = summary["arm"]["lengths"]
             for radius in {abs(l1 - l2), l1 + l2} - {0.0}:
-                ax.add_patch(Circle((0, 0), radius, fill=False, color="w", lw=0.8, ls="--"))
-            ax.plot(*summary["start_xy"], "o", color="tab:red", ms=7, label="start")
-            ax.legend(loc="lower left", fontsize=7)
-    fig.colorbar(image, ax=list(axes), label="minimum effort  [N^2 m^2 s]", shrink=0.8)
-    fig.suptitle(f"Minimum effort to reach each goal ({len(rows)} problems; blank: unreachable or not converged)", fontsize=10)
-    return _save(fig, folder / "effort_map.png")
+                ax.add_patch(Circle((0, 0), radius, fill=False, color="0.3", lw=0.8, ls="--"))
+            ax.plot(*summary["start_xy"], "o", color="tab:red", ms=7, mec="w", label="start")
+    handles = [Patch(color="0.88", label="unreachable goal")]
+    if any((s == 2).any() for _, _, s in panels):
+        handles.append(axes[0].plot([], [], "x", color="tab:red", mew=1.5, label="not converged")[0])
+    if summary is not None:
+        handles.append(axes[0].plot([], [], "o", color="tab:red", mec="w", label="start")[0])
+    axes[0].legend(handles=handles, loc="lower left", fontsize=7)
+    if image is not None:
+        fig.colorbar(image, ax=list(axes), label="minimum effort  [N^2 m^2 s]", shrink=0.8, extend=extend)
+    solved = sum(r.get("success") == "True" for r in rows)
+    unreachable = sum(is_unreachable(r) for r in rows)
+    note = f"; colour scale: 2nd-98th percentile, {finite.min():.4g} to {finite.max():.4g} in all" if finite.size else ""
+    fig.suptitle(
+        f"Minimum effort to reach each goal: {solved} solved, {unreachable} unreachable, "
+        f"{len(rows) - solved - unreachable} not converged{note}",
+        fontsize=10,
+    )
+    return fig
 
 
-def _effort_duration(folder, rows) -> Path:
-    rows = [r for r in rows if np.isfinite(_float(r.get("duration")))]
-    groups = {}
+def plot_effort_duration(rows, others=(), ax=None) -> Figure:
+    """Effort against duration, one line per combination of the other swept keys
+    (``others``); past 10 combinations, points only and no legend."""
+    fig, ax = _axes(ax, figsize=(7.0, 4.8))
+    rows = [r for r in rows if np.isfinite(_float(r.get("duration"))) and r.get("success") == "True"]
+    groups: dict = {}
     for r in rows:
-        if r.get("success") != "True":
-            continue
-        key = r.get("goal.elbow", "")
+        key = tuple((k, r.get(k, "")) for k in others)
         groups.setdefault(key, []).append((_float(r["duration"]), _float(r["effort"])))
-    fig = Figure(figsize=(6.5, 4.5))
-    ax = fig.subplots()
+    lines = len(groups) <= 10
     for i, (key, points) in enumerate(sorted(groups.items())):
         points.sort()
         d, e = np.array(points).T
-        ax.plot(d, e, "o-", color=COLOURS[i % len(COLOURS)], label=str(key) if key else None)
+        label = ", ".join(f"{k} = {v}" for k, v in key) or None
+        ax.plot(d, e, "o-" if lines else "o", color=COLOURS[i % len(COLOURS)], ms=4, label=label if lines else None)
     ax.set_xlabel("duration [s]")
     ax.set_ylabel("effort  [N^2 m^2 s]")
     ax.set_yscale("log")
     ax.grid(alpha=0.3, which="both")
-    if any(groups):
-        ax.legend(fontsize=8)
-    ax.set_title("Effort against duration", fontsize=10)
-    return _save(fig, folder / "effort_duration.png")
+    if lines and any(k for k in groups):
+        ax.legend(fontsize=7)
+    title = "Effort against duration"
+    if not lines:
+        title += f" ({len(groups)} combinations of {', '.join(others)}: points only)"
+    ax.set_title(title, fontsize=10)
+    return fig
