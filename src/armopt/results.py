@@ -69,6 +69,14 @@ def csv_text(header: list[str], rows) -> str:
     return buffer.getvalue()
 
 
+def _source_path(source: str | None) -> str | None:
+    """The absolute path of the problem's file (without a sweep point's ``[name]``)."""
+    if not source:
+        return None
+    file = Path(source.partition("[")[0])
+    return str(file.resolve()) if file.is_file() else None
+
+
 def summary(plan: Plan) -> dict:
     """The fields of ``summary.json`` (docs/interface: name, status, success, cost, ...)."""
     problem = plan.problem
@@ -76,6 +84,7 @@ def summary(plan: Plan) -> dict:
     return {
         "name": problem.name,
         "source": problem.source,
+        "source_path": _source_path(problem.source),
         "status": plan.status,
         "success": plan.success,
         "message": plan.message,
@@ -126,11 +135,181 @@ TRAJECTORY_HEADER = ["t", "q1", "q2", "qd1", "qd2", "tau1", "tau2", "x", "y"]
 
 
 def write_plan(plan: Plan, folder: Path, extra: dict | None = None) -> dict:
-    """Write ``summary.json`` (with ``extra`` fields) and ``trajectory.csv`` of ``plan``
-    into ``folder``; returns the summary."""
+    """Write ``summary.json`` (with ``extra`` fields), ``trajectory.csv`` and
+    ``plan.npz`` (:func:`write_plan_arrays`) of ``plan`` into ``folder``; returns the summary."""
     folder = Path(folder)
     data = summary(plan)
     data.update(extra or {})
     write_text_atomic(folder / "trajectory.csv", _table_text(TRAJECTORY_HEADER, trajectory_table(plan)))
     write_json(folder / "summary.json", data)
+    write_plan_arrays(plan, folder)
     return data
+
+
+# ---------------------------------------------------------------------- arrays (.npz)
+def write_npz_atomic(path: Path, **arrays) -> Path:
+    """``numpy.savez_compressed`` to a temporary name, renamed into place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    os.close(handle)
+    try:
+        np.savez_compressed(temporary, **arrays)
+        os.chmod(temporary, 0o644)
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+    return path
+
+
+def write_plan_arrays(plan: Plan, folder: Path) -> Path:
+    """``plan.npz``: the nodes and the scheme's own interpolant (its piecewise
+    polynomials' breaks and coefficients, see :mod:`armopt.trajectory`), so that
+    the plan can be redrawn and resampled without solving again."""
+    traj = plan.trajectory
+    return write_npz_atomic(
+        Path(folder) / "plan.npz",
+        t=plan.t, q=plan.q, qd=plan.qd, tau=plan.tau,
+        state_breaks=traj.state_poly.breaks, state_coeffs=traj.state_poly.coeffs,
+        torque_breaks=traj.torque_poly.breaks, torque_coeffs=traj.torque_poly.coeffs,
+    )
+
+
+SAMPLED_HEADER = ["t", "q1", "q2", "qd1", "qd2", "qdd1", "qdd2", "tau1", "tau2", "x", "y"]
+
+
+def sample_plan(plan: Plan, rate_hz: float) -> dict:
+    """The plan at ``t_k = k / rate_hz`` (k = 0 ... floor(T rate_hz)), from the scheme's
+    own interpolant (``plan.trajectory``): t [s], q [rad], qd [rad/s], qdd [rad/s^2],
+    tau motor torques [N m], xy end-effector point [m]. The end time T is appended
+    when it is not on the grid."""
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
+        raise ValueError(f"--sample-rate: expected a rate > 0 [Hz], got {rate_hz:g}")
+    count = int(math.floor(plan.duration * rate_hz + 1e-9))
+    t = np.arange(count + 1) / rate_hz
+    if plan.duration - t[-1] > 1e-9 * max(1.0, plan.duration):
+        t = np.append(t, plan.duration)
+    traj = plan.trajectory
+    state, rate = traj.state(t), traj.state_rate(t)
+    return {
+        "t": t, "q": state[:, :2], "qd": state[:, 2:], "qdd": rate[:, 2:], "tau": traj.torque(t),
+        "xy": plan.problem.arm.fk_many(state[:, :2]), "rate_hz": np.float64(rate_hz),
+    }
+
+
+def write_samples(plan: Plan, folder: Path, rate_hz: float) -> list[Path]:
+    """``sampled.csv`` (columns SAMPLED_HEADER) and ``sampled.npz`` (the arrays of
+    :func:`sample_plan`) in ``folder``."""
+    folder = Path(folder)
+    data = sample_plan(plan, rate_hz)
+    table = np.hstack([data["t"][:, None], data["q"], data["qd"], data["qdd"], data["tau"], data["xy"]])
+    write_text_atomic(folder / "sampled.csv", _table_text(SAMPLED_HEADER, table))
+    return [folder / "sampled.csv", write_npz_atomic(folder / "sampled.npz", **data)]
+
+
+def write_tracking_arrays(results, folder: Path) -> Path:
+    """``tracking.npz``: the closed-loop time series of every controller, stacked on
+    the first axis in the order of ``tracking.json``: ``t`` (n + 1,) [s]; ``x``
+    (controllers, n + 1, 4) [rad, rad, rad/s, rad/s]; ``tau`` (controllers, n, 2)
+    motor torques [N m] held over [t_k, t_k+1); ``actual_xy``, ``desired_xy``
+    (controllers, n, 2) [m] and ``error_m`` (controllers, n) after each tick."""
+    return write_npz_atomic(
+        Path(folder) / "tracking.npz",
+        t=results[0].run.t,
+        x=np.stack([r.run.x for r in results]),
+        tau=np.stack([r.run.tau for r in results]),
+        actual_xy=np.stack([r.actual_xy for r in results]),
+        desired_xy=np.stack([r.desired_xy for r in results]),
+        error_m=np.stack([np.hypot(*(r.actual_xy - r.desired_xy).T) for r in results]),
+        labels=np.array([r.label for r in results]),
+        kinds=np.array([r.kind for r in results]),
+    )
+
+
+# ---------------------------------------------------------------------- reading back
+def _problem_of(summary: dict, folder: Path):
+    """The problem a plan folder answers, loaded again from its source file (or sweep)."""
+    from .errors import ProblemError
+    from .problem import load_problem
+    from .sweep import load_points
+
+    source = summary.get("source") or ""
+    file, _, point = source.partition("[")
+    candidates = [Path(summary["source_path"])] if summary.get("source_path") else []
+    candidates.append(Path(file))
+    path = next((p for p in candidates if p.is_file()), None)
+    if path is None:
+        raise ProblemError(f"{folder}: the problem file {file or '?'} is not there any more (run from where it was solved)")
+    if point:
+        name = point.rstrip("]")
+        match = [p for p in load_points(path) if p.name == name and p.problem is not None]
+        if not match:
+            raise ProblemError(f"{folder}: {path} has no point named {name} any more")
+        return match[0].problem
+    return load_problem(path).with_changes(name=summary.get("name"))
+
+
+def read_plan(folder: Path) -> Plan:
+    """A :class:`Plan` from a folder that ``solve`` wrote (summary.json, plan.npz), with
+    its problem loaded again from the source file; raises ``ProblemError``."""
+    from .errors import ProblemError
+    from .planner import Audit, StartOutcome
+    from .trajectory import PiecewisePolynomial, Trajectory
+
+    folder = Path(folder)
+    try:
+        data = json.loads((folder / "summary.json").read_text())
+        arrays = np.load(folder / "plan.npz")
+    except (OSError, ValueError) as error:
+        raise ProblemError(f"{folder}: not a plan folder (summary.json and plan.npz): {error.__class__.__name__}") from None
+    problem = _problem_of(data, folder)
+    nan = float("nan")
+
+    def number(key):
+        value = data.get(key)
+        return nan if value is None else float(value)
+
+    audit = None
+    if data.get("max_defect") is not None:
+        audit = Audit(number("max_defect"), dict(data.get("violations") or {}), number("replay_error"),
+                      number("replay_velocity_error"), 0)
+    trajectory = Trajectory(
+        PiecewisePolynomial(arrays["state_breaks"], arrays["state_coeffs"]),
+        PiecewisePolynomial(arrays["torque_breaks"], arrays["torque_coeffs"]),
+    )
+    return Plan(
+        problem=problem, status=data["status"], success=bool(data["success"]), message=data.get("message") or "",
+        cost=number("cost"), effort=number("effort"), duration=number("duration"),
+        t=arrays["t"], q=arrays["q"], qd=arrays["qd"], tau=arrays["tau"], trajectory=trajectory,
+        iterations=int(data.get("iterations") or 0), build_time_s=number("build_time_s"),
+        solve_time_s=number("solve_time_s"), solver=data.get("solver") or "", method=data.get("method") or "",
+        intervals=int(data.get("intervals") or len(arrays["t"]) - 1), degree=data.get("degree"), audit=audit,
+        starts=[StartOutcome(**s) for s in data.get("starts") or []], best_start=data.get("best_start") or "",
+        fallback=data.get("fallback"), winding=int(data.get("turn") or 0),
+    )
+
+
+def read_tracking(folder: Path):
+    """The ``TrackingResult`` list of a folder that ``track`` wrote (tracking.json and
+    tracking.npz), or ``None`` if it has none."""
+    from .simulate import Run
+    from .tracking import TrackingResult
+
+    folder = Path(folder)
+    if not (folder / "tracking.json").exists() or not (folder / "tracking.npz").exists():
+        return None
+    entries = json.loads((folder / "tracking.json").read_text())
+    arrays = np.load(folder / "tracking.npz")
+    results = []
+    for i, entry in enumerate(entries):
+        fields = {k: entry.get(k) for k in ("kind", "label", "rms_error_m", "max_error_m", "final_error_m",
+                                            "settle_time_s", "effort", "peak_torque", "saturated_time_s")}
+        fields = {k: (float("inf") if v is None and k.endswith(("_m", "effort")) else v) for k, v in fields.items()}
+        results.append(TrackingResult(
+            **fields, warnings=entry.get("warnings") or [],
+            run=Run(t=arrays["t"], x=arrays["x"][i], tau=arrays["tau"][i]),
+            desired_xy=arrays["desired_xy"][i], actual_xy=arrays["actual_xy"][i],
+        ))
+    return results
