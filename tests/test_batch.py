@@ -108,11 +108,12 @@ def test_a_batch_with_bad_and_infeasible_problems_completes_and_records_each(mix
     assert rows["good"]["status"] == "optimal"
     assert rows["weak"]["success"] == "False" and rows["weak"]["status"] not in ("optimal", "input-error")
     assert rows["broken"]["status"] == "input-error" and "invalid YAML" in rows["broken"]["error"]
-    assert rows["grid__goal.xy.0=5"]["status"] == "input-error" and "annulus" in rows["grid__goal.xy.0=5"]["error"]
+    # an unreachable grid point is expected, not an input error: counted apart and skipped
+    assert rows["grid__goal.xy.0=5"]["status"] == "unreachable" and "annulus" in rows["grid__goal.xy.0=5"]["error"]
     assert rows["grid__goal.xy.0=-0.4"]["goal.xy[0]"] == "-0.4"
     assert result.exit_code == 2
     summary = json.loads((out / "batch.json").read_text())
-    assert summary["counts"] == {"total": 5, "solved": 2, "failed": 1, "input_error": 2, "reused": 0}
+    assert summary["counts"] == {"total": 5, "solved": 2, "failed": 1, "input_error": 1, "unreachable": 1, "reused": 0}
     assert (out / "good" / "summary.json").exists() and (out / "weak" / "summary.json").exists()
 
 

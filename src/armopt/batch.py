@@ -85,7 +85,7 @@ def content_hash(point: Point, options: Options) -> str:
 def _row(point: Point, summary: dict | None, tracking: list | None, digest: str, reused: bool) -> dict:
     row = {"name": point.name, "source": point.source, "content_hash": digest, "reused": reused}
     if summary is None:
-        row.update(status="input-error", success=False, error=point.error)
+        row.update(status="unreachable" if point.unreachable else "input-error", success=False, error=point.error)
     else:
         for key in BASE_COLUMNS:
             if key in summary and key not in row:
@@ -204,7 +204,7 @@ def run_batch(paths, out="results", jobs: int | None = None, options: Options = 
     jobs = jobs or os.cpu_count() or 1
     swept = list(dict.fromkeys(k for p in points for k, _ in p.values))
     columns = BASE_COLUMNS + (TRACK_COLUMNS if options.track else []) + swept
-    result = BatchResult(counts={"total": len(points), "solved": 0, "failed": 0, "input_error": 0, "reused": 0})
+    result = BatchResult(counts={"total": len(points), "solved": 0, "failed": 0, "input_error": 0, "unreachable": 0, "reused": 0})
     bar = _Progress(len(points), progress)
 
     csv_path = out / "batch.csv"
@@ -218,7 +218,9 @@ def run_batch(paths, out="results", jobs: int | None = None, options: Options = 
         writer.writerow(clean)
         stream.flush()
         result.rows.append(row)
-        if row["status"] == "input-error":
+        if row["status"] == "unreachable":  # expected in a goal grid: counted, summarised once
+            result.counts["unreachable"] += 1
+        elif row["status"] == "input-error":
             print(f"armopt: error: {row['error']}", file=sys.stderr)
             result.counts["input_error"] += 1
         elif row.get("success") in (True, "True"):

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .errors import ProblemError
+from .errors import ProblemError, UnreachableError
 from .problem import Problem, parse_problem
 
 _INDEX = re.compile(r"^(?P<key>[^\[\]]+)(\[(?P<index>\d+)\])?$")
@@ -44,6 +44,8 @@ class Point:
     values: tuple  # ((dotted key, value), ...)
     problem: Problem | None
     error: str | None = None
+    #: the point's start or goal lies outside the arm's reach: expected in a goal grid, skipped
+    unreachable: bool = False
 
 
 def is_sweep(data) -> bool:
@@ -176,7 +178,8 @@ def expand(path, data: dict) -> list[Point]:
             problem = parse_problem(data_point, source=label, default_name=name)
             points.append(Point(name, label, values, problem))
         except ProblemError as error:
-            points.append(Point(name, label, values, None, str(error)))
+            outside = isinstance(error.__context__, UnreachableError)
+            points.append(Point(name, label, values, None, str(error), unreachable=outside))
     return points
 
 
