@@ -21,6 +21,37 @@ def _cmd_model(args) -> int:
     return EXIT_OK
 
 
+class _Working:
+    """``label... 2.1 s`` on stderr while a step runs, when stderr is a terminal: every
+    command that can take more than a second shows that it is alive."""
+
+    def __init__(self, label: str):
+        self.label, self.thread, self.stop = label, None, None
+
+    def __enter__(self):
+        if sys.stderr.isatty():
+            import threading
+            import time
+
+            self.stop = threading.Event()
+            started = time.perf_counter()
+
+            def tick():
+                while not self.stop.wait(0.2):
+                    print(f"\r{self.label}... {time.perf_counter() - started:.1f} s", end="", file=sys.stderr, flush=True)
+
+            self.thread = threading.Thread(target=tick, daemon=True)
+            self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        if self.thread is not None:
+            self.stop.set()
+            self.thread.join()
+            print("\r\033[K", end="", file=sys.stderr, flush=True)
+        return False
+
+
 JIT_HELP = "compile the NLP's functions to C with $CC (default gcc): about 1 s more to build, faster solves (as transcription.jit)"
 
 
@@ -55,14 +86,33 @@ def _plan_and_write(problem, args):
 
     if args.jit:
         problem = problem.with_jit()
-    plan = solve(problem, solver=args.solver, starts=args.starts)
+    with _Working(f"solving {problem.name}"):
+        plan = solve(problem, solver=args.solver, starts=args.starts)
     folder = Path(args.out) / problem.name
     write_plan(plan, folder)
+    if args.sample_rate is not None:
+        from .results import write_samples
+
+        write_samples(plan, folder, args.sample_rate)
     if not args.no_figures:
         from .plots import plot_plan
 
-        plot_plan(plan, folder)
+        with _Working(f"drawing {problem.name}"):
+            plot_plan(plan, folder)
     return plan, folder
+
+
+def _animate(plan, folder, results=None):
+    from .plots import animate
+
+    animate(plan, folder / "animation.gif", results, progress=sys.stderr.isatty())
+
+
+def _report(folder):
+    from .htmlreport import report
+
+    pages = report(folder)
+    print("  report: " + ", ".join(map(str, pages)))
 
 
 def _cmd_solve(args) -> int:
@@ -72,10 +122,10 @@ def _cmd_solve(args) -> int:
     for problem in problems:
         plan, folder = _plan_and_write(problem, args)
         if args.animate:
-            from .plots import animate
-
-            animate(plan, folder / "animation.gif")
+            _animate(plan, folder)
         print(describe_plan(plan, folder))
+        if args.report:
+            _report(folder)
         if not plan.success:
             code = max(code, EXIT_FAILED)
     return code
@@ -83,7 +133,7 @@ def _cmd_solve(args) -> int:
 
 def _cmd_track(args) -> int:
     from .report import describe_plan, describe_tracking
-    from .results import write_json
+    from .results import write_json, write_tracking_arrays
     from .tracking import track
 
     problems, code = _load_all(args.files)
@@ -93,21 +143,26 @@ def _cmd_track(args) -> int:
         if not plan.success:
             code = max(code, EXIT_FAILED)
             print("  not tracked: the plan did not converge")
+            if args.report:
+                _report(folder)
             continue
-        results = track(plan, rate_hz=args.rate)
+        with _Working(f"tracking {problem.name}"):
+            results = track(plan, rate_hz=args.rate)
         for r in results:
             for warning in r.warnings:
                 print(f"  warning: {r.label}: {warning}", file=sys.stderr)
         write_json(folder / "tracking.json", [r.to_dict() for r in results])
+        write_tracking_arrays(results, folder)
         if not args.no_figures:
             from .plots import plot_tracking
 
-            plot_tracking(plan, results, folder)
+            with _Working(f"drawing {problem.name}'s tracking"):
+                plot_tracking(plan, results, folder)
         if args.animate:
-            from .plots import animate
-
-            animate(plan, folder / "animation.gif", results)
+            _animate(plan, folder, results)
         print(describe_tracking(results))
+        if args.report:
+            _report(folder)
     return code
 
 
@@ -115,10 +170,14 @@ def _cmd_bench(args) -> int:
     from .bench import run, run_batch_bench
 
     if args.batch:
-        print(run_batch_bench(Path(args.out)))
+        with _Working("measuring batch throughput"):
+            text = run_batch_bench(Path(args.out))
+        print(text)
         print(f"wrote {args.out}/batch_bench.md")
         return EXIT_OK
-    print(run(Path(args.out), quick=args.quick))
+    with _Working("measuring accuracy and speed" + (" (--quick: about a minute)" if args.quick else "")):
+        text = run(Path(args.out), quick=args.quick)
+    print(text)
     print(f"wrote {args.out}/bench.md and {args.out}/convergence.png")
     return EXIT_OK
 
@@ -140,19 +199,87 @@ def _cmd_batch(args) -> int:
         f"{c['reused']} reused from an earlier run; {result.wall_time_s:.1f} s ({rate:.1f} problems/s)"
         + (" - interrupted" if result.interrupted else "")
     )
+    if c.get("unreachable"):
+        print(f"batch: {c['unreachable']} goals unreachable, skipped (outside the arm's reach; status 'unreachable' in batch.csv)")
     views = [] if result.interrupted else plot_batch(args.out)
     print(f"wrote {args.out}/batch.csv, {args.out}/batch.json" + "".join(f", {v}" for v in views))
+    if args.report and not result.interrupted:
+        _report(args.out)
     return 130 if result.interrupted else result.exit_code
 
 
 def _cmd_plot(args) -> int:
-    from .plots import plot_batch
+    folder = Path(args.folder)
+    if (folder / "batch.csv").is_file():
+        from .plots import plot_batch
 
-    views = plot_batch(args.folder)
-    if not views:
-        print(f"armopt: nothing to draw in {args.folder}/batch.csv (no goal grid, no duration sweep)", file=sys.stderr)
+        views = plot_batch(folder)
+        if not views:
+            print(f"armopt: nothing to draw in {folder}/batch.csv (no goal grid, no duration sweep)", file=sys.stderr)
+            return EXIT_INPUT
+    elif (folder / "summary.json").is_file():
+        from .plots import plot_plan, plot_tracking
+        from .results import read_plan, read_tracking
+
+        plan = read_plan(folder)
+        views = plot_plan(plan, folder)
+        results = read_tracking(folder)
+        if results:
+            views += plot_tracking(plan, results, folder)
+    else:
+        print(f"armopt: error: {folder}: neither a batch folder (batch.csv) nor a plan folder (summary.json)", file=sys.stderr)
         return EXIT_INPUT
     print("wrote " + ", ".join(map(str, views)))
+    return EXIT_OK
+
+
+def _cmd_report(args) -> int:
+    from .htmlreport import report
+
+    try:
+        pages = report(args.folder)
+    except FileNotFoundError as error:
+        print(f"armopt: error: {error}", file=sys.stderr)
+        return EXIT_INPUT
+    print("wrote " + ", ".join(map(str, pages)))
+    return EXIT_OK
+
+
+def _cmd_check(args) -> int:
+    from .plots import is_unreachable
+    from .sweep import load_points
+
+    code = EXIT_OK
+    for path in args.files:
+        points = load_points(path)
+        bad = [p for p in points if p.problem is None]
+        skipped = [p for p in bad if len(points) > 1 and is_unreachable({"error": p.error})]
+        for point in bad:
+            if point not in skipped:
+                print(f"armopt: error: {point.error}", file=sys.stderr)
+                code = EXIT_INPUT
+        if len(bad) == len(skipped):
+            if len(points) == 1:
+                problem = points[0].problem
+                kind = "free" if problem.duration.free else f"{problem.duration.value:g} s"
+                print(f"{path}: ok ({problem.name}: duration {kind}, {problem.transcription.method} "
+                      f"N = {problem.transcription.intervals})")
+            else:
+                print(f"{path}: ok (a sweep of {len(points)} problems"
+                      + (f"; {len(skipped)} goals unreachable, would be skipped" if skipped else "") + ")")
+    return code
+
+
+def _cmd_init(args) -> int:
+    from .schema import template
+
+    path = Path(args.name if args.name.endswith((".yaml", ".yml")) else f"{args.name}.yaml")
+    name = path.stem
+    if path.exists():
+        print(f"armopt: error: {path}: already exists; not overwritten", file=sys.stderr)
+        return EXIT_INPUT
+    path.write_text(template(name, str(path)))
+    print(f"wrote {path}: check it with `armopt check {path}`, solve it with `armopt solve {path} --report`")
     return EXIT_OK
 
 
@@ -172,6 +299,14 @@ def _add_plan_options(parser):
     parser.add_argument("--jit", action="store_true", help=JIT_HELP)
     parser.add_argument("--no-figures", action="store_true", help="write no figures")
     parser.add_argument("--animate", action="store_true", help="also write animation.gif of the arm following the plan")
+    parser.add_argument("--report", action="store_true", help=REPORT_HELP)
+    parser.add_argument(
+        "--sample-rate", type=float, metavar="HZ",
+        help="also write sampled.csv and sampled.npz: the plan at HZ from the scheme's own interpolant",
+    )
+
+
+REPORT_HELP = "also write report.html: the summary, audit, tracking table and figures in one self-contained page"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -221,11 +356,24 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument("--dask", action="store_true", help="run on a local Dask cluster (needs armopt[dask])")
     batch.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask scheduler, e.g. tcp://host:8786")
     batch.add_argument("--no-progress", action="store_true", help="no progress bar")
+    batch.add_argument("--report", action="store_true", help="also write report.html: a sortable table and the maps")
     batch.set_defaults(func=_cmd_batch)
 
-    plot = commands.add_parser("plot", help="draw the views of a batch folder (effort map, effort-duration curve)")
-    plot.add_argument("folder", metavar="DIR", help="a folder with batch.csv")
+    plot = commands.add_parser("plot", help="redraw a plan folder's figures, or a batch folder's maps")
+    plot.add_argument("folder", metavar="DIR", help="a plan folder (summary.json, plan.npz) or a batch folder (batch.csv)")
     plot.set_defaults(func=_cmd_plot)
+
+    report = commands.add_parser("report", help="write a self-contained HTML page per problem and per batch")
+    report.add_argument("folder", metavar="DIR", help="a plan folder, a batch folder, or a folder of plan folders")
+    report.set_defaults(func=_cmd_report)
+
+    check = commands.add_parser("check", help="validate problem and sweep files without solving (exit 2 on an error)")
+    check.add_argument("files", nargs="+", metavar="FILE", help="problem or sweep files (YAML)")
+    check.set_defaults(func=_cmd_check)
+
+    init = commands.add_parser("init", help="write NAME.yaml: a commented template problem file")
+    init.add_argument("name", metavar="NAME", help="the problem's name (or a path ending in .yaml)")
+    init.set_defaults(func=_cmd_init)
 
     bench = commands.add_parser("bench", help="measure accuracy and speed of the planner on this machine")
     bench.add_argument("--out", default="results/bench", metavar="DIR", help="where to write bench.md (default: results/bench)")
@@ -239,8 +387,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
-        parser.print_help()
-        return EXIT_OK
+        parser.print_help(sys.stderr)
+        return EXIT_INPUT
     try:
         return args.func(args)
     except (ArmoptError, ValueError) as error:

@@ -1,0 +1,163 @@
+"""The HTML report: built from real command output, opened in headless Chromium.
+
+The browser test needs Debian's chromium and chromium-driver, which ``make test``
+installs; run on its own without them, it is skipped with the reason."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+
+
+def armopt(*args):
+    result = subprocess.run([sys.executable, "-m", "armopt", *map(str, args)], capture_output=True, text=True, timeout=600)
+    return result
+
+
+SMALL = """
+name: small
+arm: {lengths: [1.0, 1.0], masses: [1.0, 1.0]}
+start: {xy: [1.2, -0.6]}
+goal: {xy: [-0.4, 1.3]}
+duration: 1.0
+limits: {torque: [20, 20]}
+transcription: {intervals: 20}
+tracking:
+  settle: 0.2
+  controllers:
+    - {kind: virtual-spring, stiffness: 400, damping: 40, feedforward: true, gravity_compensation: true}
+    - {kind: joint-pd, kp: [200, 200], kd: [20, 20], feedforward: true}
+"""
+
+SWEEP = """
+sweep:
+  base: small.yaml
+  name: grid
+  grid:
+    goal.xy[0]: [-2.2, -0.4, 0.4]
+    goal.xy[1]: [1.0, 1.3]
+"""
+
+
+@pytest.fixture(scope="module")
+def outputs(tmp_path_factory):
+    """One tracked problem and one small batch with an unreachable goal, with reports."""
+    root = tmp_path_factory.mktemp("report")
+    (root / "small.yaml").write_text(SMALL)
+    (root / "grid.yaml").write_text(SWEEP)
+    track = armopt("track", root / "small.yaml", "--out", root / "out", "--report", "--sample-rate", 50)
+    batch = armopt("batch", root / "grid.yaml", "--out", root / "batch", "-j", "1", "--no-progress", "--report")
+    return root, track, batch
+
+
+def test_track_writes_a_report_and_the_exports(outputs):
+    root, track, _ = outputs
+    assert track.returncode == 0, track.stderr
+    folder = root / "out" / "small"
+    assert (folder / "report.html").is_file()
+    sampled = np.load(folder / "sampled.npz")
+    assert sampled["t"][1] == pytest.approx(0.02) and sampled["t"][-1] == pytest.approx(1.0)
+    plan = np.loadtxt(folder / "trajectory.csv", delimiter=",", skiprows=1)
+    # on the mesh nodes the resampled plan is the plan itself
+    on_nodes = np.isin(np.round(sampled["t"], 9), np.round(plan[:, 0], 9))
+    node_rows = np.isin(np.round(plan[:, 0], 9), np.round(sampled["t"], 9))
+    assert on_nodes.sum() >= 5
+    assert np.allclose(sampled["q"][on_nodes], plan[node_rows, 1:3], atol=1e-9)
+    assert np.abs(sampled["tau"]).max() <= 20 + 1e-6
+    series = np.load(folder / "tracking.npz")
+    entries = json.loads((folder / "tracking.json").read_text())
+    assert series["x"].shape[0] == len(entries) == 2
+    rms = np.sqrt(np.mean(series["error_m"] ** 2, axis=1))
+    assert rms == pytest.approx([e["rms_error_m"] for e in entries], rel=1e-9)
+
+
+def test_plot_redraws_a_single_plan_folder(outputs):
+    root, _, _ = outputs
+    folder = root / "out" / "small"
+    (folder / "workspace.png").unlink()
+    result = armopt("plot", folder)
+    assert result.returncode == 0, result.stderr
+    assert (folder / "workspace.png").stat().st_size > 10_000
+
+
+def test_unreachable_sweep_points_are_one_line_not_an_error(outputs):
+    root, _, batch = outputs
+    assert batch.returncode == 0, batch.stderr
+    assert "2 goals unreachable, skipped" in batch.stdout + batch.stderr
+    assert "outside the reachable annulus" not in batch.stderr
+    assert (root / "batch" / "report.html").is_file() and (root / "batch" / "effort_map.png").is_file()
+
+
+def _browser():
+    webdriver = pytest.importorskip("selenium.webdriver")
+    if not (Path(CHROMIUM).exists() and Path(CHROMEDRIVER).exists()):
+        pytest.skip("needs Debian's chromium and chromium-driver (make test installs them)")
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 "--disable-dev-shm-usage", "--window-size=1280,1000"):
+        options.add_argument(flag)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    return webdriver.Chrome(service=Service(executable_path=CHROMEDRIVER), options=options)
+
+
+def _not_blank(png: bytes) -> bool:
+    from io import BytesIO
+
+    from PIL import Image
+
+    pixels = np.asarray(Image.open(BytesIO(png)).convert("L"), dtype=float)
+    return pixels.std() > 10 and (pixels < 128).mean() > 0.005
+
+
+def test_the_pages_load_without_errors_and_show_every_image(outputs, tmp_path):
+    root, _, _ = outputs
+    pages = [root / "out" / "small" / "report.html", root / "batch" / "report.html"]
+    driver = _browser()
+    try:
+        for page in pages:
+            driver.get(page.as_uri())
+            errors = [e for e in driver.get_log("browser") if e["level"] in ("SEVERE", "ERROR")]
+            assert errors == [], (page, errors)
+            images = driver.find_elements("tag name", "img")
+            assert len(images) >= 1, page
+            for image in images:
+                shown = driver.execute_script("return arguments[0].complete && arguments[0].naturalWidth", image)
+                assert shown and shown > 100, (page, image.get_attribute("alt"))
+            shot = driver.get_screenshot_as_png()
+            (tmp_path / f"{page.parent.name}.png").write_bytes(shot)
+            assert _not_blank(shot), page
+        # the single-problem page: the zoomable error chart answers a drag
+        driver.get(pages[0].as_uri())
+        svg = driver.find_element("css selector", "#zoom svg")
+        before = driver.execute_script("return document.querySelector('#zoom svg text:nth-of-type(1)') && "
+                                       "Array.from(document.querySelectorAll('#zoom svg text')).map(t => t.textContent).join('|')")
+        from selenium.webdriver.common.action_chains import ActionChains
+
+        ActionChains(driver).move_to_element_with_offset(svg, -100, 0).click_and_hold().move_by_offset(150, 0).release().perform()
+        after = driver.execute_script("return Array.from(document.querySelectorAll('#zoom svg text')).map(t => t.textContent).join('|')")
+        assert after != before
+        # the batch page: a click on a header sorts the table
+        driver.get(pages[1].as_uri())
+        header = [h for h in driver.find_elements("css selector", "#problems th") if h.text.startswith("cost")][0]
+        header.click()
+        costs = driver.execute_script(
+            "var t = document.getElementById('problems'); var c = Array.from(t.tHead.rows[0].cells).findIndex(h => h.textContent.startsWith('cost'));"
+            "return Array.from(t.tBodies[0].rows).map(r => parseFloat(r.cells[c].dataset.v)).filter(v => !isNaN(v));"
+        )
+        assert len(costs) >= 3 and costs == sorted(costs)
+        assert driver.get_log("browser") == [] or all(e["level"] not in ("SEVERE", "ERROR") for e in driver.get_log("browser"))
+    finally:
+        driver.quit()
