@@ -206,10 +206,11 @@ def _python_blocks(text: str) -> list[str]:
     return re.findall(r"```python\n(.*?)```", text, flags=re.S)
 
 
-def test_the_readmes_python_runs(tmp_path, monkeypatch):
+def test_the_readmes_python_runs(monkeypatch):
     blocks = _python_blocks((ROOT / "README.md").read_text())
     assert blocks, "the README has no ```python block"
     monkeypatch.chdir(ROOT)  # the snippets name files as a reader in the clone would
     namespace = {}
     for block in blocks:
-        exec(compile(block.replace("OUT", str(tmp_path)), "README.md", "exec"), namespace)
+        exec(compile(block, "README.md", "exec"), namespace)
+    assert namespace["plan"].success and len(namespace["results"]) == 4
