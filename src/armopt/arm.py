@@ -150,7 +150,7 @@ class Arm:
         sign = 1.0 if elbow == "positive" else -1.0
         if r <= tolerance:  # only possible when l1 == l2: the base point
             return np.array([0.0, sign * math.pi])
-        # The seed's theta = acos((r^2 - l1^2 - l2^2) / (2 l1 l2)) loses half the
+        # The textbook theta = acos((r^2 - l1^2 - l2^2) / (2 l1 l2)) loses half the
         # digits near the edges, where acos is steep. The same angle from the
         # half-angle formula tan^2(theta/2) = (1 - cos)/(1 + cos), with both factors
         # written as products of distances to the edges, stays accurate there.
@@ -175,7 +175,7 @@ class Arm:
     def static_torques(self, q: Sequence[float], force: Sequence[float]) -> np.ndarray:
         """Motor torques [N m] with which the arm pushes with ``force`` (Fx, Fy) [N] at its tip.
 
-        ``u = J(q)^T F`` (docs/model.md eq. (S), the seed's eq. IV), then mapped into
+        ``u = J(q)^T F`` (docs/model.md eq. (S)), then mapped into
         the arm's actuation. Gravity is not included; add :meth:`gravity_torques`.
         """
         return self.motor_torques_from_generalized(self.jacobian(q).T @ _vector(force, "force"))
@@ -195,8 +195,8 @@ class Arm:
     ) -> np.ndarray:
         """Virtual-spring force [N] ``F = K (x0 - x) + D (xd0 - xd)`` at the end effector.
 
-        The force points towards the set point, so it restores; the seed notes'
-        ``F = k (x - x0)`` is the reaction the arm exerts on its surroundings, and
+        The force points towards the set point, so it restores; the sign often
+        written, ``F = k (x - x0)``, is the reaction the arm exerts on its surroundings, and
         with it the loop would push the arm away (docs/model.md, "Virtual spring").
         ``stiffness`` [N/m] and ``damping`` [N s/m] are scalars or per-axis pairs.
         """
