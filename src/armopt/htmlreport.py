@@ -41,6 +41,7 @@ body { font: 15px/1.45 system-ui, sans-serif; margin: 2em auto; max-width: 1150p
 h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 1.6em; border-bottom: 1px solid #ddd; }
 table { border-collapse: collapse; margin: .6em 0; font-size: 13px; }
 th, td { border: 1px solid #ccc; padding: 3px 8px; text-align: right; }
+table.sortable td, table.sortable th { white-space: nowrap; } table.sortable { font-size: 12px; }
 th { background: #f2f2f2; } td.text, th.text { text-align: left; }
 table.sortable th { cursor: pointer; user-select: none; } table.sortable th:hover { background: #e4e4e4; }
 .ok { color: #176d17; font-weight: 600; } .bad { color: #b00020; font-weight: 600; }
@@ -344,7 +345,7 @@ def batch_page(folder: Path, pages: set[str] = frozenset()) -> Path:
         counts += f"; {_num(wall, 3)} s wall time with {_e(meta.get('jobs'))} workers"
     head = "".join(
         f'<th class="{"text" if c in ("name", "status") else ""}">{_e(c)}'
-        + (f" [{BATCH_UNITS[c]}]" if c in BATCH_UNITS else "") + "</th>"
+        + (f"<br>[{BATCH_UNITS[c]}]" if c in BATCH_UNITS else "") + "</th>"
         for c in columns
     )
     body = []

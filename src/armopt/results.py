@@ -69,14 +69,6 @@ def csv_text(header: list[str], rows) -> str:
     return buffer.getvalue()
 
 
-def _source_path(source: str | None) -> str | None:
-    """The absolute path of the problem's file (without a sweep point's ``[name]``)."""
-    if not source:
-        return None
-    file = Path(source.partition("[")[0])
-    return str(file.resolve()) if file.is_file() else None
-
-
 def summary(plan: Plan) -> dict:
     """The fields of ``summary.json`` (docs/interface: name, status, success, cost, ...)."""
     problem = plan.problem
@@ -84,7 +76,6 @@ def summary(plan: Plan) -> dict:
     return {
         "name": problem.name,
         "source": problem.source,
-        "source_path": _source_path(problem.source),
         "status": plan.status,
         "success": plan.success,
         "message": plan.message,
@@ -237,10 +228,8 @@ def _problem_of(summary: dict, folder: Path):
 
     source = summary.get("source") or ""
     file, _, point = source.partition("[")
-    candidates = [Path(summary["source_path"])] if summary.get("source_path") else []
-    candidates.append(Path(file))
-    path = next((p for p in candidates if p.is_file()), None)
-    if path is None:
+    path = Path(file)
+    if not file or not path.is_file():
         raise ProblemError(f"{folder}: the problem file {file or '?'} is not there any more (run from where it was solved)")
     if point:
         name = point.rstrip("]")
