@@ -1,6 +1,6 @@
 # A map of minimum effort over the workspace: the basic reach to every goal of
 # a 21 x 21 grid, with both elbow branches (882 problems; points outside the
-# reachable annulus are recorded as input errors and skipped).
+# reachable annulus are counted as unreachable and skipped, in one line).
 sweep:
   base: ../problems/reach.yaml
   name: goal_map

@@ -392,6 +392,9 @@ def report(folder: Path) -> list[Path]:
     pages = [problem_page(p) for p in plans] if len(plans) <= MAX_PAGES or not (folder / "batch.csv").is_file() else []
     if (folder / "batch.csv").is_file():
         pages.append(batch_page(folder, {p.parent.name for p in pages}))
+    else:  # a folder of batch folders too (results/ after several batches)
+        for batch in sorted(p.parent for p in folder.glob("*/batch.csv")):
+            pages.extend(report(batch))
     if not pages:
         raise FileNotFoundError(f"{folder}: no summary.json or batch.csv here, nor in its folders")
     return pages

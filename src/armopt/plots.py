@@ -59,7 +59,7 @@ def _limit_lines(ax, limit, unit: str, what: str, colour="0.35"):
 
 def plot_joints(plan: Plan, axes=None) -> Figure:
     """Joint angles, velocities and motor torques against time; limits as labelled lines."""
-    fig, axes = _axes(axes, 3, 1, figsize=(7.5, 7.5))
+    fig, axes = _axes(axes, 3, 1, figsize=(8.5, 7.5), layout="constrained")
     traj = plan.trajectory
     t = traj.sample(10)
     x, tau = traj.state(t), traj.torque(t)
@@ -234,7 +234,7 @@ def _smooth(values: np.ndarray, window: int) -> np.ndarray:
 def plot_tracking_error(plan: Plan, results, axes=None) -> Figure:
     """End-effector error (log scale) and each joint's motor torque in a panel of its
     own, against time; with measurement noise the torques are shown as a 20 ms mean."""
-    fig, axes = _axes(axes, 3, 1, figsize=(8.0, 8.5))
+    fig, axes = _axes(axes, 3, 1, figsize=(9.5, 8.5), layout="constrained")
     problem = plan.problem
     spec = problem.tracking
     noisy = bool(spec and spec.noise > 0)
