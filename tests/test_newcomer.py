@@ -51,9 +51,12 @@ def _with_parents(key: schema.Key, kind: str | None = None) -> dict:
         item_parent = list_path + "[]"
         kind = kind or (key.only[0] if key.only else None)
         item = {}
+        chooser = schema.discriminator(item_parent)
         for sibling in schema.children(item_parent, kind):
             if sibling.required:
-                item[sibling.name] = kind if (kind and sibling.type == "choice") else sibling.example
+                item[sibling.name] = sibling.example
+        if kind is not None and chooser is not None:
+            item[chooser.name] = kind
         _set(doc, list_path, [item])
     elif key.parent and key.parent in schema.BY_PATH and schema.BY_PATH[key.parent].type == "mapping":
         for sibling in schema.children(key.parent):
@@ -90,10 +93,8 @@ def test_the_loader_accepts_no_key_that_the_schema_lacks(parent, kind):
     if parent == "":
         doc, where = copy.deepcopy(BASE), ""
     else:
-        key = next(k for k in schema.KEYS if k.parent == parent and (kind is None or not k.only or kind in k.only)
-                   and k.example is not None and k.name != "kind")
-        if kind is not None:
-            key = next(k for k in schema.children(parent, kind) if k.only and kind in k.only)
+        chooser = schema.discriminator(parent) if parent.endswith("[]") else None
+        key = next(k for k in schema.children(parent, kind) if k.example is not None and k is not chooser)
         doc = _with_parents(key, kind)
         where = parent.replace("[]", "[0]")
     _set(doc, (parent + "." if parent else "") + "zz_not_a_key", 1)
@@ -110,6 +111,8 @@ def _json_schema_accepts(instance, node) -> bool:
     """A small validator for the JSON Schema subset that schema.json_schema() uses."""
     if "oneOf" in node and "type" not in node and "properties" not in node:
         return sum(_json_schema_accepts(instance, n) for n in node["oneOf"]) == 1
+    if "anyOf" in node:
+        return any(_json_schema_accepts(instance, n) for n in node["anyOf"])
     if "const" in node:
         return instance == node["const"]
     if "enum" in node:

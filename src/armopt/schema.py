@@ -12,7 +12,8 @@ To add a key, add one :class:`Key` row below (its parent's row first), then run
 Paths are dotted; ``[]`` marks the items of a list (``obstacles[].radius``).
 Keys of list items that depend on a discriminating key (a controller's
 ``kind``, later an obstacle's ``shape``) name the values they go with in
-``only``.
+``only``; the discriminator is the item's choice key whose choices those are
+(required or not: an optional ``shape`` with a default works the same way).
 """
 
 from __future__ import annotations
@@ -206,6 +207,14 @@ def children(parent: str, only: str | None = None) -> list[Key]:
     ]
 
 
+def discriminator(item: str) -> Key | None:
+    """The choice key of a list item (``"tracking.controllers[]"``) whose values the
+    other keys' ``only`` name (a controller's ``kind``), or None."""
+    keys = children(item)
+    named = {kind for k in keys for kind in k.only}
+    return next((k for k in keys if k.type == "choice" and named and named <= set(k.choices)), None)
+
+
 def mappings() -> list[tuple[str, str | None]]:
     """Every mapping of the format, as (parent path, kind of item or None)."""
     out = [("", None)]
@@ -213,10 +222,9 @@ def mappings() -> list[tuple[str, str | None]]:
         if key.type in ("mapping", "number-or-mapping"):
             out.append((key.path, None))
         elif key.type == "list":
-            kinds = {c.name: c for c in children(key.path + "[]")}
-            discriminator = next((c for c in kinds.values() if c.required and c.type == "choice"), None)
-            if discriminator is not None and any(c.only for c in kinds.values()):
-                out.extend((key.path + "[]", kind) for kind in discriminator.choices)
+            chooser = discriminator(key.path + "[]")
+            if chooser is not None:
+                out.extend((key.path + "[]", kind) for kind in chooser.choices)
             else:
                 out.append((key.path + "[]", None))
     return out
@@ -317,7 +325,7 @@ def _object(parent: str, only: str | None = None) -> dict:
             node = {"oneOf": [_leaf(Key(key.path, "number", minimum=key.minimum, exclusive=key.exclusive)), _object(key.path)]}
         else:
             node = _leaf(key)
-        if only is not None and key.type == "choice" and key.required:
+        if only is not None and key is discriminator(parent):
             node = {"description": _plain(key), "const": only}
         node.setdefault("description", _plain(key))
         properties[key.name] = node
@@ -334,7 +342,7 @@ def _object(parent: str, only: str | None = None) -> dict:
 def _list(path: str) -> dict:
     item = path + "[]"
     kinds = [kind for parent, kind in mappings() if parent == item and kind is not None]
-    items = {"oneOf": [_object(item, kind) for kind in kinds]} if kinds else _object(item)
+    items = {"anyOf": [_object(item, kind) for kind in kinds]} if kinds else _object(item)
     return {"type": "array", "items": items}
 
 
