@@ -244,7 +244,8 @@ def read_plan(folder: Path) -> Plan:
     """A :class:`Plan` from a folder that ``solve`` wrote (summary.json, plan.npz), with
     its problem loaded again from the source file; raises ``ProblemError``."""
     from .errors import ProblemError
-    from .planner import Audit, StartOutcome
+    from .audit import Audit
+    from .planner import StartOutcome
     from .trajectory import PiecewisePolynomial, Trajectory
 
     folder = Path(folder)
