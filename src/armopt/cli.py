@@ -52,6 +52,7 @@ class _Working:
         return False
 
 
+REPORT_HELP = "also write report.html: the summary, audit, tracking table and figures in one self-contained page"
 JIT_HELP = "compile the NLP's functions to C with $CC (default gcc): about 1 s more to build, faster solves (as transcription.jit)"
 
 
@@ -305,8 +306,6 @@ def _add_plan_options(parser):
         help="also write sampled.csv and sampled.npz: the plan at HZ from the scheme's own interpolant",
     )
 
-
-REPORT_HELP = "also write report.html: the summary, audit, tracking table and figures in one self-contained page"
 
 
 def build_parser() -> argparse.ArgumentParser:
