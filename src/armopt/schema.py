@@ -190,7 +190,7 @@ KEYS: tuple[Key, ...] = (
     Key("tracking.disturbance.duration", "number", "s", None, "How long it lasts.", 0.05, minimum=0, exclusive=True),
     Key("tracking.settle", "number", "s", "0.5", "Time simulated after the plan ends, holding the goal.", 1.0,
         minimum=0),
-    Key("tracking.noise", "number", "rad", "0", "Standard deviation of the angle measurement noise.", 0.001,
+    Key("tracking.noise", "number", "rad", "0", "Standard deviation of the angle measurement noise; the measured velocities get noise x rate_hz / 10 [rad/s].", 0.001,
         minimum=0),
     Key("tracking.seed", "integer", "", "0", "Seed of the noise.", 3, minimum=0),
 )
