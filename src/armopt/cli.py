@@ -113,7 +113,8 @@ def _report(folder):
     from .htmlreport import report
 
     pages = report(folder)
-    print("  report: " + ", ".join(map(str, pages)))
+    more = f" and {len(pages) - 1} problem pages in its folders" if len(pages) > 3 else ""
+    print("  report: " + (str(pages[-1]) + more if more else ", ".join(map(str, pages))))
 
 
 def _cmd_solve(args) -> int:
@@ -242,7 +243,8 @@ def _cmd_report(args) -> int:
     except FileNotFoundError as error:
         print(f"armopt: error: {error}", file=sys.stderr)
         return EXIT_INPUT
-    print("wrote " + ", ".join(map(str, pages)))
+    shown = pages if len(pages) <= 3 else [pages[-1], f"{len(pages) - 1} more pages in its folders"]
+    print("wrote " + ", ".join(map(str, shown)))
     return EXIT_OK
 
 

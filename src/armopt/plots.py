@@ -451,7 +451,7 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None) -> Figure:
         fig.colorbar(image, ax=list(axes), label="minimum effort  [N^2 m^2 s]", shrink=0.8, extend=extend)
     solved = sum(r.get("success") == "True" for r in rows)
     unreachable = sum(is_unreachable(r) for r in rows)
-    note = f"; colour scale: 2nd-98th percentile, {finite.min():.4g} to {finite.max():.4g} in all" if finite.size else ""
+    note = f"\ncolour scale: 2nd to 98th percentile (arrows: beyond it; {finite.min():.4g} to {finite.max():.4g} in all)" if finite.size else ""
     fig.suptitle(
         f"Minimum effort to reach each goal: {solved} solved, {unreachable} unreachable, "
         f"{len(rows) - solved - unreachable} not converged{note}",
