@@ -29,8 +29,9 @@ demo: $(STAMP)
 	$(BIN)/armopt track problems/reach.yaml --out $(OUT) --animate --report
 	@echo "open $(OUT)/reach/report.html (figures: $(OUT)/reach/*.png, animation: $(OUT)/reach/animation.gif)"
 
+# ARMOPT_REQUIRE_BROWSER: the browser test fails rather than skips without Chromium.
 test: $(STAMP) browser
-	$(BIN)/python -m pytest -q
+	ARMOPT_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/armopt bench

@@ -1,9 +1,11 @@
 """The HTML report: built from real command output, opened in headless Chromium.
 
 The browser test needs Debian's chromium and chromium-driver, which ``make test``
-installs; run on its own without them, it is skipped with the reason."""
+installs; run on its own without them, it is skipped with the reason (``make test``
+sets ARMOPT_REQUIRE_BROWSER, so there it fails instead)."""
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -98,9 +100,17 @@ def test_unreachable_sweep_points_are_one_line_not_an_error(outputs):
 
 
 def _browser():
-    webdriver = pytest.importorskip("selenium.webdriver")
-    if not (Path(CHROMIUM).exists() and Path(CHROMEDRIVER).exists()):
-        pytest.skip("needs Debian's chromium and chromium-driver (make test installs them)")
+    missing = None
+    try:
+        from selenium import webdriver
+    except ImportError:
+        missing = "needs selenium (pip install -e '.[test]')"
+    if missing is None and not (Path(CHROMIUM).exists() and Path(CHROMEDRIVER).exists()):
+        missing = "needs Debian's chromium and chromium-driver (make test installs them)"
+    if missing:
+        if os.environ.get("ARMOPT_REQUIRE_BROWSER"):
+            pytest.fail(missing)
+        pytest.skip(missing)
     from selenium.webdriver.chrome.service import Service
 
     options = webdriver.ChromeOptions()
