@@ -171,3 +171,94 @@ def test_the_pages_load_without_errors_and_show_every_image(outputs, tmp_path):
         assert driver.get_log("browser") == [] or all(e["level"] not in ("SEVERE", "ERROR") for e in driver.get_log("browser"))
     finally:
         driver.quit()
+
+
+# ---------------------------------------------------------------------- the figures' fixes
+def _plan_and_tracking(outputs):
+    from armopt.results import read_plan, read_tracking
+
+    root, _, _ = outputs
+    folder = root / "out" / "small"  # its source is the absolute path the fixture gave
+    return read_plan(folder), read_tracking(folder)
+
+
+def test_the_goal_star_is_the_requested_goal_not_the_plans_end(outputs):
+    import dataclasses
+
+    from armopt.plots import plot_workspace
+    from armopt.problem import Endpoint
+
+    plan, _ = _plan_and_tracking(outputs)
+    asked = (0.3, 1.5)
+    elsewhere = dataclasses.replace(plan, problem=plan.problem.with_changes(goal=Endpoint(q=(1.0, 1.5), xy=asked)))
+    lines = {line.get_label(): line for line in plot_workspace(elsewhere).axes[0].get_lines()}
+    assert np.allclose(np.ravel(lines["goal (requested)"].get_xydata()), asked)
+    miss = [k for k in lines if k.startswith("plan's end")]
+    assert miss and np.allclose(np.ravel(lines[miss[0]].get_xydata()), plan.problem.arm.fk(plan.q[-1]))
+    on_goal = {line.get_label() for line in plot_workspace(plan).axes[0].get_lines()}
+    assert not any(k.startswith("plan's end") for k in on_goal)
+
+
+def test_the_animation_runs_at_real_speed(outputs, tmp_path):
+    from PIL import Image
+
+    from armopt.plots import animate
+
+    plan, results = _plan_and_tracking(outputs)
+    path = animate(plan, tmp_path / "a.gif", results, fps=10)
+    with Image.open(path) as gif:
+        frames, per_frame = gif.n_frames, gif.info["duration"]
+    shown = (frames - 1) * per_frame / 1e3
+    assert shown == pytest.approx(results[0].run.t[-1], abs=1.0 / 10)
+
+
+def test_the_magnified_view_shows_each_controllers_error_scaled(outputs):
+    from armopt.plots import plot_tracking_paths
+
+    plan, results = _plan_and_tracking(outputs)
+    fig = plot_tracking_paths(plan, results)
+    title = fig.axes[1].get_title()
+    scale = float(title.split("x")[1].split(":")[0])
+    assert scale > 10  # millimetre errors on a 2 m workspace
+    for i, r in enumerate(results):
+        line = [l for l in fig.axes[1].get_lines() if l.get_label().startswith("max ")][i]
+        deviation = np.hypot(*(line.get_xydata() - r.desired_xy[np.isfinite(r.actual_xy).all(axis=1)]).T)
+        assert deviation.max() == pytest.approx(scale * r.max_error_m, rel=1e-9)
+
+
+def _rows(points):
+    return [{"duration": d, "effort": e, "success": "True", **extra} for d, e, extra in points]
+
+
+def test_effort_duration_draws_one_line_per_combination_of_the_other_keys():
+    from armopt.plots import plot_effort_duration
+
+    rows = _rows([(d, 10 / d * m, {"arm.masses[1]": str(m)}) for m in (0.5, 1.0, 2.0) for d in (0.5, 1.0, 2.0)])
+    ax = plot_effort_duration(rows, ["arm.masses[1]"]).axes[0]
+    lines = ax.get_lines()
+    assert len(lines) == 3
+    for line in lines:
+        d, e = line.get_xydata().T
+        assert list(d) == sorted(d) and len(set(e * d)) == 1  # one mass each, in duration order
+
+
+def test_effort_map_marks_clipped_values_and_tells_unreachable_from_failed():
+    from armopt.plots import plot_effort_map
+
+    rows = []
+    for i, x in enumerate((-1.0, 0.0, 1.0)):
+        for j, y in enumerate((-1.0, 0.0, 1.0)):
+            row = {"goal.xy[0]": str(x), "goal.xy[1]": str(y), "name": f"p{i}{j}", "success": "True",
+                   "effort": str(10.0 + i + 3 * j), "status": "optimal"}
+            rows.append(row)
+    rows[0].update(effort="1000")  # an outlier above the 98th percentile
+    rows[1].update(success="False", status="unreachable", effort="")
+    rows[2].update(success="False", status="infeasible", effort="")
+    fig = plot_effort_map(rows)
+    colourbar = [a for a in fig.axes if a.get_label() == "<colorbar>"]
+    assert colourbar and fig.axes[0].images[1].colorbar.extend in ("max", "both")
+    ax = fig.axes[0]
+    unreachable = ax.images[0].get_array()
+    assert np.isfinite(unreachable).sum() == 1  # the grey layer: the unreachable cell only
+    crosses = [l for l in ax.get_lines() if l.get_marker() == "x" and len(l.get_xdata())]
+    assert len(crosses) == 1 and np.allclose(crosses[0].get_xydata(), [[-1.0, 1.0]])
