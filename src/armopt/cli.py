@@ -112,7 +112,8 @@ def _animate(plan, folder, results=None):
 def _report(folder):
     from .htmlreport import report
 
-    pages = report(folder)
+    with _Working("writing the report"):
+        pages = report(folder)
     more = f" and {len(pages) - 1} problem pages in its folders" if len(pages) > 3 else ""
     print("  report: " + (str(pages[-1]) + more if more else ", ".join(map(str, pages))))
 
@@ -239,7 +240,8 @@ def _cmd_report(args) -> int:
     from .htmlreport import report
 
     try:
-        pages = report(args.folder)
+        with _Working("writing the report"):
+            pages = report(args.folder)
     except FileNotFoundError as error:
         print(f"armopt: error: {error}", file=sys.stderr)
         return EXIT_INPUT
