@@ -25,6 +25,7 @@ from .results import write_text_atomic
 FIGURES = (
     ("workspace.png", "The end-effector path and the arm at several instants; the star is the requested goal."),
     ("joints.png", "Joint angles, velocities and motor torques against time, with the limits."),
+    ("alternatives.png", "The best distinct optima the global search found, the chosen plan first."),
     ("tracking_paths.png", "Closed-loop paths: to scale (left) and with the errors magnified (right)."),
     ("tracking_error.png", "End-effector error and each motor's torque in closed loop."),
     ("animation.gif", "The tracked arm (solid) and the plan's arm (dashed), at real speed."),

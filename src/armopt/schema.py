@@ -158,6 +158,8 @@ KEYS: tuple[Key, ...] = (
     Key("tracking", "mapping", description="How `armopt track` replays the plan in closed loop."),
     Key("tracking.rate_hz", "number", "Hz", "1000", "Control loop rate; torques are held between ticks.", 500,
         minimum=1),
+    Key("tracking.engine", "choice", "", "builtin", "The simulator that steps the plant: armopt's own, or MuJoCo "
+        "(`pip install 'armopt[mujoco]'`).", "builtin", choices=("builtin", "mujoco")),
     Key("tracking.controllers", "list", default="the three defaults",
         description="Controllers to compare, each a mapping with `kind`. Default: virtual-spring K=400 D=40, "
         "joint-pd Kp=200 Kd=20 and computed-torque Kp=100 Kd=20, with their default flags.",
@@ -193,6 +195,17 @@ KEYS: tuple[Key, ...] = (
     Key("tracking.noise", "number", "rad", "0", "Standard deviation of the angle measurement noise; the measured velocities get noise x rate_hz / 10 [rad/s].", 0.001,
         minimum=0),
     Key("tracking.seed", "integer", "", "0", "Seed of the noise.", 3, minimum=0),
+    # ------------------------------------------------------------------ search
+    Key("search", "mapping", description="How hard to look for the best local optimum (armopt.search)."),
+    Key("search.mode", "choice", "", "global", "`global`: screen many starts on a coarse mesh and refine the best; "
+        "`local`: the nearest class's few guesses only. Also `--global` / `--local`.", "local",
+        choices=("global", "local")),
+    Key("search.starts", "integer", "", "the search's own count", "Starts actually run. Also `--starts`.", 8,
+        minimum=1, maximum=100000),
+    Key("search.seed", "integer", "", "0", "Seed of the random starts. Also `--seed`.", 2, minimum=0,
+        maximum=2**32 - 1),
+    Key("search.budget_s", "number", "s", "30", "Wall-time budget of the search.", 10.0, minimum=0, exclusive=True,
+        maximum=86400),
 )
 
 BY_PATH = {key.path: key for key in KEYS}
@@ -414,8 +427,12 @@ limits:                    # each optional; held at the nodes, checked between t
 transcription:
   method: hermite-simpson  # trapezoidal | hermite-simpson | radau
   intervals: 50            # mesh intervals N
+# search:                  # how hard to look for the best local optimum
+#   mode: global           # global (default) | local
+#   budget_s: 30           # wall-time budget [s]
 tracking:                  # used by `armopt track`
   rate_hz: 1000            # control loop rate [Hz]
+  # engine: builtin        # builtin | mujoco (pip install 'armopt[mujoco]')
   controllers:
     - {{kind: virtual-spring, stiffness: 400, damping: 40, feedforward: true, gravity_compensation: true}}
     - {{kind: joint-pd, kp: [200, 200], kd: [20, 20], feedforward: true}}
