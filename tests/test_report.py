@@ -33,6 +33,7 @@ goal: {xy: [-0.4, 1.3]}
 duration: 1.0
 limits: {torque: [20, 20]}
 transcription: {intervals: 20}
+search: {mode: local}      # one local solve: the global search is tested elsewhere
 tracking:
   settle: 0.2
   controllers:

@@ -242,6 +242,13 @@ def _problem_of(summary: dict, folder: Path):
     return load_problem(path).with_changes(name=summary.get("name"))
 
 
+def _winding(turn) -> tuple:
+    """summary.json's ``turn``: a list per joint (a single number in older files)."""
+    if isinstance(turn, (list, tuple)):
+        return tuple(int(v) for v in turn)
+    return (0, int(turn or 0))
+
+
 def read_plan(folder: Path) -> Plan:
     """A :class:`Plan` from a folder that ``solve`` wrote (summary.json, plan.npz), with
     its problem loaded again from the source file; raises ``ProblemError``."""
@@ -279,7 +286,7 @@ def read_plan(folder: Path) -> Plan:
         solve_time_s=number("solve_time_s"), solver=data.get("solver") or "", method=data.get("method") or "",
         intervals=int(data.get("intervals") or len(arrays["t"]) - 1), degree=data.get("degree"), audit=audit,
         starts=[StartOutcome(**s) for s in data.get("starts") or []], best_start=data.get("best_start") or "",
-        fallback=data.get("fallback"), winding=int(data.get("turn") or 0),
+        fallback=data.get("fallback"), winding=_winding(data.get("turn")),
     )
 
 
