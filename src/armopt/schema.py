@@ -150,8 +150,9 @@ KEYS: tuple[Key, ...] = (
         "only.", 4, minimum=1, maximum=9, context=(("transcription.method", "radau"),)),
     Key("transcription.solver", "choice", "", "auto", "NLP solver; `auto` takes fatrop for several starts or a batch "
         "up to N = 100 with a fixed duration, IPOPT otherwise.", "ipopt", choices=("auto", "ipopt", "fatrop")),
-    Key("transcription.dynamics", "choice", "", "implicit", "`implicit`: the accelerations are variables; "
-        "`explicit`: substituted by forward dynamics.", "explicit", choices=("implicit", "explicit")),
+    Key("transcription.dynamics", "choice", "", "explicit", "`explicit`: the accelerations substituted by forward "
+        "dynamics, qdd = M^-1 (S tau - c - G); `implicit`: the accelerations are variables.", "implicit",
+        choices=("implicit", "explicit")),
     Key("transcription.jit", "boolean", "", "false", "Compile the NLP's functions to C with `$CC` (default gcc): "
         "about 1 s more to build, faster solves. Also `--jit`.", False),
     # ------------------------------------------------------------------ tracking
