@@ -59,9 +59,13 @@ def draw_capsules(ax, problem, q, colour="0.5", alpha: float = 0.35, zorder: int
             ax.add_patch(Polygon(capsule_outline(a, b, r), closed=True, color=colour, alpha=alpha, lw=0, zorder=zorder))
 
 
-def mark_contacts(ax, problem, q, tolerance: float = 2.5e-3, label: bool = True):
+def mark_contacts(ax, problem, q, tolerance: float | None = None, label: bool = True):
     """A cross at every point where a body comes within ``tolerance`` [m] of an
-    obstacle along the configurations ``q`` (n, 2); returns how many."""
+    obstacle along the configurations ``q`` (n, 2); returns how many. The default,
+    0.5 % of the arm's reach, covers the few millimetres by which the swept rows
+    and the inflation keep an active contact apart (docs/collision.md)."""
+    if tolerance is None:
+        tolerance = 5e-3 * sum(problem.arm.lengths)
     points = geometry.contacts(problem, q, tolerance)
     for i, point in enumerate(points):
         ax.plot(*point, "x", color="k", ms=8, mew=2, zorder=5, label="contact" if label and i == 0 else None)
