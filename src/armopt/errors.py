@@ -11,3 +11,8 @@ class UnreachableError(ArmoptError, ValueError):
 
 class ProblemError(ArmoptError, ValueError):
     """A problem file is malformed; the message names the file and the key path."""
+
+
+class BatchError(ArmoptError):
+    """A batch cannot start: its output folder is locked by another batch, or its
+    inputs are too many or none."""

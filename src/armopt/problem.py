@@ -10,6 +10,8 @@ wrote; absent optional keys take the documented defaults.
 from __future__ import annotations
 
 import math
+import reprlib
+import unicodedata
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -25,6 +27,128 @@ from .transcription import METHODS
 SOLVERS = ("auto", "ipopt", "fatrop")
 DYNAMICS = ("implicit", "explicit")
 CONTROLLER_KINDS = ("virtual-spring", "joint-pd", "computed-torque")
+
+# ---------------------------------------------------------------------- limits
+# What a problem file may ask for (docs/limits.md). Everything outside is an
+# input error of one line, found before anything is built or solved.
+MAX_FILE_BYTES = 1_000_000  # a problem or sweep file (the bundled ones are under 2 kB)
+MAX_DEPTH = 32  # nesting of YAML mappings and lists
+MAX_NAME_BYTES = 200  # a problem's name is a folder name (255 bytes) with room for a __N suffix
+LENGTH_RANGE = (1e-3, 1e3)  # [m] link lengths (and plant lengths)
+MASS_RANGE = (1e-3, 1e6)  # [kg] link masses (and plant masses)
+MAX_GRAVITY = 100.0  # [m/s^2]
+MAX_DURATION = 600.0  # [s] a fixed duration, or a free one's min, max and guess
+MAX_OBSTACLES = 100
+MAX_CONTROLLERS = 16
+RATE_RANGE = (1.0, 1e5)  # [Hz] tracking.rate_hz and --rate
+MAX_SETTLE = 60.0  # [s] tracking.settle
+MAX_TICKS = 500_000  # control ticks of one tracked run: (duration + settle) * rate_hz
+MAX_GAIN = 1e9  # controller gains
+MAX_INTEGER = 2**53  # whole numbers beyond this are not exact as floats
+EXCERPT_CHARS = 60  # the most of a bad value an error message shows
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxdict, _REPR.maxlist, _REPR.maxtuple = 2, 3, 4, 4
+_REPR.maxstring, _REPR.maxother, _REPR.maxlong = 40, 40, 24
+
+
+def excerpt(value) -> str:
+    """A short, bounded ``repr`` of ``value`` for an error message: never the whole of
+    a large or deeply nested value (whose full repr could take minutes and gigabytes)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 80:
+        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
+    try:
+        text = _REPR.repr(value)
+    except Exception:  # a repr that fails is no reason to lose the real message
+        text = f"<{type(value).__name__}>"
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    return text if len(text) <= EXCERPT_CHARS else text[: EXCERPT_CHARS - 3] + "..."
+
+
+def display_path(path) -> str:
+    """``path`` as text that prints on one line in any locale: control characters
+    escaped, bytes that are not UTF-8 shown as ``\\xNN``."""
+    text = str(path).encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in text)
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses aliases (``*name``: a few lines of them expand
+    to billions of nodes), nesting deeper than MAX_DEPTH (the composer recurses) and
+    duplicate keys (which PyYAML silently resolves last-wins)."""
+
+    _depth = 0
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, f"aliases (*{excerpt(event.anchor)[1:-1]}) are not allowed in armopt files; write the value out", event.start_mark
+            )
+        if self._depth >= MAX_DEPTH:
+            raise yaml.composer.ComposerError(
+                None, None, f"nested deeper than {MAX_DEPTH} levels", self.peek_event().start_mark
+            )
+        self._depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key_node, _ in node.value:
+                if not isinstance(key_node, yaml.ScalarNode):
+                    continue  # the base class refuses unhashable keys with its own message
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    duplicate = key in seen
+                    seen.add(key)
+                except TypeError:
+                    continue
+                if duplicate:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {excerpt(key)}", key_node.start_mark
+                    )
+        return super().construct_mapping(node, deep)
+
+
+def parse_yaml(text: str, source: str):
+    """Parse ``text`` with the strict loader; errors are one-line ProblemErrors."""
+    try:
+        return yaml.load(text, Loader=_StrictLoader)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(error, "problem", None) or "invalid YAML"
+        raise ProblemError(f"{source}: {where}invalid YAML: {problem}") from None
+    except (ValueError, RecursionError, MemoryError) as error:  # e.g. an integer of 5000 digits
+        raise ProblemError(f"{source}: invalid YAML: {error.__class__.__name__}: {excerpt(str(error))}") from None
+
+
+def read_yaml(path, source: str | None = None):
+    """Read and parse a YAML file of at most MAX_FILE_BYTES; only regular files."""
+    path = Path(path)
+    source = source or display_path(path)
+    try:
+        if not path.exists():
+            raise ProblemError(f"{source}: no such file")
+        if path.is_dir():
+            raise ProblemError(f"{source}: cannot read: it is a folder")
+        if not path.is_file():
+            raise ProblemError(f"{source}: cannot read: not a regular file")
+        with path.open("rb") as stream:
+            raw = stream.read(MAX_FILE_BYTES + 1)
+    except OSError as error:  # a symlink loop, no permission, ...
+        raise ProblemError(f"{source}: cannot read: {error.strerror or error.__class__.__name__}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ProblemError(f"{source}: cannot read: larger than the limit of {MAX_FILE_BYTES:,} bytes")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ProblemError(f"{source}: cannot read: not UTF-8 text (a binary file?)") from None
+    return parse_yaml(text, source)
 
 
 @dataclass(frozen=True)
@@ -177,13 +301,13 @@ class _Reader:
             return default
         return _number(self, self.key(name), value, minimum, maximum, strict_min, integer)
 
-    def pair(self, name, required=False, positive=False, minimum=None):
+    def pair(self, name, required=False, positive=False, minimum=None, maximum=None, physical=None):
         value = self.raw(name, required)
         if value is None:
             if name in self.data:
                 self.fail("expected a list of 2 numbers, got null", self.key(name))
             return None
-        return _pair(self, self.key(name), value, positive, minimum)
+        return _pair(self, self.key(name), value, positive, minimum, maximum, physical)
 
     def choice(self, name, options, default=None, required=False):
         value = self.raw(name, required)
@@ -192,22 +316,25 @@ class _Reader:
                 self.fail(f"expected one of {', '.join(options)}, got null", self.key(name))
             return default
         if not isinstance(value, str) or value not in options:
-            self.fail(f"expected one of {', '.join(options)}, got {value!r}", self.key(name))
+            self.fail(f"expected one of {', '.join(options)}, got {excerpt(value)}", self.key(name))
         return value
 
     def boolean(self, name, default):
         value = self.raw(name)
         if value is None:
             return default
+        if isinstance(value, np.bool_):
+            value = bool(value)
         if not isinstance(value, bool):
-            self.fail(f"expected true or false, got {value!r}", self.key(name))
+            self.fail(f"expected true or false, got {excerpt(value)}", self.key(name))
         return value
 
     def done(self):
         unknown = [k for k in self.data if k not in self.used]
         if unknown:
             key = unknown[0]
-            self.fail(f"unknown key (expected one of: {', '.join(sorted(self.known))})", self.key(str(key)))
+            label = key if isinstance(key, str) and len(key) <= EXCERPT_CHARS and key.isprintable() else excerpt(key)
+            self.fail(f"unknown key (expected one of: {', '.join(sorted(self.known))})", self.key(str(label)))
 
     known: tuple = ()
 
@@ -215,12 +342,18 @@ class _Reader:
 def _kind(value) -> str:
     if value is None:
         return "null"
-    return {dict: "a mapping", list: "a list", str: "a string", bool: "a boolean"}.get(type(value), type(value).__name__)
+    return {dict: "a mapping", list: "a list", tuple: "a list", str: "a string", bool: "a boolean"}.get(type(value), type(value).__name__)
 
 
 def _number(reader, key, value, minimum=None, maximum=None, strict_min=False, integer=False):
+    if isinstance(value, np.ndarray) and value.shape == ():
+        value = value[()]
+    if isinstance(value, (np.integer, np.floating)):  # numpy scalars are numbers too
+        value = value.item()
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        reader.fail(f"expected a number, got {_kind(value)} {value!r}" if isinstance(value, str) else f"expected a number, got {_kind(value)}", key)
+        reader.fail(f"expected a number, got {_kind(value)} {excerpt(value)}" if isinstance(value, str) else f"expected a number, got {_kind(value)}", key)
+    if isinstance(value, int) and abs(value) > MAX_INTEGER:
+        reader.fail(f"expected a number of sensible size, got {excerpt(value)}", key)
     if integer and (not isinstance(value, int) and not float(value).is_integer()):
         reader.fail(f"expected a whole number, got {value}", key)
     value = float(value)
@@ -233,15 +366,22 @@ def _number(reader, key, value, minimum=None, maximum=None, strict_min=False, in
     return int(value) if integer else value
 
 
-def _pair(reader, key, value, positive=False, minimum=None):
+def _pair(reader, key, value, positive=False, minimum=None, maximum=None, physical=None):
+    if isinstance(value, np.ndarray) and value.ndim == 1:
+        value = list(value)
     if not isinstance(value, (list, tuple)):
         reader.fail(f"expected a list of 2 numbers, got {_kind(value)}", key)
     if len(value) != 2:
         reader.fail(f"expected a list of 2 numbers, got {len(value)}", key)
     numbers = tuple(
-        _number(reader, f"{key}[{i}]", v, minimum=0.0 if positive else minimum, strict_min=positive)
+        _number(reader, f"{key}[{i}]", v, minimum=0.0 if positive else minimum, strict_min=positive, maximum=maximum)
         for i, v in enumerate(value)
     )
+    if physical is not None:
+        (low, high), unit = physical
+        for i, v in enumerate(numbers):
+            if not low <= v <= high:
+                reader.fail(f"must lie in [{low:g}, {high:g}] {unit} (a physical arm), got {v:g}", f"{key}[{i}]")
     return numbers
 
 
@@ -252,11 +392,15 @@ def _reader(source, path, data, known):
 
 
 # ---------------------------------------------------------------------- sections
+LENGTHS = (LENGTH_RANGE, "m")
+MASSES = (MASS_RANGE, "kg")
+
+
 def _arm(r: _Reader) -> Arm:
     return Arm(
-        lengths=r.pair("lengths", required=True, positive=True),
-        masses=r.pair("masses", required=True, positive=True),
-        gravity=r.number("gravity", default=9.81, minimum=0.0),
+        lengths=r.pair("lengths", required=True, positive=True, physical=LENGTHS),
+        masses=r.pair("masses", required=True, positive=True, physical=MASSES),
+        gravity=r.number("gravity", default=9.81, minimum=0.0, maximum=MAX_GRAVITY),
         actuation=r.choice("actuation", ACTUATIONS, default="absolute"),
     )
 
@@ -285,8 +429,8 @@ def _duration(source, data) -> Duration:
         r = _reader(source, "duration", data, ("free", "min", "max", "guess"))
         if r.raw("free", required=True) is not True:
             r.fail("expected true (write a number for a fixed duration)", "duration.free")
-        low = r.number("min", default=0.2, minimum=0.0, strict_min=True)
-        high = r.number("max", default=5.0, minimum=0.0, strict_min=True)
+        low = r.number("min", default=0.2, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
+        high = r.number("max", default=5.0, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
         if high < low:
             r.fail(f"must be >= duration.min ({low:g}), got {high:g}", "duration.max")
         guess = r.number("guess", default=math.sqrt(low * high), minimum=0.0, strict_min=True)
@@ -295,7 +439,7 @@ def _duration(source, data) -> Duration:
         r.done()
         return Duration(free=True, min=low, max=high, guess=guess)
     fake = _Reader(source, "", {"duration": data})
-    value = fake.number("duration", required=True, minimum=0.0, strict_min=True)
+    value = fake.number("duration", required=True, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
     return Duration(free=False, value=value)
 
 
@@ -316,34 +460,36 @@ def _controller(source, key, data) -> Controller:
             gains.append((name, r.boolean(name, False)))
         else:
             value = r.raw(name)
-            if isinstance(value, (list, tuple)):
-                gains.append((name, _pair(r, r.key(name), value, minimum=0.0)))
+            if isinstance(value, (list, tuple, np.ndarray)):
+                gains.append((name, _pair(r, r.key(name), value, minimum=0.0, maximum=MAX_GAIN)))
             else:
-                gains.append((name, _number(r, r.key(name), value, minimum=0.0)))
+                gains.append((name, _number(r, r.key(name), value, minimum=0.0, maximum=MAX_GAIN)))
     r.done()
     return Controller(kind=kind, gains=tuple(gains))
 
 
 def _tracking(source, data) -> Tracking:
     r = _reader(source, "tracking", data, ("rate_hz", "controllers", "plant", "disturbance", "settle", "noise", "seed"))
-    rate = r.number("rate_hz", default=1000.0, minimum=1.0)
+    rate = r.number("rate_hz", default=1000.0, minimum=RATE_RANGE[0], maximum=RATE_RANGE[1])
     controllers = ()
     raw = r.raw("controllers")
     if raw is not None:
-        if not isinstance(raw, list) or not raw:
+        if not isinstance(raw, (list, tuple)) or not raw:
             r.fail("expected a non-empty list of controllers", "tracking.controllers")
+        if len(raw) > MAX_CONTROLLERS:
+            r.fail(f"{len(raw)} controllers is over the limit of {MAX_CONTROLLERS}", "tracking.controllers")
         controllers = tuple(_controller(source, f"tracking.controllers[{i}]", c) for i, c in enumerate(raw))
     plant = ()
     sub = r.sub("plant")
     if sub is not None:
         sub.known = ("lengths", "masses", "gravity")
         changes = {}
-        for name in ("lengths", "masses"):
-            value = sub.pair(name, positive=True)
+        for name, physical in (("lengths", LENGTHS), ("masses", MASSES)):
+            value = sub.pair(name, positive=True, physical=physical)
             if value is not None:
                 changes[name] = value
         if sub.has("gravity"):
-            changes["gravity"] = sub.number("gravity", minimum=0.0)
+            changes["gravity"] = sub.number("gravity", minimum=0.0, maximum=MAX_GRAVITY)
         sub.done()
         plant = tuple(sorted(changes.items()))
     disturbance = None
@@ -352,13 +498,13 @@ def _tracking(source, data) -> Tracking:
         sub.known = ("force", "start", "duration")
         disturbance = Disturbance(
             force=sub.pair("force", required=True),
-            start=sub.number("start", required=True, minimum=0.0),
-            duration=sub.number("duration", required=True, minimum=0.0, strict_min=True),
+            start=sub.number("start", required=True, minimum=0.0, maximum=MAX_DURATION + MAX_SETTLE),
+            duration=sub.number("duration", required=True, minimum=0.0, strict_min=True, maximum=MAX_DURATION + MAX_SETTLE),
         )
         sub.done()
-    settle = r.number("settle", default=0.5, minimum=0.0)
-    noise = r.number("noise", default=0.0, minimum=0.0)
-    seed = r.number("seed", default=0, minimum=0, integer=True)
+    settle = r.number("settle", default=0.5, minimum=0.0, maximum=MAX_SETTLE)
+    noise = r.number("noise", default=0.0, minimum=0.0, maximum=1.0)
+    seed = r.number("seed", default=0, minimum=0, maximum=2**32 - 1, integer=True)
     r.done()
     return Tracking(rate_hz=rate, controllers=controllers, plant=plant, disturbance=disturbance, settle=settle, noise=noise, seed=seed)
 
@@ -371,9 +517,15 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     top = _reader(source, "", data, TOP_KEYS)
     name = top.raw("name")
     if name is None:
-        name = default_name
+        name = folder_name(default_name)
     elif not isinstance(name, str) or not name.strip() or any(c in name for c in "/\\\0") or name in (".", ".."):
         top.fail("expected a non-empty string usable as a folder name", "name")
+    elif not name.isprintable():
+        top.fail(f"a folder name may not hold control characters, got {excerpt(name)}", "name")
+    size = len(name.encode("utf-8", "surrogateescape"))
+    if size > MAX_NAME_BYTES:
+        what = "name" if top.has("name") else "name (from the file's name)"
+        top.fail(f"{what} is {size} bytes, over the limit of {MAX_NAME_BYTES} (a folder name); give a shorter name", "name")
     arm_reader = top.sub("arm", required=True)
     arm_reader.known = ("lengths", "masses", "gravity", "actuation")
     arm = _arm(arm_reader)
@@ -414,12 +566,14 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     obstacles = []
     raw = top.raw("obstacles")
     if raw is not None:
-        if not isinstance(raw, list):
+        if not isinstance(raw, (list, tuple)):
             top.fail(f"expected a list of obstacles, got {_kind(raw)}", "obstacles")
+        if len(raw) > MAX_OBSTACLES:
+            top.fail(f"{len(raw):,} obstacles is over the limit of {MAX_OBSTACLES}", "obstacles")
         for i, item in enumerate(raw):
             r = _reader(source, f"obstacles[{i}]", item, ("center", "radius"))
             obstacles.append(
-                Obstacle(center=r.pair("center", required=True), radius=r.number("radius", required=True, minimum=0.0, strict_min=True))
+                Obstacle(center=r.pair("center", required=True), radius=r.number("radius", required=True, minimum=0.0, strict_min=True, maximum=LENGTH_RANGE[1] * 10))
             )
             r.done()
 
@@ -460,7 +614,45 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
         source=source,
     )
     _check_consistency(problem)
+    if tracking is not None:
+        check_tracking_size(problem)
     return problem
+
+
+def folder_name(text: str) -> str:
+    """A default problem name from a file's stem: bytes that are not UTF-8 and
+    control characters become ``_`` (a name is a folder name, printed and drawn)."""
+    text = str(text).encode("utf-8", "surrogateescape").decode("utf-8", "replace").replace("\ufffd", "_")
+    return "".join(c if c.isprintable() else "_" for c in unicodedata.normalize("NFC", text))
+
+
+def check_tracking_size(problem: Problem, rate_hz: float | None = None, key: str | None = None) -> None:
+    """Refuse a tracked run of more than MAX_TICKS control ticks: (the longest
+    duration + settle) * rate. ``rate_hz`` (e.g. ``--rate``) overrides the problem's."""
+    spec = problem.tracking or Tracking()
+    rate = rate_hz if rate_hz is not None else spec.rate_hz
+    key = key or ("tracking.rate_hz" if rate_hz is None else "--rate")
+    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and RATE_RANGE[0] <= rate <= RATE_RANGE[1]):
+        raise ProblemError(f"{problem.source}: {key}: must lie in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] Hz, got {excerpt(rate)}")
+    longest = problem.duration.max if problem.duration.free else problem.duration.value
+    ticks = math.ceil((longest + spec.settle) * rate)
+    if ticks > MAX_TICKS:
+        raise ProblemError(
+            f"{problem.source}: {key}: (duration {longest:g} s + settle {spec.settle:g} s) x {rate:g} Hz = {ticks:,} control ticks "
+            f"is over the limit of {MAX_TICKS:,}"
+        )
+
+
+def as_problem(problem) -> Problem:
+    """``problem`` if it is a :class:`Problem`; a mapping is parsed as a problem file's
+    data; a path is loaded. Anything else is a ProblemError (for ``armopt.solve``)."""
+    if isinstance(problem, Problem):
+        return problem
+    if isinstance(problem, dict):
+        return parse_problem(problem, source="<dict>")
+    if isinstance(problem, (str, Path)):
+        return load_problem(problem)
+    raise ProblemError(f"<problem>: expected a Problem, a mapping or a path to a problem file, got {type(problem).__name__}")
 
 
 def _check_consistency(problem: Problem):
@@ -490,20 +682,8 @@ def _check_consistency(problem: Problem):
 def load_problem(path) -> Problem:
     """Read and validate a problem file (YAML). Raises :class:`armopt.ProblemError`."""
     path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ProblemError(f"{source}: no such file") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as error:
-        raise ProblemError(f"{source}: cannot read: {error.__class__.__name__}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(error, "problem", None) or "invalid YAML"
-        raise ProblemError(f"{source}: {where}invalid YAML: {problem}") from None
+    source = display_path(path)
+    data = read_yaml(path, source)
     if isinstance(data, dict) and "sweep" in data:
         raise ProblemError(f"{source}: sweep: this is a sweep file; run it with armopt batch")
     return parse_problem(data, source, default_name=path.stem)
