@@ -518,6 +518,7 @@ def _run_locked(paths, out, jobs, options, progress, scheduler, dask, figures, m
         writer.writeheader()
         stream.flush()
     except OSError as error:
+        _close_quietly(locals().get("stream"))
         raise OSError(error.errno, error.strerror, str(csv_path)) from None
 
     def record(row):
@@ -567,7 +568,7 @@ def _run_locked(paths, out, jobs, options, progress, scheduler, dask, figures, m
     except KeyboardInterrupt:  # a second Ctrl-C while stopping, or one outside the handler's reach
         stopped.received = stopped.received or signal.SIGINT
     finally:
-        stream.close()
+        _close_quietly(stream)
         bar.close()
     result.interrupted = stopped()
     result.signal = stopped.received
@@ -591,6 +592,15 @@ def _run_locked(paths, out, jobs, options, progress, scheduler, dask, figures, m
         },
     )
     return result
+
+
+def _close_quietly(stream):
+    """Close ``stream``; a flush that fails again (a full disk) was already reported."""
+    if stream is not None:
+        try:
+            stream.close()
+        except OSError:
+            pass
 
 
 def _run_dask(tasks, out, options, jobs, scheduler, record, stopped):

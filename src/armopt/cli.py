@@ -3,13 +3,64 @@
 from __future__ import annotations
 
 import argparse
+import math
+import signal
 import sys
 from pathlib import Path
 
 from . import __version__
-from .errors import ArmoptError
+from .errors import ArmoptError, display_path
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT = 0, 1, 2
+EXIT_INTERRUPTED = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal, as shells report it
+
+
+# ---------------------------------------------------------------------- argument types
+def _whole(low: int, high: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text[:40]!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must lie in [{low:,}, {high:,}], got {text[:40]}")
+        return value
+
+    return parse
+
+
+def _positive(high: float, unit: str = ""):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
+        if not (math.isfinite(value) and 0 < value <= high):
+            raise argparse.ArgumentTypeError(f"must be > 0 and <= {high:g}{unit}, got {text[:40]}")
+        return value
+
+    return parse
+
+
+def _rate(text: str) -> float:
+    from .problem import RATE_RANGE
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
+    low, high = RATE_RANGE
+    if not (math.isfinite(value) and low <= value <= high):
+        raise argparse.ArgumentTypeError(f"must lie in [{low:g}, {high:g}] Hz, got {text[:40]}")
+    return value
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``armopt track: error: argument --rate: ...``), exit code 2."""
+
+    def error(self, message):
+        message = message if len(message) <= 200 else message[:197] + "..."
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _cmd_model(args) -> int:
@@ -21,6 +72,8 @@ def _cmd_model(args) -> int:
     return EXIT_OK
 
 
+MAX_STARTS = 1000
+MAX_JOBS = 256
 JIT_HELP = "compile the NLP's functions to C with $CC (default gcc): about 1 s more to build, faster solves (as transcription.jit)"
 
 
@@ -82,12 +135,21 @@ def _cmd_solve(args) -> int:
 
 
 def _cmd_track(args) -> int:
+    from .problem import check_tracking_size
     from .report import describe_plan, describe_tracking
     from .results import write_json
     from .tracking import track
 
     problems, code = _load_all(args.files)
-    for problem in problems:
+    checked = []
+    for problem in problems:  # a run too long to simulate is refused before anything is solved
+        try:
+            check_tracking_size(problem, args.rate)
+            checked.append(problem)
+        except ArmoptError as error:
+            print(f"armopt: error: {error}", file=sys.stderr)
+            code = EXIT_INPUT
+    for problem in checked:
         plan, folder = _plan_and_write(problem, args)
         print(describe_plan(plan, folder))
         if not plan.success:
@@ -127,11 +189,12 @@ def _cmd_batch(args) -> int:
     from .batch import Options, run_batch
     from .plots import plot_batch
 
-    options = Options(solver=args.solver, starts=args.starts, track=args.track, warm_start=args.warm_start, jit=args.jit)
+    options = Options(solver=args.solver, starts=args.starts, track=args.track, warm_start=args.warm_start, jit=args.jit,
+                      time_limit_s=args.time_limit)
     figures = False if args.no_figures else (True if args.figures else None)
     result = run_batch(
         args.paths, args.out, args.jobs, options, progress=not args.no_progress,
-        scheduler=args.scheduler, dask=args.dask, figures=figures,
+        scheduler=args.scheduler, dask=args.dask, figures=figures, max_problems=args.max_problems,
     )
     c = result.counts
     rate = (c["solved"] + c["failed"] - c["reused"]) / result.wall_time_s if result.wall_time_s else 0.0
@@ -140,9 +203,12 @@ def _cmd_batch(args) -> int:
         f"{c['reused']} reused from an earlier run; {result.wall_time_s:.1f} s ({rate:.1f} problems/s)"
         + (" - interrupted" if result.interrupted else "")
     )
+    if result.interrupted:  # the command is ending: a second Ctrl-C must not turn into a traceback
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     views = [] if result.interrupted else plot_batch(args.out)
     print(f"wrote {args.out}/batch.csv, {args.out}/batch.json" + "".join(f", {v}" for v in views))
-    return 130 if result.interrupted else result.exit_code
+    return EXIT_INTERRUPTED.get(result.signal, 130) if result.interrupted else result.exit_code
 
 
 def _cmd_plot(args) -> int:
@@ -165,7 +231,7 @@ def _add_plan_options(parser):
     )
     parser.add_argument(
         "--starts",
-        type=int,
+        type=_whole(1, MAX_STARTS),
         metavar="K",
         help="initial guesses to try (default: 6 for free duration or obstacles, else 1; 1 turns multi-start off)",
     )
@@ -175,12 +241,15 @@ def _add_plan_options(parser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from .batch import TIME_LIMIT_S
+    from .sweep import MAX_POINTS
+
+    parser = _Parser(
         prog="armopt",
         description="Plan minimum-torque motions for planar two-link arms and check that they can be followed.",
     )
     parser.add_argument("--version", action="version", version=f"armopt {__version__}")
-    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     model = commands.add_parser("model", help="print kinematics, statics and dynamics of an arm at a point")
     model.add_argument("--lengths", type=float, nargs=2, default=[1.0, 1.0], metavar=("L1", "L2"), help="[m]")
@@ -199,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
         "track", help="plan, then replay the plan under each controller in closed loop; writes tracking.json"
     )
     _add_plan_options(track)
-    track.add_argument("--rate", type=float, metavar="HZ", help="control rate [Hz] (default: tracking.rate_hz, else 1000)")
+    track.add_argument("--rate", type=_rate, metavar="HZ", help="control rate [Hz] (default: tracking.rate_hz, else 1000)")
     track.set_defaults(func=_cmd_track)
 
     batch = commands.add_parser(
@@ -207,12 +276,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     batch.add_argument("paths", nargs="+", metavar="PATH", help="problem files, folders of them, sweep files")
     batch.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
-    batch.add_argument("-j", "--jobs", type=int, metavar="N", help="worker processes (default: the number of cores)")
+    batch.add_argument("-j", "--jobs", type=_whole(1, MAX_JOBS), metavar="N", help="worker processes (default: the number of cores)")
     batch.add_argument(
         "--solver", choices=["auto", "ipopt", "fatrop"],
         help="NLP solver (default: each problem's, else auto: fatrop up to N = 100, else ipopt)",
     )
-    batch.add_argument("--starts", type=int, metavar="K", help="initial guesses per problem (as for solve)")
+    batch.add_argument("--starts", type=_whole(1, MAX_STARTS), metavar="K", help="initial guesses per problem (as for solve)")
+    batch.add_argument(
+        "--time-limit", type=_positive(86400.0, " s"), default=TIME_LIMIT_S, metavar="SECONDS",
+        help=f"wall time one problem may take before its worker is stopped and a time-limit row recorded (default {TIME_LIMIT_S:g})",
+    )
+    batch.add_argument(
+        "--max-problems", type=_whole(1, 10_000_000), default=MAX_POINTS, metavar="N",
+        help=f"refuse a batch of more problems than this (default {MAX_POINTS:,})",
+    )
     batch.add_argument("--jit", action="store_true", help=JIT_HELP)
     batch.add_argument("--track", action="store_true", help="also replay each plan under the controllers")
     batch.add_argument("--warm-start", action="store_true", help="start each problem from the previous solution of its worker")
@@ -235,23 +312,45 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM stops a command as Ctrl-C does (a batch handles both itself)."""
+
+
+def _terminate(number, frame):
+    raise _Terminated
+
+
 def main(argv=None) -> int:
+    for stream in (sys.stdout, sys.stderr):  # a file name that is not UTF-8 must not crash a print
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError):
+            pass
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit:
+        return exit.code if isinstance(exit.code, int) else EXIT_INPUT
     if not getattr(args, "func", None):
-        parser.print_help()
-        return EXIT_OK
+        parser.print_usage(sys.stderr)
+        print("armopt: error: give a command (see armopt --help)", file=sys.stderr)
+        return EXIT_INPUT
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.func(args)
     except (ArmoptError, ValueError) as error:
         print(f"armopt: error: {error}", file=sys.stderr)
         return EXIT_INPUT
-    except OSError as error:  # e.g. an --out folder that cannot be written
-        print(f"armopt: error: {error.filename or ''}: {error.strerror or error}", file=sys.stderr)
+    except OSError as error:  # e.g. an --out folder that cannot be written, a full disk
+        where = error.filename or getattr(args, "out", None) or getattr(args, "folder", None) or "armopt"
+        print(f"armopt: error: {display_path(where)}: {error.strerror or error.__class__.__name__}", file=sys.stderr)
         return EXIT_INPUT
-    except KeyboardInterrupt:
+    except MemoryError:
+        print("armopt: error: out of memory", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt as interrupt:
         print("armopt: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED[signal.SIGTERM] if isinstance(interrupt, _Terminated) else 130
 
 
 if __name__ == "__main__":

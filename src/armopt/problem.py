@@ -10,7 +10,7 @@ wrote; absent optional keys take the documented defaults.
 from __future__ import annotations
 
 import math
-import reprlib
+import stat
 import unicodedata
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -21,7 +21,7 @@ import yaml
 
 from .arm import ELBOWS, Arm
 from .dynamics import ACTUATIONS
-from .errors import ProblemError, UnreachableError
+from .errors import EXCERPT_CHARS, ProblemError, UnreachableError, display_path, excerpt
 from .transcription import METHODS
 
 SOLVERS = ("auto", "ipopt", "fatrop")
@@ -45,32 +45,6 @@ MAX_SETTLE = 60.0  # [s] tracking.settle
 MAX_TICKS = 500_000  # control ticks of one tracked run: (duration + settle) * rate_hz
 MAX_GAIN = 1e9  # controller gains
 MAX_INTEGER = 2**53  # whole numbers beyond this are not exact as floats
-EXCERPT_CHARS = 60  # the most of a bad value an error message shows
-
-_REPR = reprlib.Repr()
-_REPR.maxlevel, _REPR.maxdict, _REPR.maxlist, _REPR.maxtuple = 2, 3, 4, 4
-_REPR.maxstring, _REPR.maxother, _REPR.maxlong = 40, 40, 24
-
-
-def excerpt(value) -> str:
-    """A short, bounded ``repr`` of ``value`` for an error message: never the whole of
-    a large or deeply nested value (whose full repr could take minutes and gigabytes)."""
-    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 80:
-        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
-    try:
-        text = _REPR.repr(value)
-    except Exception:  # a repr that fails is no reason to lose the real message
-        text = f"<{type(value).__name__}>"
-    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
-    return text if len(text) <= EXCERPT_CHARS else text[: EXCERPT_CHARS - 3] + "..."
-
-
-def display_path(path) -> str:
-    """``path`` as text that prints on one line in any locale: control characters
-    escaped, bytes that are not UTF-8 shown as ``\\xNN``."""
-    text = str(path).encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
-    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in text)
-
 
 class _StrictLoader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that refuses aliases (``*name``: a few lines of them expand
@@ -132,14 +106,15 @@ def read_yaml(path, source: str | None = None):
     path = Path(path)
     source = source or display_path(path)
     try:
-        if not path.exists():
-            raise ProblemError(f"{source}: no such file")
-        if path.is_dir():
+        mode = path.stat().st_mode
+        if stat.S_ISDIR(mode):
             raise ProblemError(f"{source}: cannot read: it is a folder")
-        if not path.is_file():
+        if not stat.S_ISREG(mode):  # a FIFO or a device could block or never end
             raise ProblemError(f"{source}: cannot read: not a regular file")
         with path.open("rb") as stream:
             raw = stream.read(MAX_FILE_BYTES + 1)
+    except FileNotFoundError:
+        raise ProblemError(f"{source}: no such file") from None
     except OSError as error:  # a symlink loop, no permission, ...
         raise ProblemError(f"{source}: cannot read: {error.strerror or error.__class__.__name__}") from None
     if len(raw) > MAX_FILE_BYTES:
@@ -622,7 +597,10 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
 def folder_name(text: str) -> str:
     """A default problem name from a file's stem: bytes that are not UTF-8 and
     control characters become ``_`` (a name is a folder name, printed and drawn)."""
-    text = str(text).encode("utf-8", "surrogateescape").decode("utf-8", "replace").replace("\ufffd", "_")
+    try:
+        text = str(text).encode("utf-8", "surrogateescape").decode("utf-8", "replace").replace("\ufffd", "_")
+    except UnicodeEncodeError:
+        text = str(text).encode("utf-8", "replace").decode("utf-8").replace("?", "_")
     return "".join(c if c.isprintable() else "_" for c in unicodedata.normalize("NFC", text))
 
 

@@ -176,7 +176,11 @@ def _label(value) -> str:
         return f"{value:.6g}"
     if isinstance(value, (list, tuple)):
         return ",".join(_label(v) for v in value)
-    return excerpt(value) if not isinstance(value, (str, int)) else (value if isinstance(value, str) else str(value))
+    if isinstance(value, dict):
+        return ",".join(f"{_label(k)}={_label(v)}" for k, v in value.items())
+    if isinstance(value, (str, int)):
+        return str(value) if not isinstance(value, int) or value.bit_length() < 200 else excerpt(value)
+    return excerpt(value)
 
 
 @dataclass(frozen=True)
