@@ -307,6 +307,11 @@ def test_4_max_problems_caps_a_sweep_and_a_batch(tmp_path):
          "tracking.rate_hz: (duration 500 s + settle 0.5 s) x 10000 Hz = 5,005,000 control ticks is over the limit of 500,000"),
         ({"obstacles": [{"center": [5.0, 5.0], "radius": 0.1}] * 200_000}, "obstacles: 200,000 obstacles is over the limit of 100"),
         ({"tracking": {"controllers": [{"kind": "joint-pd"}] * 1000}}, "tracking.controllers: 1000 controllers is over the limit of 16"),
+        ({"transcription": {"method": "radau", "intervals": 5000, "degree": 9}},
+         "transcription.intervals: 5000 intervals x degree 9 = 45,000 collocation points is over the limit of 10,000"),
+        ({"start": {"xy": [1.2, -0.6], "velocity": [1e300, 0.0]}}, "start.velocity[0]: must be <= 10000"),
+        ({"cost": {"effort": 1e300}}, "cost.effort: must be <= 1e+09"),
+        ({"obstacles": [{"center": [1e300, 0.0], "radius": 1.0}]}, "obstacles[0].center[0]: must be <= 10000"),
     ],
 )
 def test_4_sizes_that_cannot_fit_are_one_line(changes, message):

@@ -44,6 +44,11 @@ RATE_RANGE = (1.0, 1e5)  # [Hz] tracking.rate_hz and --rate
 MAX_SETTLE = 60.0  # [s] tracking.settle
 MAX_TICKS = 500_000  # control ticks of one tracked run: (duration + settle) * rate_hz
 MAX_GAIN = 1e9  # controller gains
+MAX_SPEED = 1e4  # [rad/s] start and goal velocities
+MAX_FORCE = 1e6  # [N] a disturbance's force
+MAX_WEIGHT = 1e9  # cost.effort and cost.time
+MAX_DISTANCE = 1e4  # [m] obstacle centres and radii (ten times the longest arm)
+MAX_COLLOCATION = 10_000  # intervals x degree for radau (5000 x 9 took 1.3 GB and 32 s)
 MAX_INTEGER = 2**53  # whole numbers beyond this are not exact as floats
 
 class _StrictLoader(yaml.SafeLoader):
@@ -384,7 +389,7 @@ def _endpoint(r: _Reader, arm: Arm) -> Endpoint:
     has_xy, has_q = r.has("xy"), r.has("q")
     if has_xy == has_q:
         r.fail("give exactly one of xy (a point, solved by IK) or q (absolute angles)")
-    velocity = r.pair("velocity") or (0.0, 0.0)
+    velocity = r.pair("velocity", minimum=-MAX_SPEED, maximum=MAX_SPEED) or (0.0, 0.0)
     if has_q:
         if r.has("elbow"):
             r.fail("elbow goes with xy only", r.key("elbow"))
@@ -472,7 +477,7 @@ def _tracking(source, data) -> Tracking:
     if sub is not None:
         sub.known = ("force", "start", "duration")
         disturbance = Disturbance(
-            force=sub.pair("force", required=True),
+            force=sub.pair("force", required=True, minimum=-MAX_FORCE, maximum=MAX_FORCE),
             start=sub.number("start", required=True, minimum=0.0, maximum=MAX_DURATION + MAX_SETTLE),
             duration=sub.number("duration", required=True, minimum=0.0, strict_min=True, maximum=MAX_DURATION + MAX_SETTLE),
         )
@@ -521,7 +526,8 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     r = top.sub("cost")
     if r is not None:
         r.known = ("effort", "time")
-        cost = Cost(effort=r.number("effort", default=1.0, minimum=0.0), time=r.number("time", default=0.0, minimum=0.0))
+        cost = Cost(effort=r.number("effort", default=1.0, minimum=0.0, maximum=MAX_WEIGHT),
+                    time=r.number("time", default=0.0, minimum=0.0, maximum=MAX_WEIGHT))
         r.done()
         if cost.effort == 0 and cost.time == 0:
             r.fail("at least one of cost.effort and cost.time must be > 0", "cost")
@@ -548,7 +554,10 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
         for i, item in enumerate(raw):
             r = _reader(source, f"obstacles[{i}]", item, ("center", "radius"))
             obstacles.append(
-                Obstacle(center=r.pair("center", required=True), radius=r.number("radius", required=True, minimum=0.0, strict_min=True, maximum=LENGTH_RANGE[1] * 10))
+                Obstacle(
+                    center=r.pair("center", required=True, minimum=-MAX_DISTANCE, maximum=MAX_DISTANCE),
+                    radius=r.number("radius", required=True, minimum=0.0, strict_min=True, maximum=MAX_DISTANCE),
+                )
             )
             r.done()
 
@@ -569,6 +578,13 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
             jit=r.boolean("jit", False),
         )
         r.done()
+        points = transcription.intervals * (transcription.degree or 1)
+        if points > MAX_COLLOCATION:
+            r.fail(
+                f"{transcription.intervals} intervals x degree {transcription.degree} = {points:,} collocation points "
+                f"is over the limit of {MAX_COLLOCATION:,}",
+                "transcription.intervals",
+            )
 
     tracking = None
     if top.has("tracking"):
