@@ -665,6 +665,32 @@ def test_low_an_empty_range_or_an_empty_folder_is_an_input_error(tmp_path):
     assert result.returncode == 2 and "no problem files found in" in one_error_line(result)
 
 
+@pytest.mark.parametrize("command", ["solve", "track", "batch"])
+def test_low_an_empty_path_is_refused_not_read_as_the_current_folder(tmp_path, command):
+    (tmp_path / "p.yaml").write_text(GOOD_TEXT)  # would be found if "" meant "."
+    result = run_capped(command, "", "--out", tmp_path / "out", timeout=30, cwd=tmp_path)
+    assert result.returncode == 2 and "an empty path" in one_error_line(result)
+    result = run_capped(command, tmp_path / "p.yaml", "--out", "", timeout=30, cwd=tmp_path)
+    assert result.returncode == 2 and "argument --out: expected a folder, got an empty path" in one_error_line(result)
+    assert not (tmp_path / "out").exists() and not (tmp_path / "p").exists()
+
+
+def test_low_an_empty_path_given_to_run_batch_is_a_row(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "p.yaml").write_text(GOOD_TEXT)
+    inputs = gather([""])
+    assert inputs.total == 1 and next(inputs.points()).error == "'': no such file (an empty path)"
+
+
+def test_low_a_sweep_base_with_a_nul_byte_or_a_folder_is_a_row(tmp_path):
+    (tmp_path / "nul.yaml").write_text('sweep: {base: "a\\0b", grid: {duration: [1.0]}}\n')
+    (tmp_path / "dir.yaml").write_text('sweep: {base: "", grid: {duration: [1.0]}}\n')
+    (nul,) = load_points(tmp_path / "nul.yaml")
+    (folder,) = load_points(tmp_path / "dir.yaml")
+    assert "sweep.base" in nul.error and "NUL byte" in nul.error
+    assert "sweep.base" in folder.error and "it is a folder" in folder.error
+
+
 def test_low_a_full_disk_names_the_file(tmp_path):
     """/dev/full fails every write with ENOSPC and no file name of its own."""
     if not os.path.exists("/dev/full"):

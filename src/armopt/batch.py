@@ -115,7 +115,11 @@ def gather(paths, max_problems: int = MAX_POINTS) -> Inputs:
     """Problem files, folders of them (``*.yaml``, recursively) and sweep files,
     sized. More than ``max_problems`` points in all is one BatchError."""
     items = []
-    for path in map(Path, paths):
+    for raw in paths:
+        if not str(raw):  # Path("") would be the current folder
+            items.append(Point("empty_path", repr(""), (), None, "'': no such file (an empty path)"))
+            continue
+        path = Path(raw)
         try:
             is_dir = path.is_dir()
         except OSError:

@@ -42,6 +42,18 @@ def _positive(high: float, unit: str = ""):
     return parse
 
 
+def _folder(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder, got an empty path")
+    return text
+
+
+def _path(text: str) -> str:
+    if not text.strip():  # Path("") is the current folder: never what was meant
+        raise argparse.ArgumentTypeError("expected a file or folder, got an empty path")
+    return text
+
+
 def _rate(text: str) -> float:
     from .problem import RATE_RANGE
 
@@ -223,8 +235,8 @@ def _cmd_plot(args) -> int:
 
 
 def _add_plan_options(parser):
-    parser.add_argument("files", nargs="+", metavar="FILE", help="problem files (YAML)")
-    parser.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
+    parser.add_argument("files", nargs="+", type=_path, metavar="FILE", help="problem files (YAML)")
+    parser.add_argument("--out", type=_folder, default="results", metavar="DIR", help="output folder (default: results)")
     parser.add_argument(
         "--solver", choices=["auto", "ipopt", "fatrop"],
         help="NLP solver (default: the problem's, else auto: fatrop for several starts up to N = 100, else ipopt)",
@@ -274,8 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     batch = commands.add_parser(
         "batch", help="plan many problems in parallel: files, folders and sweep files; writes batch.csv"
     )
-    batch.add_argument("paths", nargs="+", metavar="PATH", help="problem files, folders of them, sweep files")
-    batch.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
+    batch.add_argument("paths", nargs="+", type=_path, metavar="PATH", help="problem files, folders of them, sweep files")
+    batch.add_argument("--out", type=_folder, default="results", metavar="DIR", help="output folder (default: results)")
     batch.add_argument("-j", "--jobs", type=_whole(1, MAX_JOBS), metavar="N", help="worker processes (default: the number of cores)")
     batch.add_argument(
         "--solver", choices=["auto", "ipopt", "fatrop"],

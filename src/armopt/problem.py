@@ -108,6 +108,8 @@ def parse_yaml(text: str, source: str):
 
 def read_yaml(path, source: str | None = None):
     """Read and parse a YAML file of at most MAX_FILE_BYTES; only regular files."""
+    if not str(path):
+        raise ProblemError(f"{source or repr('')}: no such file (an empty path)")
     path = Path(path)
     source = source or display_path(path)
     try:
@@ -118,10 +120,14 @@ def read_yaml(path, source: str | None = None):
             raise ProblemError(f"{source}: cannot read: not a regular file")
         with path.open("rb") as stream:
             raw = stream.read(MAX_FILE_BYTES + 1)
+    except ProblemError:
+        raise
     except FileNotFoundError:
         raise ProblemError(f"{source}: no such file") from None
     except OSError as error:  # a symlink loop, no permission, ...
         raise ProblemError(f"{source}: cannot read: {error.strerror or error.__class__.__name__}") from None
+    except ValueError:  # a NUL byte in the path
+        raise ProblemError(f"{source}: cannot read: the path holds a NUL byte") from None
     if len(raw) > MAX_FILE_BYTES:
         raise ProblemError(f"{source}: cannot read: larger than the limit of {MAX_FILE_BYTES:,} bytes")
     try:
@@ -675,9 +681,9 @@ def _check_consistency(problem: Problem):
 
 def load_problem(path) -> Problem:
     """Read and validate a problem file (YAML). Raises :class:`armopt.ProblemError`."""
-    path = Path(path)
-    source = display_path(path)
+    source = display_path(path) if str(path) else repr("")
     data = read_yaml(path, source)
+    path = Path(path)
     if isinstance(data, dict) and "sweep" in data:
         raise ProblemError(f"{source}: sweep: this is a sweep file; run it with armopt batch")
     return parse_problem(data, source, default_name=path.stem)

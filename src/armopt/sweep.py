@@ -313,12 +313,12 @@ def load_points(path, max_points: int = MAX_POINTS) -> list[Point]:
 def open_path(path, max_points: int = MAX_POINTS) -> list:
     """A file as a list of one :class:`Sweep` (sized, not expanded) or one
     :class:`Point` (a problem, or the input error that stopped it)."""
-    path = Path(path)
-    source = display_path(path)
+    source = display_path(path) if str(path) else repr("")
     try:
         data = read_yaml(path, source)
     except ProblemError as error:
-        return [Point(_stem(path), source, (), None, str(error))]
+        return [Point(_stem(Path(path)), source, (), None, str(error))]
+    path = Path(path)
     if is_sweep(data):
         try:
             return [parse_sweep(path, data, max_points)]
