@@ -42,6 +42,19 @@ def _positive(high: float, unit: str = ""):
     return parse
 
 
+def _within(low: float, high: float, unit: str = ""):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
+        if not (math.isfinite(value) and low <= value <= high):
+            raise argparse.ArgumentTypeError(f"must lie in [{low:g}, {high:g}]{unit}, got {text[:40]}")
+        return value
+
+    return parse
+
+
 def _folder(text: str) -> str:
     if not text.strip():
         raise argparse.ArgumentTypeError("expected a folder, got an empty path")
@@ -254,6 +267,7 @@ def _add_plan_options(parser):
 
 def build_parser() -> argparse.ArgumentParser:
     from .batch import TIME_LIMIT_S
+    from .problem import LENGTH_RANGE, MASS_RANGE, MAX_GRAVITY
     from .sweep import MAX_POINTS
 
     parser = _Parser(
@@ -264,11 +278,11 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     model = commands.add_parser("model", help="print kinematics, statics and dynamics of an arm at a point")
-    model.add_argument("--lengths", type=float, nargs=2, default=[1.0, 1.0], metavar=("L1", "L2"), help="[m]")
-    model.add_argument("--masses", type=float, nargs=2, default=[1.0, 1.0], metavar=("M1", "M2"), help="[kg]")
-    model.add_argument("--gravity", type=float, default=9.81, help="[m/s^2] along -y (default 9.81)")
+    model.add_argument("--lengths", type=_within(*LENGTH_RANGE, " m"), nargs=2, default=[1.0, 1.0], metavar=("L1", "L2"), help="[m]")
+    model.add_argument("--masses", type=_within(*MASS_RANGE, " kg"), nargs=2, default=[1.0, 1.0], metavar=("M1", "M2"), help="[kg]")
+    model.add_argument("--gravity", type=_within(0.0, MAX_GRAVITY, " m/s^2"), default=9.81, help="[m/s^2] along -y (default 9.81)")
     model.add_argument("--actuation", choices=["absolute", "relative"], default="absolute")
-    model.add_argument("--point", type=float, nargs=2, default=[1.2, -0.6], metavar=("X", "Y"), help="[m]")
+    model.add_argument("--point", type=_within(-1e4, 1e4, " m"), nargs=2, default=[1.2, -0.6], metavar=("X", "Y"), help="[m]")
     model.add_argument("--elbow", choices=["positive", "negative"], default="positive")
     model.set_defaults(func=_cmd_model)
 
