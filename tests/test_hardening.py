@@ -103,6 +103,26 @@ def test_1_a_batch_goes_on_past_a_solve_that_never_returns(tmp_path, monkeypatch
     assert result.exit_code == 1
 
 
+def test_5_a_worker_that_dies_mid_solve_is_a_row_and_gets_a_successor(tmp_path, monkeypatch):
+    import armopt.planner
+
+    real_solve = armopt.planner.solve
+
+    def crash(problem, **kwargs):
+        if problem.duration.value == 1.0:
+            os.kill(os.getpid(), signal.SIGKILL)  # as the OOM killer would
+        return real_solve(problem, **kwargs)
+
+    monkeypatch.setattr(armopt.planner, "solve", crash)
+    spec = {"sweep": {"base": BASE, "name": "k", "zip": {"duration": [1.0, 1.1, 1.2]}}}
+    path = write_yaml(tmp_path / "k.yaml", spec)
+    result = run_batch([path], tmp_path / "out", jobs=1, progress=False, figures=False)
+    rows = rows_of(tmp_path / "out")
+    assert rows["k__duration=1"]["status"] == "error" and "died (signal 9)" in rows["k__duration=1"]["error"]
+    assert rows["k__duration=1.1"]["status"] == rows["k__duration=1.2"]["status"] == "optimal"
+    assert result.exit_code == 1
+
+
 def test_1_goal_in_degrees_and_a_huge_start_angle_do_not_hang_a_batch(tmp_path):
     """The issue's reproduction: goal angles in degrees and start.q = [1e6, 0] in a
     batch, where auto picks fatrop, which spun for good. With the worker's guard

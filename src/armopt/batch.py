@@ -338,12 +338,17 @@ def _run_workers(tasks, out, options, jobs, record, stopped, close):
     exhausted = False
     try:
         while not stopped():
-            for worker in workers:
+            for index, worker in enumerate(workers):
                 if worker.task is None and not exhausted:
                     task = next(tasks, None)
                     if task is None:
                         exhausted = True
-                    else:
+                        continue
+                    try:
+                        worker.give(*task)
+                    except (BrokenPipeError, OSError):  # it died while idle (the OOM killer, a stray kill)
+                        worker.stop(kill=True)
+                        workers[index] = worker = _Worker(context, out, options, close)
                         worker.give(*task)
             busy = [w for w in workers if w.task is not None]
             if not busy:
