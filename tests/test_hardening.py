@@ -23,10 +23,10 @@ import yaml
 
 import armopt
 from armopt import ProblemError
-from armopt.batch import LOCK_NAME, BatchResult, Options, collect, gather, lock_folder, run_batch
+from armopt.batch import Options, collect, gather, lock_folder, run_batch
 from armopt.errors import BatchError, excerpt
 from armopt.problem import MAX_NAME_BYTES, as_problem, parse_problem
-from armopt.sweep import MAX_POINTS, expand, load_points
+from armopt.sweep import expand, load_points
 
 from conftest import ROOT
 
