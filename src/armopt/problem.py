@@ -27,6 +27,7 @@ from .transcription import METHODS
 SOLVERS = ("auto", "ipopt", "fatrop")
 DYNAMICS = ("implicit", "explicit")
 CONTROLLER_KINDS = ("virtual-spring", "joint-pd", "computed-torque")
+ENGINES = ("builtin", "mujoco")  # tracking.engine; mujoco is an optional extra
 
 # ---------------------------------------------------------------------- limits
 # What a problem file may ask for (docs/limits.md). Everything outside is an
@@ -196,6 +197,22 @@ class Transcription:
 
 
 @dataclass(frozen=True)
+class Search:
+    """How hard to look for the best local optimum (see armopt.search).
+
+    ``mode``: ``global`` (the default: screen many starts, refine the best) or
+    ``local`` (the nearest class's few guesses only); ``starts``: starts actually
+    run (default: the search's own count); ``seed`` for the random starts;
+    ``budget_s``: wall-time budget of the search [s] (default 30).
+    """
+
+    mode: str = "global"
+    starts: int | None = None
+    seed: int = 0
+    budget_s: float | None = None
+
+
+@dataclass(frozen=True)
 class Controller:
     kind: str
     gains: tuple = ()  # (name, value) pairs, values are floats or float pairs
@@ -220,6 +237,7 @@ class Tracking:
     settle: float = 0.5  # [s] simulated past the plan's end
     noise: float = 0.0  # std of angle measurement noise [rad]
     seed: int = 0
+    engine: str = "builtin"  # the simulator that steps the plant: builtin | mujoco
 
 
 @dataclass(frozen=True)
@@ -235,6 +253,7 @@ class Problem:
     transcription: Transcription = field(default_factory=Transcription)
     tracking: Tracking | None = None
     source: str | None = None
+    search: Search = field(default_factory=Search)
 
     def with_changes(self, **changes) -> "Problem":
         return replace(self, **changes)
@@ -455,8 +474,14 @@ def _controller(source, key, data) -> Controller:
 
 
 def _tracking(source, data) -> Tracking:
-    r = _reader(source, "tracking", data, ("rate_hz", "controllers", "plant", "disturbance", "settle", "noise", "seed"))
+    r = _reader(source, "tracking", data, ("rate_hz", "engine", "controllers", "plant", "disturbance", "settle", "noise", "seed"))
     rate = r.number("rate_hz", default=1000.0, minimum=RATE_RANGE[0], maximum=RATE_RANGE[1])
+    engine = r.choice("engine", ENGINES, default="builtin")
+    if engine == "mujoco":
+        from .mujoco_engine import INSTALL_HINT, available
+
+        if not available():
+            r.fail(f"mujoco is not installed: {INSTALL_HINT}", "tracking.engine")
     controllers = ()
     raw = r.raw("controllers")
     if raw is not None:
@@ -492,10 +517,13 @@ def _tracking(source, data) -> Tracking:
     noise = r.number("noise", default=0.0, minimum=0.0, maximum=1.0)
     seed = r.number("seed", default=0, minimum=0, maximum=2**32 - 1, integer=True)
     r.done()
-    return Tracking(rate_hz=rate, controllers=controllers, plant=plant, disturbance=disturbance, settle=settle, noise=noise, seed=seed)
+    return Tracking(
+        rate_hz=rate, controllers=controllers, plant=plant, disturbance=disturbance, settle=settle, noise=noise, seed=seed, engine=engine
+    )
 
 
-TOP_KEYS = ("name", "arm", "start", "goal", "duration", "cost", "limits", "obstacles", "transcription", "tracking")
+TOP_KEYS = ("name", "arm", "start", "goal", "duration", "cost", "limits", "obstacles", "transcription", "tracking", "search")
+SEARCH_MODES = ("global", "local")
 
 
 def parse_problem(data: Any, source: str = "<problem>", default_name: str = "problem") -> Problem:
@@ -592,6 +620,18 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
                 "transcription.intervals",
             )
 
+    search = Search()
+    r = top.sub("search")
+    if r is not None:
+        r.known = ("mode", "starts", "seed", "budget_s")
+        search = Search(
+            mode=r.choice("mode", SEARCH_MODES, default="global"),
+            starts=r.number("starts", minimum=1, maximum=100000, integer=True),
+            seed=r.number("seed", default=0, minimum=0, maximum=2**32 - 1, integer=True),
+            budget_s=r.number("budget_s", minimum=0.0, strict_min=True, maximum=86400.0),
+        )
+        r.done()
+
     tracking = None
     if top.has("tracking"):
         tracking = _tracking(source, top.raw("tracking"))
@@ -609,6 +649,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
         transcription=transcription,
         tracking=tracking,
         source=source,
+        search=search,
     )
     _check_consistency(problem)
     if tracking is not None:
