@@ -38,6 +38,7 @@ BASE = {
     "goal": {"xy": [-0.4, 1.3]},
     "duration": 1.0,
     "transcription": {"intervals": 8, "solver": "ipopt"},
+    "search": {"mode": "local"},  # one local solve: these tests are about the plumbing around it
 }
 
 
@@ -129,7 +130,7 @@ def test_1_goal_in_degrees_and_a_huge_start_angle_do_not_hang_a_batch(tmp_path):
     (and, once on main, the solver's own bounds) the batch ends with a row for each."""
     inputs = tmp_path / "inputs"
     inputs.mkdir()
-    base = {k: v for k, v in BASE.items() if k != "transcription"}
+    base = {k: v for k, v in BASE.items() if k not in ("transcription", "search")}  # as a user writes it
     write_yaml(inputs / "degrees.yaml", {**base, "goal": {"q": [90, 45]}})
     write_yaml(inputs / "huge.yaml", {**base, "start": {"q": [1e6, 0]}})
     write_yaml(inputs / "good.yaml", BASE)
@@ -433,8 +434,19 @@ def test_6_bad_sweep_keys_and_ranges_are_one_input_error(tmp_path, grid, message
     points = load_points(path)
     errors = [p.error for p in points if p.problem is None]
     assert errors and all(message in e for e in errors), errors
-    result = run_capped("batch", path, "--out", tmp_path / "out", "--no-progress", timeout=60)
+
+
+def test_6_a_batch_of_bad_sweeps_is_one_row_each_and_no_traceback(tmp_path):
+    grids = [{"goal.xy[0].foo": [1.0]}, {42: [1.0]}, {"duration": {"start": 0.5, "stop": float("inf"), "step": 0.1}},
+             {"duration": {"start": 0.5, "stop": 1.0, "step": float("nan")}}]
+    for i, grid in enumerate(grids):
+        (tmp_path / f"s{i}.yaml").write_text(yaml.safe_dump({"sweep": {"base": BASE, "grid": grid}}))
+    write_yaml(tmp_path / "good.yaml", BASE)
+    result = run_capped("batch", tmp_path, "--out", tmp_path / "out", "--no-progress", "-j", "1", timeout=120)
     assert result.returncode == 2 and "Traceback" not in result.stderr
+    rows = rows_of(tmp_path / "out")
+    assert rows["good"]["status"] == "optimal"
+    assert sum(r["status"] == "input-error" for r in rows.values()) == len(rows) - 1 >= len(grids)
 
 
 @pytest.mark.parametrize("rate", ["inf", "-inf", "nan", "0", "-5", "1e9", "fast"])
