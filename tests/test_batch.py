@@ -20,6 +20,7 @@ BASE = {
     "goal": {"xy": [-0.4, 1.3]},
     "duration": 1.0,
     "transcription": {"intervals": 20},
+    "search": {"mode": "local"},  # batch plumbing, not the search: the infeasible one fails in 1 s, not the search's 30 s budget
 }
 
 

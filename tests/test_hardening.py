@@ -348,6 +348,22 @@ def test_4_a_problem_file_too_large_to_be_one_is_refused_unread(tmp_path):
         armopt.load_problem(path)
 
 
+@pytest.mark.parametrize(
+    "text",
+    ["a: [" + "0," * 499_000 + "0]\n", "obstacles:\n" + "  - {center: [5.0, 5.0], radius: 0.1}\n" * 26_000],
+    ids=["a list of 500,000", "26,000 obstacles"],
+)
+def test_4_a_file_of_too_many_values_is_refused_at_once(tmp_path, text):
+    """Half a million values in 1 MB took PyYAML about a minute to build; they are
+    counted first, fast, and refused."""
+    path = tmp_path / "many.yaml"
+    path.write_text(text)
+    started = time.monotonic()
+    with pytest.raises(ProblemError, match="invalid YAML: more than 20,000 values"):
+        armopt.load_problem(path)
+    assert time.monotonic() - started < 5
+
+
 def test_4_track_rate_and_long_durations_are_refused_before_solving(tmp_path):
     path = write_yaml(tmp_path / "long.yaml", {**BASE, "duration": 400.0})
     result = run_capped("track", path, "--rate", "5000", "--out", tmp_path / "out", timeout=60)
@@ -413,7 +429,9 @@ def test_6_extreme_numbers_and_nesting_are_one_line(tmp_path, text, message):
     path.write_text(text)
     result = run_capped("solve", path, "--out", tmp_path / "out", timeout=30)
     line = one_error_line(result)
-    assert result.returncode == 2 and line.startswith(f"armopt: error: {path}: ") and message in line
+    assert result.returncode == 2 and line.startswith(f"armopt: error: {path}: ")
+    # libyaml's parser stops at 1000 levels with its own words, before armopt's count
+    assert message in line or (message.startswith("nested") and "exceeded maximum nesting depth" in line), line
 
 
 @pytest.mark.parametrize(

@@ -34,6 +34,7 @@ ENGINES = ("builtin", "mujoco")  # tracking.engine; mujoco is an optional extra
 # input error of one line, found before anything is built or solved.
 MAX_FILE_BYTES = 1_000_000  # a problem or sweep file (the bundled ones are under 2 kB)
 MAX_DEPTH = 32  # nesting of YAML mappings and lists
+MAX_NODES = 20_000  # values in one YAML file (a problem has under 200)
 MAX_NAME_BYTES = 200  # a problem's name is a folder name (255 bytes) with room for a __N suffix
 LENGTH_RANGE = (1e-3, 1e3)  # [m] link lengths (and plant lengths)
 MASS_RANGE = (1e-3, 1e6)  # [kg] link masses (and plant masses)
@@ -52,23 +53,22 @@ MAX_DISTANCE = 1e4  # [m] obstacle centres and radii (ten times the longest arm)
 MAX_COLLOCATION = 10_000  # intervals x degree for radau (5000 x 9 took 1.3 GB and 32 s)
 MAX_INTEGER = 2**53  # whole numbers beyond this are not exact as floats
 
-class _StrictLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that refuses aliases (``*name``: a few lines of them expand
-    to billions of nodes), nesting deeper than MAX_DEPTH (the composer recurses) and
-    duplicate keys (which PyYAML silently resolves last-wins)."""
+_FAST = getattr(yaml, "CSafeLoader", None)  # libyaml's parser when PyYAML has it: 10x faster scanning
+
+
+class _StrictLoader(_FAST or yaml.SafeLoader):
+    """A safe loader that also refuses duplicate keys (which PyYAML silently resolves
+    last-wins). Aliases, depth and size are checked before it runs (:func:`_screen`);
+    without libyaml, its own composer checks aliases and depth again."""
 
     _depth = 0
 
-    def compose_node(self, parent, index):
+    def compose_node(self, parent, index):  # the pure-Python composer only
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
-            raise yaml.composer.ComposerError(
-                None, None, f"aliases (*{excerpt(event.anchor)[1:-1]}) are not allowed in armopt files; write the value out", event.start_mark
-            )
+            raise yaml.composer.ComposerError(None, None, _alias_message(event), event.start_mark)
         if self._depth >= MAX_DEPTH:
-            raise yaml.composer.ComposerError(
-                None, None, f"nested deeper than {MAX_DEPTH} levels", self.peek_event().start_mark
-            )
+            raise yaml.composer.ComposerError(None, None, f"nested deeper than {MAX_DEPTH} levels", self.peek_event().start_mark)
         self._depth += 1
         try:
             return super().compose_node(parent, index)
@@ -88,21 +88,45 @@ class _StrictLoader(yaml.SafeLoader):
                 except TypeError:
                     continue
                 if duplicate:
-                    raise yaml.constructor.ConstructorError(
-                        None, None, f"duplicate key {excerpt(key)}", key_node.start_mark
-                    )
+                    raise yaml.constructor.ConstructorError(None, None, f"duplicate key {excerpt(key)}", key_node.start_mark)
         return super().construct_mapping(node, deep)
+
+
+def _alias_message(event) -> str:
+    return f"aliases (*{excerpt(event.anchor)[1:-1]}) are not allowed in armopt files; write the value out"
+
+
+def _screen(text: str) -> None:
+    """Scan ``text``'s events (fast, without building anything) and refuse aliases
+    (``*name``: a few lines of them make billions of nodes for whatever walks the
+    result), nesting deeper than MAX_DEPTH and more than MAX_NODES values (building
+    each costs Python time: half a million took a minute)."""
+    depth = nodes = 0
+    for event in yaml.parse(text, Loader=_FAST or yaml.SafeLoader):
+        if isinstance(event, yaml.AliasEvent):
+            raise yaml.composer.ComposerError(None, None, _alias_message(event), event.start_mark)
+        if isinstance(event, yaml.NodeEvent):
+            nodes += 1
+            if nodes > MAX_NODES:
+                raise yaml.composer.ComposerError(None, None, f"more than {MAX_NODES:,} values", event.start_mark)
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise yaml.composer.ComposerError(None, None, f"nested deeper than {MAX_DEPTH} levels", event.start_mark)
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
 
 
 def parse_yaml(text: str, source: str):
     """Parse ``text`` with the strict loader; errors are one-line ProblemErrors."""
     try:
+        _screen(text)
         return yaml.load(text, Loader=_StrictLoader)
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(error, "problem", None) or "invalid YAML"
-        raise ProblemError(f"{source}: {where}invalid YAML: {problem}") from None
+        raise ProblemError(f"{source}: {where}invalid YAML: {excerpt(problem)[1:-1] if len(problem) > 200 else problem}") from None
     except (ValueError, RecursionError, MemoryError) as error:  # e.g. an integer of 5000 digits
         raise ProblemError(f"{source}: invalid YAML: {error.__class__.__name__}: {excerpt(str(error))}") from None
 
