@@ -175,20 +175,40 @@ def test_2_a_second_batch_on_a_locked_folder_refuses_with_one_line(tmp_path):
     assert rows_of(out)["p"]["status"] == "optimal"
 
 
-def test_2_two_batches_started_together_never_mix_their_rows(tmp_path):
+def test_2_a_batch_started_beside_a_running_one_refuses_and_the_running_one_loses_nothing(tmp_path, monkeypatch):
+    """A real batch holds the folder (its solves slowed, so it is surely still running)
+    while a second one is started on the same --out from the command line."""
+    import threading
+
+    import armopt.planner
+
+    real_solve = armopt.planner.solve
+
+    def slow(problem, **kwargs):
+        time.sleep(0.3)
+        return real_solve(problem, **kwargs)
+
+    monkeypatch.setattr(armopt.planner, "solve", slow)  # the running batch's forked workers inherit it
     spec = {"sweep": {"base": BASE, "name": "c", "grid": {"goal.xy[0]": {"start": -0.5, "stop": 0.5, "num": 12}}}}
     path = write_yaml(tmp_path / "c.yaml", spec)
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "armopt", "batch", str(path), "--out", str(out), "-j", "1", "--no-progress", "--no-figures"]
-    first, second = (subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_cap_memory)
-                     for _ in range(2))
-    results = [(p.wait(timeout=180), *p.communicate(timeout=10)) for p in (first, second)]
-    codes = sorted(code for code, _, _ in results)
-    assert codes == [0, 2], results
-    refused = next(stderr for code, _, stderr in results if code == 2)
-    assert "another armopt batch is writing to this folder" in refused and "Traceback" not in refused
+    results = []
+    running = threading.Thread(target=lambda: results.append(run_batch([path], out, jobs=1, progress=False, figures=False)))
+    running.start()
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not ((out / "batch.csv").exists() and len((out / "batch.csv").read_text().splitlines()) > 1):
+            time.sleep(0.02)
+        second = run_capped("batch", path, "--out", out, "-j", "1", "--no-progress", "--no-figures", timeout=120)
+        still_running = running.is_alive()
+    finally:
+        running.join(timeout=120)
+    assert still_running
+    assert second.returncode == 2 and "another armopt batch is writing to this folder" in one_error_line(second)
+    assert results and results[0].exit_code == 0
     rows = list(csv.DictReader((out / "batch.csv").open()))
     assert len(rows) == 12 and all(r["status"] == "optimal" for r in rows)
+    assert len({r["name"] for r in rows}) == 12
 
 
 # ---------------------------------------------------------------------- 3. aliases
@@ -599,7 +619,7 @@ def _still_running(processes, timeout=20.0):
         time.sleep(0.1)
 
 
-def _start_long_batch(tmp_path, num=60):
+def _start_long_batch(tmp_path, num=200):
     spec = {"sweep": {"base": BASE, "name": "long", "grid": {"goal.xy[0]": {"start": -0.6, "stop": 0.6, "num": num}}}}
     path = write_yaml(tmp_path / "long.yaml", spec)
     out = tmp_path / "out"
@@ -646,7 +666,7 @@ def test_low_sigterm_stops_a_batch_as_ctrl_c_does(tmp_path):
     summary = json.loads((out / "batch.json").read_text())
     assert summary["interrupted"] is True
     rows = list(csv.DictReader((out / "batch.csv").open()))
-    assert 3 <= len(rows) < 60 and all(r["status"] == "optimal" for r in rows)
+    assert 3 <= len(rows) < 200 and all(r["status"] == "optimal" for r in rows)
     assert not _still_running(workers)
 
 
