@@ -186,7 +186,7 @@ def _cell(value):
 def _row(point: Point, summary: dict | None, tracking: list | None, digest: str, reused: bool, status: str = "input-error") -> dict:
     row = {"name": point.name, "source": point.source, "content_hash": digest, "reused": reused}
     if summary is None:
-        row.update(status=status, success=False, error=point.error)
+        row.update(status="unreachable" if point.unreachable else status, success=False, error=point.error)
     else:
         for key in BASE_COLUMNS:
             if key in summary and key not in row:
@@ -524,7 +524,7 @@ def _run_locked(paths, out, jobs, options, progress, scheduler, dask, figures, m
     jobs = jobs or os.cpu_count() or 1
     columns_of = swept_columns(inputs.swept)
     columns = BASE_COLUMNS + (TRACK_COLUMNS if options.track else []) + list(columns_of.values())
-    result = BatchResult(counts={"total": inputs.total, "solved": 0, "failed": 0, "input_error": 0, "reused": 0})
+    result = BatchResult(counts={"total": inputs.total, "solved": 0, "failed": 0, "input_error": 0, "unreachable": 0, "reused": 0})
     bar = _Progress(inputs.total, progress)
 
     csv_path = out / "batch.csv"
@@ -545,7 +545,9 @@ def _run_locked(paths, out, jobs, options, progress, scheduler, dask, figures, m
         except OSError as error:  # a full disk: say which file
             raise OSError(error.errno, error.strerror, str(csv_path)) from None
         result.rows.append(row)
-        if row["status"] == "input-error":
+        if row["status"] == "unreachable":  # expected in a goal grid: counted, summarised once
+            result.counts["unreachable"] += 1
+        elif row["status"] == "input-error":
             print(f"armopt: error: {row['error']}", file=sys.stderr)
             result.counts["input_error"] += 1
         elif row.get("success") in (True, "True"):

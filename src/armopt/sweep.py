@@ -31,7 +31,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import ProblemError
+from .errors import ProblemError, UnreachableError
 from .problem import MAX_NAME_BYTES, Problem, display_path, excerpt, parse_problem, read_yaml
 
 #: The most points one sweep (and, by default, one batch) may have (docs/limits.md).
@@ -51,6 +51,8 @@ class Point:
     values: tuple  # ((dotted key, value), ...)
     problem: Problem | None
     error: str | None = None
+    #: the point's start or goal lies outside the arm's reach: expected in a goal grid, skipped
+    unreachable: bool = False
 
 
 def is_sweep(data) -> bool:
@@ -294,7 +296,8 @@ def iter_points(sweep: Sweep):
             problem = parse_problem(data_point, source=label, default_name=name)
             yield Point(name, label, values, problem)
         except ProblemError as error:
-            yield Point(name, label, values, None, str(error))
+            outside = isinstance(error.__context__, UnreachableError)  # expected in a goal grid
+            yield Point(name, label, values, None, str(error), unreachable=outside)
 
 
 def expand(path, data: dict, max_points: int = MAX_POINTS) -> list[Point]:
