@@ -792,7 +792,6 @@ def test_low_solve_accepts_a_mapping_or_says_what_it_wants():
         as_problem(42)
 
 
-@pytest.mark.xfail(strict=False, reason="needs planner.solve to call armopt.problem.as_problem (planner.py is the lead's)")
 def test_low_armopt_solve_of_a_dict_plans_it():
     plan = armopt.solve(dict(BASE))
     assert plan.success
@@ -809,7 +808,6 @@ def test_low_numpy_scalars_and_arrays_are_numbers_to_the_loader():
         parse_problem({**BASE, "arm": {**BASE["arm"], "gravity": "9.81"}}, source="p")
 
 
-@pytest.mark.xfail(strict=False, reason="Arm (arm.py, not in this branch's files) converts gravity with float(), accepting '9.81'")
 def test_low_arm_refuses_a_string_gravity():
     with pytest.raises((TypeError, ValueError)):
         armopt.Arm(gravity="9.81")

@@ -182,3 +182,38 @@ def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path):
     assert by_name["single_class_reach"]["starts"] == 1  # nothing to search
     assert by_name["horizontal_classes"]["cost"] < 0.8 * by_name["horizontal_classes"]["local_cost"]
     assert "on 2 of 2" in table and (tmp_path / "out" / "global_bench.md").exists()
+
+
+def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):
+    import os
+    import signal
+    import time
+
+    psutil = pytest.importorskip("psutil")
+    script = tmp_path / "solve.py"
+    script.write_text(
+        "import armopt\n"
+        f"p = armopt.load_problem({str(ROOT / 'bench' / 'global' / 'swingup_serial_free.yaml')!r})\n"
+        "armopt.solve(p, workers=2, starts=400)\n"
+    )
+    process = subprocess.Popen([sys.executable, str(script)], start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        workers = []
+        while time.monotonic() < deadline and len(workers) < 2:
+            time.sleep(0.2)
+            workers = psutil.Process(process.pid).children(recursive=True)
+        assert len(workers) >= 2, "the search's workers did not start"
+        process.kill()  # the main process only
+        process.wait(timeout=30)
+        deadline = time.monotonic() + 20
+        alive = workers
+        while alive and time.monotonic() < deadline:
+            time.sleep(0.2)
+            alive = [w for w in alive if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]
+        assert not alive, f"orphaned workers: {[w.pid for w in alive]}"
+    finally:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass

@@ -10,6 +10,7 @@ Array inputs accept any sequence of floats; outputs are numpy arrays or floats.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -56,6 +57,8 @@ class Arm:
     actuation: str = "absolute"
 
     def __post_init__(self):
+        if isinstance(self.gravity, (str, bytes, bool)) or not isinstance(self.gravity, numbers.Real):
+            raise ValueError(f"gravity must be a number [m/s^2], got {type(self.gravity).__name__}")
         lengths = tuple(float(v) for v in _vector(self.lengths, "lengths"))
         masses = tuple(float(v) for v in _vector(self.masses, "masses"))
         gravity = float(self.gravity)

@@ -31,6 +31,7 @@ from multiprocessing.connection import wait as wait_for
 from pathlib import Path
 
 from . import __version__
+from .workers import die_with_parent
 from .errors import ArmoptError, BatchError
 from .problem import MAX_NAME_BYTES, display_path, excerpt
 from .sweep import MAX_POINTS, Point, Sweep, iter_points, open_path
@@ -263,20 +264,6 @@ def _run_point(point: Point, out: str, options: Options, digest: str) -> dict:
     return _row(point, summary, tracking, digest, reused=False)
 
 
-def _die_with_parent(parent: int) -> None:
-    """Have the kernel kill this worker if the batch process dies (Linux), so a
-    SIGKILLed batch leaves no orphans solving on."""
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-    if os.getppid() != parent:  # the parent died before the line above
-        os._exit(0)
-
-
 def _worker_main(conn, out: str, options: Options, parent: int, close: tuple) -> None:
     """A batch worker: problems in through ``conn``, rows back, until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the process group; the batch decides
@@ -287,7 +274,7 @@ def _worker_main(conn, out: str, options: Options, parent: int, close: tuple) ->
             os.close(fd)  # the lock is the batch's own, not held by its workers
         except OSError:
             pass
-    _die_with_parent(parent)
+    die_with_parent(parent)
     while True:
         try:
             task = conn.recv()

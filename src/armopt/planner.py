@@ -20,7 +20,8 @@ import numpy as np
 from . import dynamics, nlp
 from .audit import Audit, audit
 from .errors import ArmoptError, ProblemError
-from .problem import Problem
+from .problem import Problem, as_problem
+from .workers import die_with_parent
 from . import search
 from .search import Guess, _goal_state, base_winding, candidate_guesses, guess_motion
 from .trajectory import PiecewisePolynomial, Trajectory
@@ -338,7 +339,10 @@ def _solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, dead
         jobs.append((built.structure, deadline, p, lbx, ubx, _initial_vector(built, problem, guess), held))
     if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
         # Forked workers inherit the built solver: no construction in them.
-        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork")) as pool:
+        pool = ProcessPoolExecutor(
+            min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork"), initializer=die_with_parent, initargs=(os.getpid(),)
+        )
+        with pool:
             return list(pool.map(_worker_run, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
     outcomes = []
     for job in jobs:
@@ -526,6 +530,7 @@ def solve(
     solution is tried first; in a local solve it is kept if it converges, in a
     global search it competes with the search's optima.
     """
+    problem = as_problem(problem)  # a Problem, a problem file's data as a mapping, or a path
     settings = problem.search
     mode = mode or settings.mode
     if mode not in search.MODES:
