@@ -197,15 +197,19 @@ KEYS: tuple[Key, ...] = (
         minimum=0),
     Key("tracking.seed", "integer", "", "0", "Seed of the noise.", 3, minimum=0),
     # ------------------------------------------------------------------ search
-    Key("search", "mapping", description="How hard to look for the best local optimum (armopt.search)."),
-    Key("search.mode", "choice", "", "global", "`global`: screen many starts on a coarse mesh and refine the best; "
-        "`local`: the nearest class's few guesses only. Also `--global` / `--local`.", "local",
+    Key("search", "mapping", description="How hard to look for the best local optimum: docs/search.md."),
+    Key("search.mode", "choice", "", "global", "`global`: screen starts across winding classes, swing shapes and "
+        "durations on a coarse mesh, hop around the best, refine the best few on the problem's mesh (a plain reach "
+        "with nothing to search gets one local solve); `local`: the nearest class's few guesses only. "
+        "Also `--global` / `--local`.", "local",
         choices=("global", "local")),
-    Key("search.starts", "integer", "", "the search's own count", "Starts actually run. Also `--starts`.", 8,
+    Key("search.starts", "integer", "", "the search's own count", "Starts actually run, hops included (with `mode: "
+        "local`, the guesses tried). Also `--starts`.", 8,
         minimum=1, maximum=100000),
     Key("search.seed", "integer", "", "0", "Seed of the random starts. Also `--seed`.", 2, minimum=0,
         maximum=2**32 - 1),
-    Key("search.budget_s", "number", "s", "30", "Wall-time budget of the search.", 10.0, minimum=0, exclusive=True,
+    Key("search.budget_s", "number", "s", "30", "Wall-time budget of the screen; starts not begun by then do not run, "
+        "and the report says so.", 10.0, minimum=0, exclusive=True,
         maximum=86400),
 )
 
