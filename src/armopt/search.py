@@ -111,13 +111,18 @@ _goal_state = goal_state  # the name the planner has used
 
 
 def base_winding(problem: Problem) -> tuple[int, int]:
-    """The class of a local solve: for a goal given as a point, the turns of the
-    goal angles nearest the start, per joint (IK returns angles in (-pi, pi]);
-    for a goal given as angles, those angles exactly: (0, 0)."""
+    """The class of a local solve, the one the others are counted from. For a
+    goal given as a point: the same whole turns ``k`` for both joints (so the
+    elbow angle ``q2 - q1`` changes by no more than IK's angles say) that move
+    the joints least on average (IK returns angles in (-pi, pi]). Measured on
+    the goal map: rounding each joint's turns separately lets the elbow wind,
+    and cost 3x more on 50 of its 634 goals. For a goal given as angles, those
+    angles exactly: (0, 0)."""
     if problem.goal.xy is None:
         return (0, 0)
     delta = np.array(problem.goal.q) - np.array(problem.start.q)
-    return tuple(int(-np.round(d / TWO_PI)) for d in delta)
+    k = int(-np.round(np.mean(delta) / TWO_PI))
+    return (k, k)
 
 
 def _elbow_allows(problem: Problem, winding) -> bool:
@@ -646,6 +651,17 @@ def global_search(
                 guess,
             )
         )
+    # The local solve's own first guess on the problem's mesh too (about one
+    # local solve more): the search is never worse than a local solve. Measured
+    # on the goal map without it: 50 of 634 goals costlier than the local solve.
+    direct = candidate_guesses(problem, 1)[0]
+    if all(go[0].label != direct.label for go in chosen):
+        outcome = fine.solve_guesses([direct], 1, None)[0]
+        if outcome is not None:
+            optima.append(
+                Optimum(tuple(int(v) for v in np.array(direct.turns) - k0), fine.duration_of(outcome), outcome.f,
+                        f"{direct.label} (the local solve's guess)", outcome.status, float("nan"), outcome, direct)
+            )
     good = [o for o in optima if o.status in SUCCESS and math.isfinite(o.cost)]
     rest = [o for o in optima if o not in good]
     good = _distinct(good, key_cost=lambda o: o.cost, key_class=lambda o: o.winding, rel=defaults.distinct_rel)
