@@ -62,3 +62,25 @@ def test_every_solve_stops_at_its_wall_time_limit():
     assert plan.status == "time-limit" and not plan.success
     assert "WallTime" in plan.message
     assert nlp.MAX_WALL_TIME_S > 0
+
+
+def test_a_spinning_fatrop_solve_is_stopped_and_ipopt_takes_over():
+    # A goal given in degrees made fatrop spin past its iteration limit for good.
+    # In a subprocess with a timeout of its own, so a regression fails, not hangs.
+    import subprocess
+    import sys
+
+    code = (
+        "import dataclasses, armopt\n"
+        "from armopt import nlp\n"
+        "from armopt.bench import problem\n"
+        "nlp.MAX_WALL_TIME_S = 3.0\n"
+        "p = problem()\n"
+        "p = p.with_changes(goal=dataclasses.replace(p.goal, q=(90.0, 45.0), xy=None, elbow=None))\n"
+        "plan = armopt.solve(p, solver='fatrop', mode='local')\n"
+        "print(plan.solver, '|', plan.fallback)\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    solver, fallback = run.stdout.strip().split(" | ")
+    assert solver == "ipopt" and "wall-time limit" in fallback

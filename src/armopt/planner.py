@@ -14,6 +14,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 import multiprocessing
+import signal
 
 import numpy as np
 
@@ -286,7 +287,62 @@ def _status(solver_name: str, stats: dict) -> tuple[str, str]:
     return status, f"{solver_name}: {raw}"
 
 
+#: Run each fatrop solve in a forked child killed at ``nlp.MAX_WALL_TIME_S``
+#: (see :func:`_run_in_child`; about 5 to 50 ms a solve for the fork). armopt
+#: batch's worker processes turn it off: the batch kills a worker at its own
+#: time limit, and a batch is where fatrop's speed counts.
+FATROP_IN_CHILD = True
+
+
 def _run(built: nlp.Built, p, lbx, ubx, x0) -> _Outcome:
+    if built.structure.solver == "fatrop" and FATROP_IN_CHILD and hasattr(os, "fork"):
+        return _run_in_child(built, p, lbx, ubx, x0, nlp.MAX_WALL_TIME_S)
+    return _run_here(built, p, lbx, ubx, x0)
+
+
+def _run_in_child(built: nlp.Built, p, lbx, ubx, x0, limit_s: float) -> _Outcome:
+    """fatrop has no wall-time limit and can spin past its iteration limit
+    (measured: a goal given in degrees, still running after 300 s). So it runs
+    in a forked child (which inherits the built solver) that is killed at
+    ``limit_s``; the outcome then says ``time-limit`` and the caller falls back
+    on IPOPT as for any failed fatrop solve."""
+    import pickle
+    import select
+
+    started = time.perf_counter()
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: solve, send the outcome, leave without clean-up
+        os.close(read_end)
+        try:
+            data = pickle.dumps(_run_here(built, p, lbx, ubx, x0))
+            view = memoryview(data)
+            while view:
+                view = view[os.write(write_end, view):]
+        finally:
+            os._exit(0)
+    os.close(write_end)
+    chunks, deadline = [], time.monotonic() + limit_s
+    try:
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not select.select([read_end], [], [], remaining)[0]:
+                os.kill(pid, signal.SIGKILL)
+                return _Outcome(np.asarray(x0), float("nan"), "time-limit",
+                                f"fatrop: stopped after {limit_s:g} s (its wall-time limit)", 0, time.perf_counter() - started)
+            chunk = os.read(read_end, 1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    finally:
+        os.close(read_end)
+        os.waitpid(pid, 0)
+    if not chunks:
+        return _Outcome(np.asarray(x0), float("nan"), "error", "fatrop: the solve's process ended without an answer", 0, time.perf_counter() - started)
+    return pickle.loads(b"".join(chunks))
+
+
+def _run_here(built: nlp.Built, p, lbx, ubx, x0) -> _Outcome:
     started = time.perf_counter()
     try:
         solution = built.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
