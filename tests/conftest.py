@@ -39,3 +39,31 @@ def make_problem(**changes):
 @pytest.fixture
 def basic():
     return make_problem()
+
+
+def children(pid):
+    """The processes below ``pid`` (psutil)."""
+    import psutil
+
+    return psutil.Process(pid).children(recursive=True)
+
+
+def still_running(processes, timeout=20.0):
+    """Those of ``processes`` still running after ``timeout`` (a zombie that
+    nobody has reaped yet counts as ended)."""
+    import time
+
+    import psutil
+
+    deadline = time.monotonic() + timeout
+    while True:
+        alive = []
+        for p in processes:
+            try:
+                if p.status() != psutil.STATUS_ZOMBIE:
+                    alive.append(p)
+            except psutil.NoSuchProcess:
+                pass
+        if not alive or time.monotonic() > deadline:
+            return alive
+        time.sleep(0.1)

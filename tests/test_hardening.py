@@ -28,7 +28,7 @@ from armopt.errors import BatchError, excerpt
 from armopt.problem import MAX_NAME_BYTES, as_problem, parse_problem
 from armopt.sweep import expand, load_points
 
-from conftest import ROOT
+from conftest import ROOT, children, still_running
 
 MEMORY_CAP = 2 * 1024**3  # [bytes] address space of each capped subprocess
 
@@ -594,31 +594,6 @@ def test_9_the_edges_of_the_physical_range_still_solve_ik_exactly():
 
 
 # ---------------------------------------------------------------------- low
-def _children(pid):
-    import psutil
-
-    return psutil.Process(pid).children(recursive=True)
-
-
-def _still_running(processes, timeout=20.0):
-    """Those of ``processes`` still running after ``timeout`` (a zombie that
-    nobody has reaped yet counts as ended)."""
-    import psutil
-
-    deadline = time.monotonic() + timeout
-    while True:
-        alive = []
-        for p in processes:
-            try:
-                if p.status() != psutil.STATUS_ZOMBIE:
-                    alive.append(p)
-            except psutil.NoSuchProcess:
-                pass
-        if not alive or time.monotonic() > deadline:
-            return alive
-        time.sleep(0.1)
-
-
 def _start_long_batch(tmp_path, num=200):
     spec = {"sweep": {"base": BASE, "name": "long", "grid": {"goal.xy[0]": {"start": -0.6, "stop": 0.6, "num": num}}}}
     path = write_yaml(tmp_path / "long.yaml", spec)
@@ -639,11 +614,11 @@ def _start_long_batch(tmp_path, num=200):
 def test_low_workers_die_with_a_killed_batch(tmp_path):
     process, out = _start_long_batch(tmp_path)
     try:
-        workers = _children(process.pid)
+        workers = children(process.pid)
         assert len(workers) >= 2
         process.kill()  # the main process only, not its group
         process.wait(timeout=30)
-        alive = _still_running(workers)
+        alive = still_running(workers)
         assert not alive, f"orphaned workers: {[p.pid for p in alive]}"
     finally:
         try:
@@ -657,7 +632,7 @@ def test_low_workers_die_with_a_killed_batch(tmp_path):
 
 def test_low_sigterm_stops_a_batch_as_ctrl_c_does(tmp_path):
     process, out = _start_long_batch(tmp_path)
-    workers = _children(process.pid)
+    workers = children(process.pid)
     process.send_signal(signal.SIGTERM)  # the main process only, as a service manager sends it
     stdout, stderr = process.communicate(timeout=60)
     assert "Traceback" not in stderr, stderr
@@ -667,7 +642,7 @@ def test_low_sigterm_stops_a_batch_as_ctrl_c_does(tmp_path):
     assert summary["interrupted"] is True
     rows = list(csv.DictReader((out / "batch.csv").open()))
     assert 3 <= len(rows) < 200 and all(r["status"] == "optimal" for r in rows)
-    assert not _still_running(workers)
+    assert not still_running(workers)
 
 
 def test_low_repeated_ctrl_c_never_raises_from_a_lock(tmp_path):

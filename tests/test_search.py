@@ -15,7 +15,7 @@ from armopt import search
 from armopt.audit import audit
 from armopt.planner import solve
 
-from conftest import ROOT, make_problem
+from conftest import ROOT, children, make_problem, still_running
 
 HORIZONTAL = ROOT / "problems" / "horizontal.yaml"
 
@@ -189,7 +189,7 @@ def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):
     import signal
     import time
 
-    psutil = pytest.importorskip("psutil")
+    pytest.importorskip("psutil")
     script = tmp_path / "solve.py"
     script.write_text(
         "import armopt\n"
@@ -202,15 +202,11 @@ def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):
         workers = []
         while time.monotonic() < deadline and len(workers) < 2:
             time.sleep(0.2)
-            workers = psutil.Process(process.pid).children(recursive=True)
+            workers = children(process.pid)
         assert len(workers) >= 2, "the search's workers did not start"
         process.kill()  # the main process only
         process.wait(timeout=30)
-        deadline = time.monotonic() + 20
-        alive = workers
-        while alive and time.monotonic() < deadline:
-            time.sleep(0.2)
-            alive = [w for w in alive if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]
+        alive = still_running(workers)
         assert not alive, f"orphaned workers: {[w.pid for w in alive]}"
     finally:
         try:
