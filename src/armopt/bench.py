@@ -370,16 +370,22 @@ def speedup_over_goals(meshes=(50, 100, 200, 400), count=10, repeats=3, jit=Fals
 def fatrop_breakdown(intervals=400, repeats=5, jit=False):
     """Where fatrop's solve time goes (HS, N = ``intervals``), from its own
     statistics and CasADi's, for the fastest of ``repeats`` solves."""
+    from . import planner
     from .planner import structure_of
 
     pr = problem(intervals=intervals, solver="fatrop", jit=jit)
-    solve(pr)
-    solver = nlp.build(structure_of(pr)).solver
-    best = None
-    for _ in range(repeats):
-        elapsed = solve(pr).solve_time_s
-        if best is None or elapsed < best[0]:
-            best = (elapsed, solver.stats())
+    # The statistics live in the process that solved: not in a forked child.
+    in_child, planner.FATROP_IN_CHILD = planner.FATROP_IN_CHILD, False
+    try:
+        solve(pr)
+        solver = nlp.build(structure_of(pr)).solver
+        best = None
+        for _ in range(repeats):
+            elapsed = solve(pr).solve_time_s
+            if best is None or elapsed < best[0]:
+                best = (elapsed, solver.stats())
+    finally:
+        planner.FATROP_IN_CHILD = in_child
     elapsed, stats = best
     f = stats["fatrop"]
     calls = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp"))
