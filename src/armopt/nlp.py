@@ -81,9 +81,17 @@ def _compiled_options(folder: str) -> dict:
 
 
 class Parameters:
-    """Layout of the NLP parameter vector ``p``."""
+    """Layout of the NLP parameter vector ``p``.
 
-    def __init__(self, obstacles: int):
+    The last ``intervals`` entries are the mesh: each interval's length as a
+    fraction of the duration (they sum to 1), so ``h_k = duration * mesh[k]``.
+    A stage sees the shared entries (everything before ``mesh``) followed by
+    its own fraction (:attr:`stage_size` entries in all), which is how a
+    non-uniform mesh, and moving its points, needs no rebuild.
+    """
+
+    def __init__(self, obstacles: int, intervals: int = 1):
+        self.intervals = intervals
         self.slices = {}
         offset = 0
         for name, size in (
@@ -97,16 +105,33 @@ class Parameters:
             ("torque_limit", NU),
             ("velocity_limit", 2),
             ("obstacles", 3 * obstacles),
+            ("mesh", intervals),
         ):
             self.slices[name] = slice(offset, offset + size)
             offset += size
         self.size = offset
+        #: a stage's parameters: the shared ones, then its own mesh fraction
+        self.shared = self.slices["mesh"].start
+        self.stage_size = self.shared + 1
 
     def pack(self, **values) -> np.ndarray:
+        """``p`` from named values; ``mesh`` defaults to the uniform one."""
         p = np.zeros(self.size)
+        p[self.slices["mesh"]] = 1.0 / self.intervals
         for name, value in values.items():
+            if value is None:
+                continue
             p[self.slices[name]] = np.ravel(value)
         return p
+
+    def mesh(self, p) -> np.ndarray:
+        """The interval fractions in ``p`` (shape (N,), summing to 1)."""
+        return np.asarray(p, dtype=float).ravel()[self.slices["mesh"]]
+
+    def per_stage(self, P):
+        """The stages' parameters from the NLP's ``P``: shape (stage_size, N),
+        column ``k`` the shared entries and interval ``k``'s fraction."""
+        return ca.vertcat(ca.repmat(P[: self.shared], 1, self.intervals), ca.reshape(P[self.slices["mesh"]], 1, self.intervals))
 
 
 @dataclass
@@ -198,7 +223,7 @@ def _block_entries(sparsity: ca.Sparsity, blocks: int, row_offsets, col_offsets)
     return rows, cols
 
 
-def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_info, form, function_options):
+def _derivatives(x, P, P_stages, assemble_g, assemble_f, stage, final, start_rows, layout_info, form, function_options):
     """The NLP's derivative functions, assembled from one stage's SX derivatives
     mapped over the stages, so construction is one stage's symbolic work rather
     than the whole NLP's, and evaluation is one mapped call per derivative.
@@ -238,13 +263,14 @@ def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_
     S_k, W_k = V[:n_state, :], V[n_state:, :]
     S_next = ca.horzcat(V[:n_state, 1:], s_last) if N > 1 else s_last
     col_offsets = [k * n_stage for k in range(N)]
-    stage_rows, J_blocks = jac_stage(S_k, W_k, S_next, P)
+    P_last = P_stages[:, N - 1]
+    stage_rows, J_blocks = jac_stage(S_k, W_k, S_next, P_stages)
     g = assemble_g(stage_rows)
     ng, nx = g.numel(), x.numel()
 
     # Jacobian: stage blocks (no overlap in rows), the final block, the constant start rows.
     rows, cols = _block_entries(ca.jacobian(rows_expr, z).sparsity(), N, [row_of(k) for k in range(N)], col_offsets)
-    J_final = jac_final(s_last, P)
+    J_final = jac_final(s_last, P_last)
     f_rows, f_cols = (np.asarray(v) for v in jac_final.sparsity_out(0).get_triplet())
     start_r, start_c = start_rows
     all_rows = np.concatenate([rows, final_row0 + f_rows, start_r])
@@ -254,7 +280,7 @@ def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_
 
     # Gradient of the objective: stage blocks overlap where s_next is the next s.
     w_effort, w_time = weights
-    stage_efforts, G_blocks = grad_stage(S_k, W_k, S_next, P)
+    stage_efforts, G_blocks = grad_stage(S_k, W_k, S_next, P_stages)
     objective = assemble_f(stage_efforts)
     G_blocks = G_blocks * w_effort
     g_rows = np.concatenate([col_offsets[k] + np.arange(n_z) for k in range(N)])
@@ -275,11 +301,11 @@ def _derivatives(x, P, assemble_g, assemble_f, stage, final, start_rows, layout_
     lam_g = ca.MX.sym("lam_g", ng)
     stage_rows = np.array([row_of(k) for k in range(N)]).T  # n_rows x N global row indices
     LAM = ca.reshape(lam_g[stage_rows.T.ravel().tolist()], n_rows, N)
-    H_blocks, L_blocks = hess_stage(S_k, W_k, S_next, P, LAM, lam_f * w_effort)
+    H_blocks, L_blocks = hess_stage(S_k, W_k, S_next, P_stages, LAM, lam_f * w_effort)
     h_sp = stage_hessian.sparsity()
     h_rows, h_cols = _block_entries(h_sp, N, [np.arange(n_z) + c for c in col_offsets], col_offsets)
     lam_last = lam_g[final_row0 : final_row0 + rows_final.numel()]
-    H_final, L_final = hess_final(s_last, P, lam_last)
+    H_final, L_final = hess_final(s_last, P_last, lam_last)
     hf_rows, hf_cols = (np.asarray(v) for v in hess_final.sparsity_out(0).get_triplet())
     hess = _assemble(
         (nx, nx),
@@ -328,7 +354,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
     scheme = transcription.get(structure.method, structure.degree)
     N = structure.intervals
     free = structure.free_duration
-    layout = Parameters(structure.obstacles)
+    layout = Parameters(structure.obstacles, N)
     S = ca.DM(dynamics.actuation_matrix(structure.actuation))
 
     state_parts, control_parts = scheme.stage_state(), scheme.stage_controls()
@@ -355,8 +381,8 @@ def _build(structure: Structure, function_options: dict) -> Built:
     state_offsets, n_state = _offsets(state_parts)
     control_offsets, n_stage = _offsets(control_parts, n_state)
 
-    # ---- one stage, symbolic in SX
-    p = ca.SX.sym("p", layout.size)
+    # ---- one stage, symbolic in SX: p is the shared parameters and this interval's fraction
+    p = ca.SX.sym("p", layout.stage_size)
     arm = p[layout.slices["arm"]]
     s = ca.SX.sym("s", n_state)
     w = ca.SX.sym("w", n_stage - n_state)
@@ -367,7 +393,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
         o, n, _ = state_offsets[target]
         blocks[alias] = s_next[o : o + n]
     duration = blocks["T"][0] if free else p[layout.slices["duration"]][0]
-    h = duration / N
+    h = duration * p[layout.shared]  # the interval's step [s]: a fraction of the duration
     if next_given:
         blocks["xn"] = scheme.next_node(blocks, h)
 
@@ -436,7 +462,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
     )
     effort_expr = scheme.effort(blocks, h)
     effort_fn = ca.Function("effort_stage", [s, w, s_next, p], [effort_expr], function_options)
-    coefficients_fn = ca.Function(
+    coefficients_stage = ca.Function(
         "coefficients", [s, w, s_next, p], [ca.horzcat(*x_coefficients), ca.horzcat(*u_coefficients)]
     ).map(N)
     final_blocks = {name: s[o : o + n] for name, (o, n, _) in state_offsets.items()}
@@ -459,16 +485,17 @@ def _build(structure: Structure, function_options: dict) -> Built:
     s_last = ca.MX.sym("s_last", n_state)
     S_k, W_k = V[:n_state, :], V[n_state:, :]
     S_next = ca.horzcat(V[:n_state, 1:], s_last) if N > 1 else s_last
-    gaps, colls, ineqs = stage_fn.map(N)(S_k, W_k, S_next, P)
-    efforts = effort_fn.map(N)(S_k, W_k, S_next, P)
+    P_stages = layout.per_stage(P)
+    gaps, colls, ineqs = stage_fn.map(N)(S_k, W_k, S_next, P_stages)
+    efforts = effort_fn.map(N)(S_k, W_k, S_next, P_stages)
     n_gap, n_coll, n_ineq = gap.numel(), collocation.numel(), inequalities.numel()
-    final_eq, final_ineq, goal = final_fn(s_last, P)
+    final_eq, final_ineq, goal = final_fn(s_last, P_stages[:, N - 1])
 
     def assemble_g(rows):
         """The constraint vector from the stages' rows (one column per stage)."""
         return ca.vertcat(
             rows[:n_gap, 0],
-            start_fn(V[:n_state, 0], P),
+            start_fn(V[:n_state, 0], P_stages[:, 0]),
             rows[n_gap:, 0],
             ca.vec(rows[:, 1:]),
             final_eq,
@@ -476,6 +503,10 @@ def _build(structure: Structure, function_options: dict) -> Built:
             goal,
         )
 
+    S_in, W_in, N_in = ca.MX.sym("S", n_state, N), ca.MX.sym("W", n_stage - n_state, N), ca.MX.sym("S_next", n_state, N)
+    coefficients_fn = ca.Function(
+        "coefficients", [S_in, W_in, N_in, P], coefficients_stage(S_in, W_in, N_in, layout.per_stage(P))
+    )
     g = assemble_g(ca.vertcat(gaps, colls, ineqs))
     pattern = [0.0] * n_gap + [0.0] * n_coll + [np.inf] * n_ineq
     upper = np.array(
@@ -515,6 +546,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
         derivatives = _derivatives(
             x,
             P,
+            P_stages,
             assemble_g,
             assemble_f,
             (s, w, s_next, p, ca.vertcat(gap, collocation, inequalities), effort_expr),

@@ -127,28 +127,57 @@ class Plan:
         return found
 
 
+def mesh_of(problem: Problem) -> np.ndarray:
+    """The problem's mesh: each interval's fraction of the duration, shape (N,),
+    summing to 1 (uniform unless :func:`armopt.refine.refine` moved its points)."""
+    tr = problem.transcription
+    if tr.mesh is not None:
+        return np.asarray(tr.mesh, dtype=float)
+    return np.full(tr.intervals, 1.0 / tr.intervals)
+
+
+def node_fractions(mesh: np.ndarray) -> np.ndarray:
+    """The nodes' times as fractions of the duration, shape (N + 1,), from 0 to 1."""
+    breaks = np.concatenate([[0.0], np.cumsum(mesh)])
+    breaks[-1] = 1.0
+    return breaks
+
+
 def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndarray:
     """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
     guess satisfies the dynamics and only the cost is left to improve."""
-    N = built.structure.intervals
-    T = guess.duration
-    x0 = np.zeros(built.nx)
     arm = problem.arm
     S_inv = np.linalg.inv(arm.actuation_matrix)
-    blocks = [(c, built.index[name], np.arange(N) / N) for name, c in built.components.items()]
-    blocks += [(built.components[name], idx[None, :], np.array([1.0])) for name, idx in built.last.items()]
-    for component, idx, t_nodes in blocks:
-        t = (t_nodes + component.offset / N) * T
+
+    def motion(t):
+        q, qd, qdd = guess_motion(problem, guess, t)
+        return q, qd, qdd, _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
+
+    return vector_of_motion(built, problem, motion, guess.duration)
+
+
+def vector_of_motion(built: nlp.Built, problem: Problem, motion, duration: float) -> np.ndarray:
+    """The NLP's vector sampled from ``motion(t) -> (q, qd, qdd, tau)`` (each (n, 2))
+    at every block's time on the problem's mesh; ``duration`` [s]."""
+    N = built.structure.intervals
+    T = duration
+    x0 = np.zeros(built.nx)
+    mesh = mesh_of(problem)
+    starts = node_fractions(mesh)[:-1]
+    blocks = [(c, built.index[name], starts, mesh) for name, c in built.components.items()]
+    blocks += [(built.components[name], idx[None, :], np.array([1.0]), np.zeros(1)) for name, idx in built.last.items()]
+    for component, idx, t_nodes, h in blocks:
+        t = np.minimum(t_nodes + component.offset * h, 1.0) * T
         if component.kind == "duration":
             x0[idx] = T
             continue
-        q, qd, qdd = guess_motion(problem, guess, t)
+        q, qd, qdd, tau = motion(t)
         if component.kind == "state":
             x0[idx] = np.hstack([q, qd])
         elif component.kind == "accel":
             x0[idx] = qdd
         elif component.kind == "torque":
-            x0[idx] = _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
+            x0[idx] = tau
     return x0
 
 
@@ -217,6 +246,7 @@ def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: floa
         torque_limit=problem.limits.torque if problem.limits.torque is not None else (0.0, 0.0),
         velocity_limit=problem.limits.velocity if problem.limits.velocity is not None else (0.0, 0.0),
         obstacles=obstacles,
+        mesh=mesh_of(problem),
     )
 
 
@@ -326,7 +356,7 @@ def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float)
     x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], S_next, p))
     x_coeffs = x_coeffs.reshape(4, N, -1).transpose(1, 2, 0)
     u_coeffs = u_coeffs.reshape(2, N, -1).transpose(1, 2, 0)
-    breaks = np.linspace(0.0, duration, N + 1)
+    breaks = duration * node_fractions(built.parameters.mesh(p))
     return Trajectory(PiecewisePolynomial(breaks, x_coeffs), PiecewisePolynomial(breaks, u_coeffs))
 
 
@@ -341,7 +371,7 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
     p = _parameters(built, problem, guess.winding, duration)
     trajectory = _trajectory(built, x, p, duration)
     N = built.structure.intervals
-    t = np.linspace(0.0, duration, N + 1)
+    t = trajectory.state_poly.breaks
     states = trajectory.state(t)
     tau = trajectory.torque(t)
     # The scheme's own quadrature of the effort, as in the objective.

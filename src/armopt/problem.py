@@ -38,6 +38,8 @@ class Endpoint:
     velocity: tuple[float, float] = (0.0, 0.0)
     xy: tuple[float, float] | None = None
     elbow: str | None = None
+    #: at rest with zero acceleration here, so the torque is the holding torque G(q)
+    hold: bool = False
 
     @property
     def state(self) -> np.ndarray:
@@ -83,6 +85,15 @@ class Transcription:
     solver: str = "auto"  # auto | ipopt | fatrop (see armopt.planner.choose_solver)
     dynamics: str = "implicit"  # implicit (accelerations as variables) | explicit
     jit: bool = False  # compile the NLP's functions to C (needs a C compiler; see armopt.nlp)
+    tolerance: float = 1e-5  # local state error per interval [rad] (docs/accuracy.md)
+    refine: bool = True  # refine the mesh until every interval meets the tolerance
+    max_intervals: int | None = None  # the cap on refinement; None: max(400, intervals)
+    #: each interval's fraction of the duration (set by refinement; None: uniform)
+    mesh: tuple | None = None
+
+    @property
+    def interval_cap(self) -> int:
+        return self.max_intervals if self.max_intervals is not None else max(400, self.intervals)
 
 
 @dataclass(frozen=True)
@@ -110,6 +121,7 @@ class Tracking:
     settle: float = 0.5  # [s] simulated past the plan's end
     noise: float = 0.0  # std of angle measurement noise [rad]
     seed: int = 0
+    max_rms_m: float = 0.005  # a controller whose RMS end-effector error exceeds this [m] fails
 
 
 @dataclass(frozen=True)
@@ -266,18 +278,21 @@ def _endpoint(r: _Reader, arm: Arm) -> Endpoint:
     if has_xy == has_q:
         r.fail("give exactly one of xy (a point, solved by IK) or q (absolute angles)")
     velocity = r.pair("velocity") or (0.0, 0.0)
+    hold = r.boolean("hold", False)
+    if hold and any(velocity):
+        r.fail("a hold ends at rest: give no velocity (or zero)", r.key("hold"))
     if has_q:
         if r.has("elbow"):
             r.fail("elbow goes with xy only", r.key("elbow"))
         q = r.pair("q")
-        return Endpoint(q=q, velocity=velocity)
+        return Endpoint(q=q, velocity=velocity, hold=hold)
     xy = r.pair("xy")
     elbow = r.choice("elbow", ELBOWS, default="positive")
     try:
         q = arm.ik(xy, elbow)
     except UnreachableError as error:
         r.fail(str(error), r.key("xy"))
-    return Endpoint(q=(float(q[0]), float(q[1])), velocity=velocity, xy=xy, elbow=elbow)
+    return Endpoint(q=(float(q[0]), float(q[1])), velocity=velocity, xy=xy, elbow=elbow, hold=hold)
 
 
 def _duration(source, data) -> Duration:
@@ -325,7 +340,7 @@ def _controller(source, key, data) -> Controller:
 
 
 def _tracking(source, data) -> Tracking:
-    r = _reader(source, "tracking", data, ("rate_hz", "controllers", "plant", "disturbance", "settle", "noise", "seed"))
+    r = _reader(source, "tracking", data, ("rate_hz", "controllers", "plant", "disturbance", "settle", "noise", "seed", "max_rms_m"))
     rate = r.number("rate_hz", default=1000.0, minimum=1.0)
     controllers = ()
     raw = r.raw("controllers")
@@ -359,8 +374,12 @@ def _tracking(source, data) -> Tracking:
     settle = r.number("settle", default=0.5, minimum=0.0)
     noise = r.number("noise", default=0.0, minimum=0.0)
     seed = r.number("seed", default=0, minimum=0, integer=True)
+    max_rms = r.number("max_rms_m", default=0.005, minimum=0.0, strict_min=True)
     r.done()
-    return Tracking(rate_hz=rate, controllers=controllers, plant=plant, disturbance=disturbance, settle=settle, noise=noise, seed=seed)
+    return Tracking(
+        rate_hz=rate, controllers=controllers, plant=plant, disturbance=disturbance, settle=settle, noise=noise, seed=seed,
+        max_rms_m=max_rms,
+    )
 
 
 TOP_KEYS = ("name", "arm", "start", "goal", "duration", "cost", "limits", "obstacles", "transcription", "tracking")
@@ -382,7 +401,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     endpoints = {}
     for which in ("start", "goal"):
         r = top.sub(which, required=True)
-        r.known = ("xy", "q", "elbow", "velocity")
+        r.known = ("xy", "q", "elbow", "velocity", "hold")
         endpoints[which] = _endpoint(r, arm)
         r.done()
 
@@ -426,14 +445,21 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     transcription = Transcription()
     r = top.sub("transcription")
     if r is not None:
-        r.known = ("method", "intervals", "degree", "solver", "dynamics", "jit")
+        r.known = ("method", "intervals", "degree", "solver", "dynamics", "jit", "tolerance", "refine", "max_intervals")
         method = r.choice("method", METHODS, default="hermite-simpson")
         degree = r.number("degree", minimum=1, maximum=9, integer=True)
         if degree is not None and method != "radau":
             r.fail("degree goes with method: radau only", "transcription.degree")
+        intervals = r.number("intervals", default=50, minimum=1, maximum=5000, integer=True)
+        cap = r.number("max_intervals", minimum=1, maximum=5000, integer=True)
+        if cap is not None and cap < intervals:
+            r.fail(f"must be >= transcription.intervals ({intervals}), got {cap}", "transcription.max_intervals")
         transcription = Transcription(
             method=method,
-            intervals=r.number("intervals", default=50, minimum=1, maximum=5000, integer=True),
+            intervals=intervals,
+            tolerance=r.number("tolerance", default=1e-5, minimum=0.0, strict_min=True),
+            refine=r.boolean("refine", True),
+            max_intervals=cap,
             degree=degree if degree is not None else (3 if method == "radau" else None),
             solver=r.choice("solver", SOLVERS, default="auto"),
             dynamics=r.choice("dynamics", DYNAMICS, default="implicit"),
@@ -466,6 +492,11 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
 def _check_consistency(problem: Problem):
     """Input errors that need more than one key: endpoints inside obstacles or outside limits."""
     source = problem.source
+    if problem.start.hold and problem.transcription.method == "radau":
+        raise ProblemError(
+            f"{source}: start.hold: radau has no torque variable at the start (its torque there is extrapolated); "
+            "use hermite-simpson or trapezoidal"
+        )
     for which in ("start", "goal"):
         endpoint = getattr(problem, which)
         key = f"{which}.xy" if endpoint.xy is not None else f"{which}.q"
