@@ -25,11 +25,12 @@ def converged_cost():
 
 
 def _cost(method, degree, intervals):
-    tr = {"method": method, "intervals": intervals}
+    # A fixed uniform mesh: these tests study the schemes, not the refinement.
+    tr = {"method": method, "intervals": intervals, "refine": False}
     if degree:
         tr["degree"] = degree
     plan = solve(make_problem(transcription=tr))
-    assert plan.success, plan.message
+    assert plan.converged, plan.message
     return plan
 
 
@@ -115,8 +116,10 @@ def test_free_duration_is_no_worse_than_any_fixed_duration():
         fixed = solve(make_problem(duration=T), starts=2)
         assert fixed.success
         assert free.cost <= fixed.effort + weight * T + 1e-6 * free.cost, T
-    # Distinct local optima were found and reported; the best is kept.
-    assert free.cost == min(s.cost for s in free.starts if s.status == "optimal")
+    # Distinct local optima were found and reported; the best is kept (and then
+    # refined: the starts' costs are on the starting mesh, as is the first one refined).
+    best = min((s for s in free.starts if s.status == "optimal"), key=lambda s: s.cost)
+    assert free.best_start == best.label and free.refinement["meshes"][0]["cost"] == best.cost
 
 
 def test_an_active_torque_limit_holds_densely():

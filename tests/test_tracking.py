@@ -138,13 +138,17 @@ def test_cli_track_writes_tracking_json(tmp_path):
         [sys.executable, "-m", "armopt", "track", str(ROOT / "problems" / "reach.yaml"), "--out", str(tmp_path), "--no-figures"],
         capture_output=True, text=True, timeout=600,
     )
-    assert result.returncode == 0, result.stderr
+    # reach.yaml's spring without feedforward (for contrast, ~25 mm) misses the
+    # default tracking.max_rms_m of 5 mm: its files are written, and the exit code says so.
+    assert result.returncode == 1, result.stderr
     entries = json.loads((tmp_path / "reach" / "tracking.json").read_text())
     assert len(entries) == 4
     for entry in entries:
-        for key in ("kind", "rms_error_m", "max_error_m", "final_error_m", "effort"):
+        for key in ("kind", "rms_error_m", "max_error_m", "final_error_m", "effort", "status", "failure"):
             assert key in entry
     assert entries[0]["rms_error_m"] < 1e-3
+    assert [e["status"] for e in entries] == ["ok", "failed", "ok", "ok"]
+    assert "exceeds tracking.max_rms_m" in entries[1]["failure"]
 
 
 def test_sensor_noise_is_seeded_and_costs_accuracy(plan):

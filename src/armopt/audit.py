@@ -1,28 +1,53 @@
-"""The audit: what a plan does between the nodes, checked densely, and an
-independent open-loop replay of its torques."""
+"""The audit: what a plan does between the nodes, checked densely, with units,
+thresholds and a verdict (docs/accuracy.md).
+
+- **Local error** [rad], the accuracy criterion: on each interval, the plan's own
+  torques are integrated from the interval's start state by SciPy's DOP853 at
+  tight tolerances, and compared with the collocation polynomial over the
+  interval. Per interval it is the larger of the worst angle error [rad] and
+  the worst rate error [rad/s] times the interval's length [s] (the angle
+  error that rate error makes over one interval). The plan meets its
+  tolerance when every interval's local error is at most
+  ``transcription.tolerance``.
+- **Replay error** [rad]: the plan's torques replayed open loop from the start
+  over the whole plan. An open-loop unstable swing amplifies any local error
+  (a pendulum passing upright), so it is reported, not judged.
+- **Violations**, per kind and in its unit (torque [N m], velocity [rad/s],
+  elbow [rad], obstacle [m]): the worst excess over the limit on dense samples
+  between the nodes, 0 when the limit holds (slack is not a violation). One
+  above its threshold (:func:`thresholds`) makes the plan ``violates-limits``.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.integrate import solve_ivp
 
 from . import dynamics
 from .integrate import integrate_torques
 from .problem import Problem
 from .trajectory import Trajectory
 
+#: DOP853's tolerances for the local error: far below any sensible ``transcription.tolerance``.
+RTOL, ATOL = 1e-11, 1e-13
+UNITS = {"torque": "N m", "velocity": "rad/s", "elbow": "rad", "obstacle": "m"}
+
 
 @dataclass
 class Audit:
-    """What the plan does between the nodes, checked densely.
+    """What the plan does between the nodes (see the module's docstring for units).
 
-    ``max_defect``: largest ``|xdot_interp - f(x, tau)|`` over the samples
-    [rad/s for the angle rows, rad/s^2 for the rate rows]; ``violations``: the
-    worst excess of each constraint [N m, rad/s, rad, m] (<= 0 is satisfied);
+    ``local_errors``: shape (N,), each interval's local error [rad];
+    ``local_error``: their largest; ``tolerance`` [rad]: what they are judged
+    against; ``max_defect``: largest ``|xdot_interp - f(x, tau)|`` over the samples
+    [rad/s for the angle rows, rad/s^2 for the rate rows], a diagnostic;
+    ``violations``: the worst excess of each limit, in its unit (0: satisfied);
     ``replay_error``: largest angle error at the goal [rad] when the plan's
-    torques are replayed open loop from the start state; ``replay_velocity_error``
-    likewise [rad/s].
+    torques are replayed open loop from the start; ``replay_velocity_error``
+    likewise [rad/s]; ``verdict``: ``ok``, ``inaccurate`` or ``violates-limits``;
+    ``warnings``: the verdict in words, one line per finding.
     """
 
     max_defect: float
@@ -30,11 +55,98 @@ class Audit:
     replay_error: float
     replay_velocity_error: float
     samples_per_interval: int
+    local_errors: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tolerance: float = float("inf")
+    thresholds: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+
+    @property
+    def local_error(self) -> float:
+        return float(self.local_errors.max()) if len(self.local_errors) else 0.0
 
     @property
     def max_violation(self) -> float:
         return max(self.violations.values(), default=0.0)
 
+    @property
+    def accurate(self) -> bool:
+        return self.local_error <= self.tolerance
+
+    @property
+    def violated(self) -> dict:
+        """The limits violated beyond their thresholds: kind -> excess."""
+        return {k: v for k, v in self.violations.items() if v > self.thresholds.get(k, 0.0)}
+
+    @property
+    def verdict(self) -> str:
+        if self.violated:
+            return "violates-limits"
+        return "ok" if self.accurate else "inaccurate"
+
+
+def thresholds(problem: Problem) -> dict:
+    """The excess over each limit that counts as a violation, in the limit's unit.
+
+    Torque and velocity limits are enforced densely (Bernstein bounds), so only
+    the solver's own tolerance is allowed: 1e-6 of the limit. The elbow (and
+    the angles) are enforced at the collocation points; an excess below the
+    accuracy tolerance [rad] is within what the plan claims to know about its
+    path. For obstacles, that tolerance moves the tip by at most the arm's reach
+    times it [m].
+    """
+    tol = problem.transcription.tolerance
+    limits = problem.limits
+    out = {}
+    if limits.torque is not None:
+        out["torque"] = 1e-6 * max(limits.torque)
+    if limits.velocity is not None:
+        out["velocity"] = 1e-6 * max(limits.velocity)
+    if limits.elbow is not None:
+        out["elbow"] = tol
+    if problem.obstacles:
+        out["obstacle"] = tol * sum(problem.arm.lengths)
+    return out
+
+
+def _piece_values(coeffs: np.ndarray, s: float) -> np.ndarray:
+    """Every interval's own polynomial at normalised time ``s``: shape (N, dim).
+    (At ``s = 1`` this is interval k's end, not interval k + 1's start.)"""
+    out = coeffs[:, -1]
+    for i in range(coeffs.shape[1] - 2, -1, -1):
+        out = out * s + coeffs[:, i]
+    return out
+
+
+def local_errors(arm, trajectory: Trajectory, samples: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """Each interval's local error: (angle error [rad], rate error [rad/s]), shape (N,) each.
+
+    All intervals are integrated together in normalised time ``s`` in [0, 1]
+    (``dx_k/ds = h_k f(x_k, tau_k(s))``, each from its own start state and with
+    its own torque polynomial, so a torque that jumps at a node is followed
+    exactly) by DOP853 at ``RTOL``/``ATOL``, and compared with the state
+    polynomial at ``samples + 1`` points of each interval.
+    """
+    state, torque = trajectory.state_poly, trajectory.torque_poly
+    h = np.diff(state.breaks)
+    N = len(h)
+    S = arm.actuation_matrix
+    ode = dynamics.ode.map(N)
+    p = arm.parameters
+
+    def rate(s, y):
+        x = y.reshape(N, 4)
+        u = _piece_values(torque.coeffs, s) @ S.T
+        return (np.asarray(ode(x.T, u.T, p)).T * h[:, None]).ravel()
+
+    s_eval = np.linspace(0.0, 1.0, samples + 1)
+    x0 = _piece_values(state.coeffs, 0.0)
+    result = solve_ivp(rate, (0.0, 1.0), x0.ravel(), method="DOP853", rtol=RTOL, atol=ATOL, t_eval=s_eval)
+    if not result.success or result.y.shape[1] != len(s_eval):
+        return np.full(N, np.inf), np.full(N, np.inf)
+    integrated = result.y.reshape(N, 4, len(s_eval))
+    polynomial = np.stack([_piece_values(state.coeffs, s) for s in s_eval], axis=2)
+    error = np.abs(integrated - polynomial)
+    return error[:, :2].max(axis=(1, 2)), error[:, 2:].max(axis=(1, 2))
 
 
 def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, samples_per_interval: int = 10) -> Audit:
@@ -46,27 +158,52 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     f = np.asarray(dynamics.ode(x.T, u.T, arm.parameters)).T  # column-wise over the samples
     defect = float(np.abs(xdot - f).max())
     limits = plan_problem.limits
-    violations = {}
+    excess = {}
     if limits.torque is not None:
-        violations["torque"] = float((np.abs(tau) - np.array(limits.torque)).max())
+        excess["torque"] = float((np.abs(tau) - np.array(limits.torque)).max())
     if limits.velocity is not None:
-        violations["velocity"] = float((np.abs(x[:, 2:]) - np.array(limits.velocity)).max())
+        excess["velocity"] = float((np.abs(x[:, 2:]) - np.array(limits.velocity)).max())
     if limits.elbow is not None:
         theta = x[:, 1] - x[:, 0]
-        violations["elbow"] = float(max((limits.elbow[0] - theta).max(), (theta - limits.elbow[1]).max()))
+        excess["elbow"] = float(max((limits.elbow[0] - theta).max(), (theta - limits.elbow[1]).max()))
     if plan_problem.obstacles:
         tip = arm.fk_many(x[:, :2])
-        violations["obstacle"] = float(max((o.radius - np.hypot(*(tip - o.center).T)).max() for o in plan_problem.obstacles))
+        excess["obstacle"] = float(max((o.radius - np.hypot(*(tip - o.center).T)).max() for o in plan_problem.obstacles))
+    violations = {kind: max(0.0, value) for kind, value in excess.items()}
+    angle_errors, rate_errors = local_errors(arm, trajectory)
+    local = np.maximum(angle_errors, rate_errors * np.diff(trajectory.state_poly.breaks))
     # Open-loop replay through RK4 at a step far below the mesh's.
     N = len(trajectory.state_poly.breaks) - 1
     steps = max(400, 8 * N)
     times = np.linspace(0.0, trajectory.duration, steps + 1)
     replay = integrate_torques(arm, x[0], times, trajectory.torque, substeps=1)
     end = replay[-1]
-    return Audit(
+    result = Audit(
         max_defect=defect,
         violations=violations,
         replay_error=float(np.abs(end[:2] - goal[:2]).max()),
         replay_velocity_error=float(np.abs(end[2:] - goal[2:]).max()),
         samples_per_interval=samples_per_interval,
+        local_errors=local,
+        tolerance=plan_problem.transcription.tolerance,
+        thresholds=thresholds(plan_problem),
     )
+    result.warnings = _warnings(result)
+    return result
+
+
+def _warnings(audit: Audit) -> list[str]:
+    """The findings in words, worst first: violations, then accuracy."""
+    out = []
+    for kind, value in audit.violated.items():
+        out.append(
+            f"{kind} limit violated between the nodes by {value:.3g} {UNITS[kind]} "
+            f"(threshold {audit.thresholds[kind]:.3g} {UNITS[kind]})"
+        )
+    if not audit.accurate:
+        bad = int(np.sum(audit.local_errors > audit.tolerance))
+        out.append(
+            f"inaccurate: local error {audit.local_error:.3g} rad exceeds the tolerance {audit.tolerance:.3g} rad "
+            f"on {bad} of {len(audit.local_errors)} intervals"
+        )
+    return out

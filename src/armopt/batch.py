@@ -32,7 +32,7 @@ BASE_COLUMNS = [
     "success", "effort", "build_time_s", "method", "intervals", "solver",
     "max_defect", "max_violation", "replay_error", "source", "content_hash", "reused", "error",
 ]
-TRACK_COLUMNS = ["track_kind", "track_rms_error_m", "track_max_error_m", "track_final_error_m"]
+TRACK_COLUMNS = ["track_kind", "track_rms_error_m", "track_max_error_m", "track_final_error_m", "track_failed"]
 
 
 @dataclass(frozen=True)
@@ -97,6 +97,7 @@ def _row(point: Point, summary: dict | None, tracking: list | None, digest: str,
             track_rms_error_m=first.get("rms_error_m"),
             track_max_error_m=first.get("max_error_m"),
             track_final_error_m=first.get("final_error_m"),
+            track_failed=sum(1 for r in tracking if r.get("status") == "failed"),  # controllers that fail
         )
     for key, value in point.values:
         row[key] = value if not isinstance(value, (list, tuple)) else ",".join(map(str, value))

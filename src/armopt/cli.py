@@ -92,12 +92,15 @@ def _cmd_track(args) -> int:
         print(describe_plan(plan, folder))
         if not plan.success:
             code = max(code, EXIT_FAILED)
+        if not plan.converged:
             print("  not tracked: the plan did not converge")
             continue
         results = track(plan, rate_hz=args.rate)
         for r in results:
             for warning in r.warnings:
                 print(f"  warning: {r.label}: {warning}", file=sys.stderr)
+            if not r.passed:
+                code = max(code, EXIT_FAILED)
         write_json(folder / "tracking.json", [r.to_dict() for r in results])
         if not args.no_figures:
             from .plots import plot_tracking
@@ -142,7 +145,13 @@ def _cmd_batch(args) -> int:
     )
     views = [] if result.interrupted else plot_batch(args.out)
     print(f"wrote {args.out}/batch.csv, {args.out}/batch.json" + "".join(f", {v}" for v in views))
-    return 130 if result.interrupted else result.exit_code
+    if result.interrupted:
+        return 130
+    failing = [row["name"] for row in result.rows if str(row.get("track_failed") or 0) not in ("0", "")]
+    if failing:
+        print(f"armopt: warning: a tracked controller failed on {len(failing)} problems: {', '.join(failing[:5])}", file=sys.stderr)
+        return max(result.exit_code, EXIT_FAILED)
+    return result.exit_code
 
 
 def _cmd_plot(args) -> int:

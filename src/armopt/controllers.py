@@ -145,7 +145,7 @@ def from_spec(spec) -> "VirtualSpring | JointPD | ComputedTorque":
 DEFAULTS = (VirtualSpring(), JointPD(), ComputedTorque())
 
 
-def stability_limit(controller, arm, configurations, dt: float) -> list[str]:
+def stability_limit(controller, arm, configurations, dt: float, safety: float = 2.0) -> list[str]:
     """Warnings where the digital loop at step ``dt`` is likely unstable.
 
     For a mass ``m`` under a zero-order-held spring ``K`` and damper ``D``, the
@@ -153,12 +153,14 @@ def stability_limit(controller, arm, configurations, dt: float) -> list[str]:
     (Jury's test on the 2x2 step matrix). armopt applies it per axis with the
     lightest effective mass seen along the plan: the Cartesian mass
     ``(J M^-1 J^T)^-1`` for the spring, ``M`` for joint PD, 1 for computed
-    torque, with a safety factor of 2.
+    torque, with a safety factor ``safety`` (1: the exact test, which warns
+    only for a loop that is unstable).
     """
     warnings = []
     if isinstance(controller, ComputedTorque):
         masses = [1.0]
         k, d = np.array(controller.kp), np.array(controller.kd)
+        units = ("1/s", "1/s^2", "")
     else:
         masses = []
         for q in configurations:
@@ -170,16 +172,16 @@ def stability_limit(controller, arm, configurations, dt: float) -> list[str]:
                 masses.append(float(np.linalg.eigvalsh(M).min()))
         k = np.array(controller.stiffness if isinstance(controller, VirtualSpring) else controller.kp)
         d = np.array(controller.damping if isinstance(controller, VirtualSpring) else controller.kd)
+        units = ("N s/m", "N/m", " kg") if isinstance(controller, VirtualSpring) else ("N m s/rad", "N m/rad", " kg m^2")
     m = min(masses)
-    safety = 2.0
     if np.any(d * dt / m > 2.0 / safety):
         warnings.append(
-            f"damping {d.max():g} is too high for the control period {dt * 1e3:g} ms: the loop is likely unstable "
-            f"above {2.0 / safety * m / dt:.3g} (lightest effective mass {m:.3g})"
+            f"damping {d.max():g} {units[0]} is too high for the control period {dt * 1e3:g} ms: the loop is likely unstable "
+            f"above {2.0 / safety * m / dt:.3g} {units[0]} (lightest effective mass {m:.3g}{units[2]})"
         )
     if np.any(k * dt > 2.0 * d / safety):
         warnings.append(
-            f"stiffness {k.max():g} is too high for the control period {dt * 1e3:g} ms and damping {d.min():g}: "
-            f"the loop is likely unstable above {2.0 * d.min() / safety / dt:.3g}"
+            f"stiffness {k.max():g} {units[1]} is too high for the control period {dt * 1e3:g} ms and damping {d.min():g} {units[0]}: "
+            f"the loop is likely unstable above {2.0 * d.min() / safety / dt:.3g} {units[1]}"
         )
     return warnings

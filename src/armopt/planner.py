@@ -46,6 +46,8 @@ UNIFIED_STATUS = {
     "SOLVER_RET_NAN": "invalid-number",
 }
 SUCCESS = ("optimal", "acceptable")
+#: a converged plan whose audit finds it misses its tolerance, or a limit between the nodes
+VERDICT_STATUS = ("inaccurate", "violates-limits")
 
 
 # ---------------------------------------------------------------------- results
@@ -68,7 +70,11 @@ class Plan:
     Arrays are at the mesh nodes ``t`` (shape (N + 1,)): ``q``, ``qd`` shape
     (N + 1, 2) [rad, rad/s], ``tau`` motor torques in the arm's actuation
     (N + 1, 2) [N m]. ``trajectory`` is the scheme's own interpolant, for any time.
-    A failed solve keeps its status and its last iterate.
+    A failed solve keeps its status and its last iterate. A converged solve
+    whose audit finds a limit violated between the nodes, or an interval
+    above ``transcription.tolerance``, has status ``violates-limits`` or
+    ``inaccurate`` and ``success`` False; ``solver_status`` keeps the solver's
+    word and ``warnings`` says what is wrong, in words.
     """
 
     problem: Problem
@@ -100,6 +106,22 @@ class Plan:
     #: the NLP's solution vector and the structure it belongs to (for warm starts)
     solution: np.ndarray | None = None
     structure: object = None
+    #: the solver's own status (``status`` may be the audit's verdict instead)
+    solver_status: str = ""
+    #: what the audit found wrong, one line each (empty when the plan is sound)
+    warnings: list = field(default_factory=list)
+    #: how the mesh was refined (see :mod:`armopt.refine`), or None
+    refinement: dict | None = None
+
+    @property
+    def converged(self) -> bool:
+        """Whether the solver converged (whatever the audit then found)."""
+        return self.solver_status in SUCCESS
+
+    @property
+    def mesh(self) -> np.ndarray:
+        """Each interval's length as a fraction of the duration, shape (N,)."""
+        return np.diff(self.t) / self.duration
 
     @property
     def jit(self) -> bool:
@@ -267,7 +289,29 @@ def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]
             lbx[idx], ubx[idx] = -tau, tau
         elif component.kind == "duration":
             lbx[idx], ubx[idx] = problem.duration.min, problem.duration.max
+    for endpoint, at_start in ((problem.start, True), (problem.goal, False)):
+        if endpoint.hold:
+            idx, value = _hold(built, problem, endpoint, at_start)
+            lbx[idx], ubx[idx] = value, value
     return lbx, ubx
+
+
+def _hold(built: nlp.Built, problem: Problem, endpoint, at_start: bool):
+    """Where and to what an end's hold fixes the NLP: at rest there (the end
+    state's velocity is zero), zero acceleration makes the torque the holding
+    torque ``S^-1 G(q)``. With accelerations as variables, the acceleration at
+    the end is fixed at 0 and the dynamics rows give the torque; with them
+    substituted (explicit), the torque is fixed at the holding torque."""
+    explicit = built.structure.dynamics == "explicit"
+    if built.structure.method == "radau":  # the last Radau point is the end; none is the start
+        d = built.structure.degree
+        idx = built.index[f"U{d}" if explicit else f"A{d}"][-1]
+    elif at_start:
+        idx = built.index["u" if explicit else "a"][0]
+    else:
+        idx = built.last["u" if explicit else "a"]
+    value = problem.arm.gravity_torques(endpoint.q) if explicit else np.zeros(2)
+    return idx, value
 
 
 # ---------------------------------------------------------------------- solving
@@ -403,9 +447,14 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
         winding=guess.winding - base_winding(problem),
         solution=x,
         structure=built.structure,
+        solver_status=outcome.status,
     )
     if np.all(np.isfinite(x)):
         plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
+        plan.warnings = list(plan.audit.warnings)
+        if success and plan.audit.verdict != "ok":
+            plan.status, plan.success = plan.audit.verdict, False
+            plan.message += f"; audit: {plan.audit.verdict}"
     return plan
 
 
@@ -457,7 +506,7 @@ def solve(
         if warm.status in SUCCESS:
             label = Guess("warm start", duration, k0)
             info = [StartOutcome(label.label, warm.status, warm.f, duration, warm.iterations, warm.solve_time_s)]
-            return _plan(built, problem, warm, label, build_time, warm.solve_time_s, info)
+            return _refined(problem, _plan(built, problem, warm, label, build_time, warm.solve_time_s, info))
     if workers is None:
         workers = min(len(guesses), os.cpu_count() or 1)
     outcomes = _solve_starts(built, problem, guesses, lbx, ubx, workers)
@@ -487,7 +536,14 @@ def solve(
         solve_time += extra
     plan = _plan(built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
     plan.obstacle_margins = None if margins is None else [float(m) for m in margins]
-    return plan
+    return _refined(problem, plan)  # accuracy (issue 13): the lead moves this call after the search
+
+
+def _refined(problem: Problem, plan: Plan) -> Plan:
+    """The plan on a mesh refined to meet ``transcription.tolerance`` (see :mod:`armopt.refine`)."""
+    from .refine import refine
+
+    return refine(problem, plan) if problem.transcription.refine else plan
 
 
 def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: int = 6):

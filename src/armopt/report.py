@@ -59,24 +59,37 @@ def describe_plan(plan, folder=None) -> str:
         for s in optima[:4]:
             lines.append(f"    cost {_g(s.cost, 8)}  T {_g(s.duration)} s  from '{s.label}'")
     if audit:
-        worst = ", ".join(f"{k} {_g(v, 3)}" for k, v in audit.violations.items()) or "none"
+        from .audit import UNITS
+
+        worst = ", ".join(f"{k} {_g(v, 3)} {UNITS[k]}" for k, v in audit.violations.items()) or "no limits"
+        verdict = "meets" if audit.accurate else "MISSES"
         lines.append(
-            f"  audit: max defect {_g(audit.max_defect, 3)}, replay error at goal {_g(audit.replay_error, 3)} rad, "
-            f"worst constraint excess: {worst}"
+            f"  audit: local error {_g(audit.local_error, 3)} rad {verdict} the tolerance {_g(audit.tolerance, 3)} rad; "
+            f"open-loop replay error at goal {_g(audit.replay_error, 3)} rad; "
+            f"violation between the nodes (0 = none): {worst}"
         )
+        if plan.refinement and len(plan.refinement["meshes"]) > 1:
+            counts = " -> ".join(str(m["intervals"]) for m in plan.refinement["meshes"])
+            lines.append(f"  mesh refined: {counts} intervals in {plan.refinement['time_s']:.2f} s")
+    for warning in plan.warnings:
+        lines.append(f"  warning: {warning}")
     if folder is not None:
         lines.append(f"  wrote {folder}/")
     return "\n".join(lines)
 
 
 def describe_tracking(results) -> str:
-    """A comparison table of the controllers."""
-    header = f"  {'controller':<44} {'rms [mm]':>9} {'max [mm]':>9} {'final [mm]':>10} {'settle [s]':>10} {'effort':>8} {'sat [s]':>7}"
+    """A comparison table of the controllers, each with its verdict."""
+    header = (
+        f"  {'controller':<44} {'rms [mm]':>9} {'max [mm]':>9} {'final [mm]':>10} {'settle [s]':>10} {'effort':>8} "
+        f"{'sat [s]':>7}  verdict"
+    )
     lines = [header]
     for r in results:
         settle = "-" if r.settle_time_s is None else f"{r.settle_time_s:.3f}"
+        verdict = "ok" if r.passed else f"FAILED: {r.failure}"
         lines.append(
             f"  {r.label:<44} {r.rms_error_m * 1e3:9.3g} {r.max_error_m * 1e3:9.3g} {r.final_error_m * 1e3:10.3g} "
-            f"{settle:>10} {r.effort:8.4g} {r.saturated_time_s:7.3g}"
+            f"{settle:>10} {r.effort:8.4g} {r.saturated_time_s:7.3g}  {verdict}"
         )
     return "\n".join(lines)

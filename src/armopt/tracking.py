@@ -12,6 +12,8 @@ from .simulate import Run, simulate
 
 #: An end-effector error below this [m] counts as settled.
 SETTLE_TOLERANCE = 1e-3
+#: The default of ``tracking.max_rms_m`` [m]: a controller whose RMS error exceeds it fails.
+MAX_RMS_M = 0.005
 
 
 @dataclass
@@ -26,14 +28,25 @@ class TrackingResult:
     peak_torque: list
     saturated_time_s: float
     warnings: list = field(default_factory=list)
+    #: the RMS error [m] above which the controller fails (``tracking.max_rms_m``)
+    max_rms_m: float = MAX_RMS_M
+    #: why the controller fails (divergence, or the RMS error over its threshold); None if it passes
+    failure: str | None = None
     run: Run | None = None
     desired_xy: np.ndarray | None = None
     actual_xy: np.ndarray | None = None
+
+    @property
+    def passed(self) -> bool:
+        return self.failure is None
 
     def to_dict(self) -> dict:
         return {
             "kind": self.kind,
             "label": self.label,
+            "status": "ok" if self.passed else "failed",
+            "failure": self.failure,
+            "max_rms_m": self.max_rms_m,
             "rms_error_m": self.rms_error_m,
             "max_error_m": self.max_error_m,
             "final_error_m": self.final_error_m,
@@ -97,15 +110,18 @@ def track(plan: Plan, controller_list=None, rate_hz=None, plant=None, disturbanc
     tau_max = problem.limits.torque
     x0 = problem.start.state
     configurations = plan.q[:: max(1, len(plan.q) // 20)]
+    max_rms = spec.max_rms_m if spec else MAX_RMS_M
     results = []
     for controller in controller_list:
-        warnings = ctl.stability_limit(controller, problem.arm, configurations, dt)
+        # The exact stability test of the sampled loop (no safety factor): it
+        # warns only where the linearised loop is unstable.
+        warnings = ctl.stability_limit(controller, problem.arm, configurations, dt, safety=1.0)
         run = simulate(controller, problem.arm, plant, x0, ref, dt, tau_max, forces, sensor)
-        results.append(_metrics(plan, controller, run, times, warnings, tau_max, dt))
+        results.append(_metrics(plan, controller, run, times, warnings, tau_max, dt, max_rms))
     return results
 
 
-def _metrics(plan, controller, run: Run, times, warnings, tau_max, dt) -> TrackingResult:
+def _metrics(plan, controller, run: Run, times, warnings, tau_max, dt, max_rms=MAX_RMS_M) -> TrackingResult:
     arm = plan.problem.arm
     # the state after each tick, against the reference at the next tick's time
     actual = arm.fk_many(run.x[1:, :2])
@@ -113,9 +129,15 @@ def _metrics(plan, controller, run: Run, times, warnings, tau_max, dt) -> Tracki
     desired = reference(plan, t_after)[:, 8:10]
     error = np.hypot(*(actual - desired).T)
     finite = np.all(np.isfinite(run.x))
-    if not finite or error.max() > 10 * sum(arm.lengths):
-        warnings = warnings + ["the closed loop diverged"]
+    failure = None
+    if not finite or not np.all(np.isfinite(error)) or error.max() > 10 * sum(arm.lengths):
+        failure = "the closed loop diverged"
+        warnings = warnings + [failure]
     error = np.where(np.isfinite(error), error, np.inf)
+    rms = float(np.sqrt(np.mean(error**2))) if finite else float("inf")
+    if failure is None and not rms <= max_rms:
+        failure = f"RMS error {rms * 1e3:.3g} mm exceeds tracking.max_rms_m = {max_rms * 1e3:.3g} mm"
+        warnings = warnings + [failure]
     after = t_after > plan.duration
     settle_time = None
     if np.any(after):
@@ -131,7 +153,7 @@ def _metrics(plan, controller, run: Run, times, warnings, tau_max, dt) -> Tracki
     return TrackingResult(
         kind=controller.kind,
         label=controller.label(),
-        rms_error_m=float(np.sqrt(np.mean(error**2))) if finite else float("inf"),
+        rms_error_m=rms,
         max_error_m=float(error.max()),
         final_error_m=float(error[-1]),
         settle_time_s=settle_time,
@@ -139,6 +161,8 @@ def _metrics(plan, controller, run: Run, times, warnings, tau_max, dt) -> Tracki
         peak_torque=np.abs(run.tau).max(axis=0).tolist() if finite else [float("inf")] * 2,
         saturated_time_s=saturated,
         warnings=warnings,
+        max_rms_m=max_rms,
+        failure=failure,
         run=run,
         desired_xy=desired,
         actual_xy=actual,

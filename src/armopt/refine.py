@@ -1,0 +1,194 @@
+r"""Mesh refinement: re-solve a plan on meshes fitted to its error until every
+interval meets ``transcription.tolerance`` (docs/accuracy.md).
+
+Each interval's local error ``e_k`` [rad] (:func:`armopt.audit.local_errors`)
+behaves like ``c_k h_k^m``, with ``m`` the order of the scheme's local error
+over an interval (measured: 3 for trapezoidal, 4 for Hermite-Simpson, ``d + 1``
+for Radau of degree ``d``). From the errors of one mesh, the density ``c_k``
+gives the step ``g(t) = (safety * tol / c(t))^(1/m)`` that would meet the
+tolerance near ``t``; the next mesh has ``ceil(\int dt / g)`` intervals whose
+points equidistribute ``1/g`` (so each carries about the same error, the
+GPOPS-II and PSOPT idea with the interval count predicted rather than grown one
+split at a time). Moving points on the same interval count changes only NLP
+parameters, so it needs no rebuild; a new count builds once. Each solve is warm
+started from the previous plan's polynomials. Bounded by ``rounds`` and by the
+cap on the intervals; a plan that still misses the tolerance keeps the status
+``inaccurate``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from . import nlp, planner
+from .problem import Problem
+from .search import Guess, base_winding
+
+#: aim each interval at this fraction of the tolerance, so one round usually suffices
+SAFETY = 0.5
+#: per round an interval is split into at most this many, or merged from at most this many
+MAX_SPLIT, MAX_MERGE = 8.0, 2.0
+
+
+def local_order(method: str, degree: int | None) -> int:
+    """The exponent ``m`` in ``e_k ~ c_k h_k^m`` of the audit's local error."""
+    if method == "trapezoidal":
+        return 3
+    if method == "hermite-simpson":
+        return 4
+    return int(degree or 3) + 1
+
+
+def next_mesh(mesh: np.ndarray, errors: np.ndarray, tolerance: float, order: int, cap: int, floor: int = 1) -> np.ndarray:
+    """The next mesh (interval fractions, summing to 1) from the errors on ``mesh``.
+
+    ``mesh``, ``errors``: shape (N,) [-, rad]. The count is the predicted need,
+    at least ``floor`` and at most ``cap``.
+    """
+    mesh = np.asarray(mesh, dtype=float)
+    # The error an interval would have at the wanted step; noise-level errors
+    # are lifted so that an exact interval is merged, not stretched without end.
+    errors = np.maximum(np.asarray(errors, dtype=float), 1e-6 * tolerance)
+    density = errors / mesh**order
+    step = (SAFETY * tolerance / density) ** (1.0 / order)
+    step = np.clip(step, mesh / MAX_SPLIT, mesh * MAX_MERGE)
+    # Intervals per unit time, piecewise constant over the old mesh.
+    weight = mesh / step
+    count = int(min(cap, max(floor, math.ceil(weight.sum() - 1e-9))))
+    cumulative = np.concatenate([[0.0], np.cumsum(weight)])
+    old_breaks = planner.node_fractions(mesh)
+    targets = np.linspace(0.0, cumulative[-1], count + 1)
+    breaks = np.interp(targets, cumulative, old_breaks)
+    breaks[0], breaks[-1] = 0.0, 1.0
+    return np.diff(breaks)
+
+
+def _motion(trajectory):
+    """The previous plan as a motion to sample a warm start from."""
+
+    def motion(t):
+        x, rate, tau = trajectory.state(t), trajectory.state_rate(t), trajectory.torque(t)
+        return x[:, :2], x[:, 2:], rate[:, 2:], tau
+
+    return motion
+
+
+def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray) -> planner.Plan:
+    """Solve ``problem`` on ``mesh`` (fractions), warm started from ``previous``.
+
+    Keeps the previous plan's solver (IPOPT above ``planner.FATROP_MAX_INTERVALS``
+    when the choice was automatic), turn and obstacle margins; limits stay dense
+    and obstacles are cleared densely again on the new mesh.
+    """
+    N = len(mesh)
+    tr = dataclasses.replace(problem.transcription, intervals=N, mesh=tuple(float(f) for f in mesh))
+    meshed = problem.with_changes(transcription=tr)
+    structure = dataclasses.replace(previous.structure, intervals=N)
+    if structure.solver == "fatrop" and problem.transcription.solver == "auto" and N > planner.FATROP_MAX_INTERVALS:
+        structure = dataclasses.replace(structure, solver="ipopt")
+    cached = nlp.build.cache_info().currsize
+    built = nlp.build(structure)
+    build_time = built.build_time_s if nlp.build.cache_info().currsize > cached else 0.0
+    lbx, ubx = planner._bounds(built, meshed)
+    winding = previous.winding + base_winding(problem)
+    duration = float(previous.duration)
+    margins = None if previous.obstacle_margins is None else np.array(previous.obstacle_margins)
+    p = planner._parameters(built, meshed, winding, duration, margins)
+    x0 = planner.vector_of_motion(built, meshed, _motion(previous.trajectory), duration)
+    outcome = planner._run(built, p, lbx, ubx, x0)
+    if outcome.status not in planner.SUCCESS and structure.solver == "fatrop":
+        built = nlp.build(dataclasses.replace(structure, solver="ipopt"))
+        lbx, ubx = planner._bounds(built, meshed)
+        x0 = planner.vector_of_motion(built, meshed, _motion(previous.trajectory), duration)
+        retry = planner._run(built, p, lbx, ubx, x0)
+        retry.solve_time_s += outcome.solve_time_s
+        outcome = retry
+    guess = Guess(previous.best_start, duration, winding)
+    solve_time = outcome.solve_time_s
+    if problem.obstacles and outcome.status in planner.SUCCESS:
+        outcome, margins, extra = planner._clear_obstacles_densely(built, meshed, guess, outcome, lbx, ubx)
+        solve_time += extra
+    plan = planner._plan(built, meshed, outcome, guess, build_time, solve_time, previous.starts, previous.fallback)
+    plan.obstacle_margins = None if margins is None else [float(m) for m in margins]
+    return plan
+
+
+def refine(
+    problem: Problem,
+    plan: planner.Plan,
+    *,
+    tolerance: float | None = None,
+    max_intervals: int | None = None,
+    rounds: int = 6,
+) -> planner.Plan:
+    """Refine ``plan`` (a solution of ``problem``) until every interval's local
+    error is within ``tolerance`` [rad] (default ``transcription.tolerance``),
+    on at most ``max_intervals`` intervals (default ``transcription.max_intervals``,
+    else ``max(400, intervals)``), in at most ``rounds`` re-solves.
+
+    Returns the last converged plan: accurate, or ``inaccurate`` with its
+    warnings when the cap or the rounds ran out. ``plan.refinement`` records
+    each mesh's interval count, its largest local error [rad], and the time
+    spent [s] (solves, builds and audits). A plan that did not converge, or
+    that already meets the tolerance, is returned as it is.
+    """
+    if tolerance is not None:
+        problem = problem.with_changes(transcription=dataclasses.replace(problem.transcription, tolerance=tolerance))
+    tr = problem.transcription
+    cap = max_intervals if max_intervals is not None else tr.interval_cap
+    if not plan.converged or plan.audit is None:
+        return plan
+    if tolerance is not None or plan.audit.tolerance != tr.tolerance:  # judge the plan by the tolerance asked for
+        plan = _rejudged(plan, problem)
+    started = time.perf_counter()
+    order = local_order(tr.method, tr.degree)
+    history = [{"intervals": plan.intervals, "local_error": plan.audit.local_error, "status": plan.status, "cost": plan.cost}]
+    current = plan
+    for _ in range(rounds):
+        if current.audit.accurate or current.audit.violated:
+            break
+        floor = current.intervals  # never fewer intervals: no rebuild for a smaller count
+        mesh = next_mesh(current.mesh, current.audit.local_errors, tr.tolerance, order, cap, floor)
+        candidate = resolve(problem, current, mesh)
+        history.append({
+            "intervals": candidate.intervals,
+            "local_error": candidate.audit.local_error if candidate.audit else None,
+            "status": candidate.status,
+            "cost": candidate.cost,
+        })
+        if not candidate.converged or candidate.audit is None:
+            break
+        stalled = candidate.intervals == current.intervals == cap and candidate.audit.local_error >= 0.9 * current.audit.local_error
+        current = candidate
+        if stalled:
+            break
+    current.refinement = {
+        "tolerance": tr.tolerance,
+        "max_intervals": cap,
+        "meshes": history,
+        "time_s": time.perf_counter() - started,
+    }
+    if current is not plan:
+        current.build_time_s += plan.build_time_s
+        current.solve_time_s += plan.solve_time_s
+        current.iterations += plan.iterations
+    return current
+
+
+def _rejudged(plan: planner.Plan, problem: Problem) -> planner.Plan:
+    """``plan`` audited again against ``problem``'s tolerance."""
+    from .audit import audit
+    from .search import _goal_state
+
+    plan = dataclasses.replace(plan, problem=problem.with_changes(
+        transcription=dataclasses.replace(problem.transcription, intervals=plan.intervals, mesh=tuple(plan.mesh))))
+    plan.audit = audit(plan.problem, plan.trajectory, _goal_state(problem, plan.winding + base_winding(problem)))
+    plan.warnings = list(plan.audit.warnings)
+    if plan.converged:
+        verdict = plan.audit.verdict
+        plan.status, plan.success = (plan.solver_status, True) if verdict == "ok" else (verdict, False)
+    return plan
