@@ -32,6 +32,8 @@ from .search import Guess, base_winding
 SAFETY = 0.5
 #: per round an interval is split into at most this many, or merged from at most this many
 MAX_SPLIT, MAX_MERGE = 8.0, 2.0
+#: up to this growth of the interval count, the points are moved first (no rebuild)
+GROWTH = 1.15
 
 
 def local_order(method: str, degree: int | None) -> int:
@@ -77,16 +79,35 @@ def _motion(trajectory):
     return motion
 
 
-def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray) -> planner.Plan:
+def elbow_cuts(problem: Problem, trajectory, samples: int = 20) -> np.ndarray:
+    """How far [rad] the elbow angle ``q2 - q1`` passes below its lower and above
+    its upper limit between the collocation points (0 where it does not)."""
+    if problem.limits.elbow is None:
+        return np.zeros(2)
+    q = trajectory.state(trajectory.sample(samples))[:, :2]
+    theta = q[:, 1] - q[:, 0]
+    low, high = problem.limits.elbow
+    return np.maximum(0.0, [float((low - theta).max()), float((theta - high).max())])
+
+
+def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_margin=None) -> planner.Plan:
     """Solve ``problem`` on ``mesh`` (fractions), warm started from ``previous``.
 
     Keeps the previous plan's solver (IPOPT above ``planner.FATROP_MAX_INTERVALS``
     when the choice was automatic), turn and obstacle margins; limits stay dense
-    and obstacles are cleared densely again on the new mesh.
+    and obstacles are cleared densely again on the new mesh. ``elbow_margin``
+    [rad] (lower, upper) tightens the elbow limits at the collocation points,
+    so that the path between them keeps within the real ones.
     """
     N = len(mesh)
     tr = dataclasses.replace(problem.transcription, intervals=N, mesh=tuple(float(f) for f in mesh))
     meshed = problem.with_changes(transcription=tr)
+    data = meshed  # what the NLP is given: the elbow limits tightened by the margin
+    if elbow_margin is not None and problem.limits.elbow is not None and np.any(elbow_margin):
+        low, high = problem.limits.elbow
+        middle = (low + high) / 2
+        tightened = (min(middle, low + elbow_margin[0]), max(middle, high - elbow_margin[1]))
+        data = meshed.with_changes(limits=dataclasses.replace(meshed.limits, elbow=tightened))
     structure = dataclasses.replace(previous.structure, intervals=N)
     if structure.solver == "fatrop" and problem.transcription.solver == "auto" and N > planner.FATROP_MAX_INTERVALS:
         structure = dataclasses.replace(structure, solver="ipopt")
@@ -97,7 +118,7 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray) -> plann
     winding = previous.winding + base_winding(problem)
     duration = float(previous.duration)
     margins = None if previous.obstacle_margins is None else np.array(previous.obstacle_margins)
-    p = planner._parameters(built, meshed, winding, duration, margins)
+    p = planner._parameters(built, data, winding, duration, margins)
     x0 = planner.vector_of_motion(built, meshed, _motion(previous.trajectory), duration)
     outcome = planner._run(built, p, lbx, ubx, x0)
     if outcome.status not in planner.SUCCESS and structure.solver == "fatrop":
@@ -110,7 +131,7 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray) -> plann
     guess = Guess(previous.best_start, duration, winding)
     solve_time = outcome.solve_time_s
     if problem.obstacles and outcome.status in planner.SUCCESS:
-        outcome, margins, extra = planner._clear_obstacles_densely(built, meshed, guess, outcome, lbx, ubx)
+        outcome, margins, extra = planner._clear_obstacles_densely(built, data, guess, outcome, lbx, ubx)
         solve_time += extra
     plan = planner._plan(built, meshed, outcome, guess, build_time, solve_time, previous.starts, previous.fallback)
     plan.obstacle_margins = None if margins is None else [float(m) for m in margins]
@@ -148,12 +169,26 @@ def refine(
     order = local_order(tr.method, tr.degree)
     history = [{"intervals": plan.intervals, "local_error": plan.audit.local_error, "status": plan.status, "cost": plan.cost}]
     current = plan
+    elbow_margin = np.zeros(2)
+    moved_only = False
     for _ in range(rounds):
-        if current.audit.accurate or current.audit.violated:
-            break
-        floor = current.intervals  # never fewer intervals: no rebuild for a smaller count
-        mesh = next_mesh(current.mesh, current.audit.local_errors, tr.tolerance, order, cap, floor)
-        candidate = resolve(problem, current, mesh)
+        violated = current.audit.violated
+        cuts = elbow_cuts(problem, current.trajectory) if "elbow" in violated else np.zeros(2)
+        if set(violated) - {"elbow"} or (current.audit.accurate and not violated):
+            break  # dense limits hold by construction, obstacles are cleared by the planner
+        mesh = current.mesh
+        if not current.audit.accurate:
+            floor = current.intervals  # never fewer intervals: no rebuild for a smaller count
+            mesh = next_mesh(current.mesh, current.audit.local_errors, tr.tolerance, order, cap, floor)
+            if len(mesh) <= GROWTH * current.intervals and not moved_only:
+                # A few more intervals are predicted: moving the points first
+                # needs no rebuild, and usually suffices.
+                mesh = next_mesh(current.mesh, current.audit.local_errors, tr.tolerance, order, current.intervals, floor)
+        moved_only = len(mesh) == current.intervals
+        # The elbow is bounded at the collocation points: bound it there by more
+        # than the path cuts between them (as the planner clears obstacles).
+        elbow_margin = elbow_margin + np.where(cuts > 0, 1.5 * cuts + 1e-6, 0.0)
+        candidate = resolve(problem, current, mesh, elbow_margin)
         history.append({
             "intervals": candidate.intervals,
             "local_error": candidate.audit.local_error if candidate.audit else None,
@@ -162,7 +197,11 @@ def refine(
         })
         if not candidate.converged or candidate.audit is None:
             break
-        stalled = candidate.intervals == current.intervals == cap and candidate.audit.local_error >= 0.9 * current.audit.local_error
+        stalled = (
+            candidate.intervals == current.intervals == cap
+            and candidate.audit.local_error >= 0.9 * current.audit.local_error
+            and not candidate.audit.violated
+        )
         current = candidate
         if stalled:
             break
@@ -170,6 +209,7 @@ def refine(
         "tolerance": tr.tolerance,
         "max_intervals": cap,
         "meshes": history,
+        "elbow_margin": elbow_margin.tolist(),
         "time_s": time.perf_counter() - started,
     }
     if current is not plan:
