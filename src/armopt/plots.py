@@ -49,6 +49,7 @@ def plot_joints(plan: Plan, path: Path) -> Path:
         axes[1].plot(t, x[:, 2 + i], color=COLOURS[i], label=f"qd{labels[i]}")
         axes[2].plot(t, tau[:, i], color=COLOURS[i], label=f"tau{labels[i]}")
         axes[2].plot(plan.t, plan.tau[:, i], ".", color=COLOURS[i], ms=3)
+    _holding_steps(axes[2], plan)
     limits = plan.problem.limits
     _limit_lines(axes[1], limits.velocity)
     _limit_lines(axes[2], limits.torque)
@@ -70,6 +71,23 @@ def plot_joints(plan: Plan, path: Path) -> Path:
         fontsize=10,
     )
     return _save(fig, path)
+
+
+def _holding_steps(ax, plan: Plan):
+    """Where an end has no hold, the arm at rest there needs its holding torque
+    G(q), not the plan's end torque: draw the step, dotted, just outside the plan."""
+    problem = plan.problem
+    span = 0.06 * plan.duration
+    label = "holding torque at rest (step: no hold)"
+    for endpoint, index, side in ((problem.start, 0, -1.0), (problem.goal, -1, 1.0)):
+        if endpoint.hold or np.any(endpoint.velocity):
+            continue
+        t_end = plan.t[index]
+        held = problem.arm.gravity_torques(plan.q[index])
+        for i in range(2):
+            ax.plot([t_end, t_end, t_end + side * span], [plan.tau[index, i], held[i], held[i]], ":", color=COLOURS[i], lw=1.2,
+                    label=label)
+            label = None
 
 
 def draw_workspace(ax, problem, extra_margin: float = 0.1):
