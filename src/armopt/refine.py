@@ -70,13 +70,18 @@ def next_mesh(mesh: np.ndarray, errors: np.ndarray, tolerance: float, order: int
 
 
 def _motion(trajectory):
-    """The previous plan as a motion to sample a warm start from."""
+    """The previous plan as a motion to sample a warm start from: states, accelerations, torques."""
 
-    def motion(t):
-        x, rate, tau = trajectory.state(t), trajectory.state_rate(t), trajectory.torque(t)
-        return x[:, :2], x[:, 2:], rate[:, 2:], tau
+    def sample(t):
+        t = np.clip(t, 0.0, trajectory.duration)
+        return trajectory.state(t), trajectory.state_rate(t)[:, 2:], trajectory.torque(t)
 
-    return motion
+    return sample
+
+
+def _turns(plan: planner.Plan, problem: Problem) -> tuple:
+    """The plan's winding class as the goal's turns per joint (``Guess.winding``)."""
+    return tuple(int(a) + int(b) for a, b in zip(plan.winding, base_winding(problem)))
 
 
 def elbow_cuts(problem: Problem, trajectory, samples: int = 20) -> np.ndarray:
@@ -115,16 +120,16 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
     built = nlp.build(structure)
     build_time = built.build_time_s if nlp.build.cache_info().currsize > cached else 0.0
     lbx, ubx = planner._bounds(built, meshed)
-    winding = previous.winding + base_winding(problem)
+    winding = _turns(previous, problem)
     duration = float(previous.duration)
     margins = None if previous.obstacle_margins is None else np.array(previous.obstacle_margins)
     p = planner._parameters(built, data, winding, duration, margins)
-    x0 = planner.vector_of_motion(built, meshed, _motion(previous.trajectory), duration)
+    x0 = planner._initial_vector_from(built, _motion(previous.trajectory), duration, mesh)
     outcome = planner._run(built, p, lbx, ubx, x0)
     if outcome.status not in planner.SUCCESS and structure.solver == "fatrop":
         built = nlp.build(dataclasses.replace(structure, solver="ipopt"))
         lbx, ubx = planner._bounds(built, meshed)
-        x0 = planner.vector_of_motion(built, meshed, _motion(previous.trajectory), duration)
+        x0 = planner._initial_vector_from(built, _motion(previous.trajectory), duration, mesh)
         retry = planner._run(built, p, lbx, ubx, x0)
         retry.solve_time_s += outcome.solve_time_s
         outcome = retry
@@ -135,6 +140,7 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
         solve_time += extra
     plan = planner._plan(built, meshed, outcome, guess, build_time, solve_time, previous.starts, previous.fallback)
     plan.obstacle_margins = None if margins is None else [float(m) for m in margins]
+    plan.search = previous.search
     return plan
 
 
@@ -226,7 +232,7 @@ def _rejudged(plan: planner.Plan, problem: Problem) -> planner.Plan:
 
     plan = dataclasses.replace(plan, problem=problem.with_changes(
         transcription=dataclasses.replace(problem.transcription, intervals=plan.intervals, mesh=tuple(plan.mesh))))
-    plan.audit = audit(plan.problem, plan.trajectory, _goal_state(problem, plan.winding + base_winding(problem)))
+    plan.audit = audit(plan.problem, plan.trajectory, _goal_state(problem, _turns(plan, problem)))
     plan.warnings = list(plan.audit.warnings)
     if plan.converged:
         verdict = plan.audit.verdict
