@@ -74,8 +74,11 @@ def armopt_cli(*args):
 # ---------------------------------------------------------------------- the tolerance is met
 @pytest.mark.parametrize("path", PROBLEMS, ids=lambda p: p.stem)
 def test_every_bundled_problem_meets_its_tolerance_by_an_independent_integration(path):
+    # The local search's optimum: the default (global) solve of each file is
+    # test_planner's, where success now needs the audit's verdict too; here
+    # the audit's estimate itself is checked, on every file, independently.
     problem = load_problem(path)
-    plan = solve(problem)
+    plan = solve(problem, mode="local")
     assert plan.success and plan.status in ("optimal", "acceptable"), (plan.status, plan.warnings)
     assert plan.warnings == []
     errors = independent_local_errors(plan)
@@ -122,11 +125,12 @@ def test_the_cost_on_a_refined_mesh_converges_at_the_schemes_order(method, order
 
 def test_a_long_swing_needs_fewer_than_twice_the_intervals_of_a_uniform_mesh():
     problem = with_transcription(load_problem(ROOT / "problems" / "free_duration.yaml"), intervals=20)
-    plan = solve(problem)
+    plan = solve(problem, mode="local")
     assert plan.success and plan.audit.local_error <= 1e-5
     assert plan.refinement["meshes"][0]["intervals"] == 20
+    assert independent_local_errors(plan).max() <= 1e-5
     # A uniform mesh of half as many intervals misses the tolerance: it needs more than half.
-    half = solve(with_transcription(problem, intervals=plan.intervals // 2, refine=False))
+    half = solve(with_transcription(problem, intervals=plan.intervals // 2, refine=False), mode="local")
     assert half.converged and half.audit.local_error > 1e-5
 
 

@@ -32,7 +32,8 @@ BASIC = {
 
 def problem(method="hermite-simpson", intervals=50, degree=None, solver="ipopt", jit=False, **changes):
     data = dict(BASIC, **changes)
-    tr = {"method": method, "intervals": intervals, "solver": solver, "jit": jit}
+    # A fixed mesh: the bench measures the schemes and solvers at N, not the refinement.
+    tr = {"method": method, "intervals": intervals, "solver": solver, "jit": jit, "refine": False}
     if degree:
         tr["degree"] = degree
     data["transcription"] = tr
