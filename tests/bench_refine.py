@@ -6,7 +6,9 @@ For two long swings with a free duration, from a uniform start mesh of 20 interv
 the refined mesh's interval count against the smallest uniform mesh that meets the
 same tolerance (found by bisection), and the time refinement takes (its re-solves,
 builds and audits) against a solve of the final mesh from scratch in a fresh
-process (its build included), with the default starts and with one start.
+process (its build included), by the local search with its default starts and
+with one start. (The global search's default budget, up to 30 s, would make
+the ratio smaller still.)
 """
 
 import dataclasses
@@ -48,7 +50,7 @@ def cold(name, intervals, mesh, starts):
         "import sys, time, json; sys.path.insert(0, 'tests'); import bench_refine as b; "
         f"p = b.with_transcription(b.cases()[{name!r}], intervals={intervals}, mesh={tuple(float(f) for f in mesh)!r}, refine=False); "
         "from armopt.planner import solve; t = time.perf_counter(); "
-        f"plan = solve(p, starts={starts}); print(json.dumps([time.perf_counter() - t, plan.audit.local_error]))"
+        f"plan = solve(p, mode='local', starts={starts}); print(json.dumps([time.perf_counter() - t, plan.audit.local_error]))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     return json.loads(out.splitlines()[-1])
@@ -58,7 +60,7 @@ def smallest_uniform(problem, tolerance, low, high):
     """The fewest uniform intervals whose plan meets ``tolerance`` (bisection in [low, high])."""
 
     def meets(N):
-        return solve(with_transcription(problem, intervals=N, refine=False)).audit.local_error <= tolerance
+        return solve(with_transcription(problem, intervals=N, refine=False), mode="local").audit.local_error <= tolerance
 
     assert meets(high) and not meets(low)
     for _ in range(20):
@@ -71,7 +73,7 @@ def smallest_uniform(problem, tolerance, low, high):
 
 def main():
     for name, problem in cases().items():
-        start = solve(with_transcription(problem, refine=False))
+        start = solve(with_transcription(problem, refine=False), mode="local")
         started = time.perf_counter()
         plan = refine(problem, start)
         refine_s = time.perf_counter() - started
@@ -83,7 +85,7 @@ def main():
         print(f"{name}: {plan.status}, local error {plan.audit.local_error:.2e} rad <= {tol:g}; meshes {meshes}")
         print(f"  intervals: refined {plan.intervals}, uniform needs {uniform}: ratio {plan.intervals / uniform:.2f}")
         print(
-            f"  time: refinement {refine_s:.2f} s; final mesh from scratch {multi:.2f} s (default starts), "
+            f"  time: refinement {refine_s:.2f} s; final mesh from scratch {multi:.2f} s (local search, default starts), "
             f"{single:.2f} s (one start): ratios {refine_s / multi:.2f}, {refine_s / single:.2f}"
         )
 
