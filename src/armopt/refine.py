@@ -177,6 +177,7 @@ def refine(
     current = plan
     elbow_margin = np.zeros(2)
     moved_only = False
+    stopped = f"{rounds} re-solves ran out"
     for _ in range(rounds):
         violated = current.audit.violated
         cuts = elbow_cuts(problem, current.trajectory) if "elbow" in violated else np.zeros(2)
@@ -202,6 +203,7 @@ def refine(
             "cost": candidate.cost,
         })
         if not candidate.converged or candidate.audit is None:
+            stopped = f"the re-solve on {candidate.intervals} intervals did not converge ({candidate.status})"
             break
         stalled = (
             candidate.intervals == current.intervals == cap
@@ -210,7 +212,10 @@ def refine(
         )
         current = candidate
         if stalled:
+            stopped = f"the cap of {cap} intervals (transcription.max_intervals) is reached"
             break
+    if not current.audit.accurate:
+        current.warnings.append(f"mesh refinement stopped at {current.intervals} intervals: {stopped}")
     current.refinement = {
         "tolerance": tr.tolerance,
         "max_intervals": cap,
