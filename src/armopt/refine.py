@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from . import nlp, planner
+from . import planner
 from .problem import Problem
 from .search import Guess, base_winding
 
@@ -116,9 +116,7 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
     structure = dataclasses.replace(previous.structure, intervals=N)
     if structure.solver == "fatrop" and problem.transcription.solver == "auto" and N > planner.FATROP_MAX_INTERVALS:
         structure = dataclasses.replace(structure, solver="ipopt")
-    cached = nlp.build.cache_info().currsize
-    built = nlp.build(structure)
-    build_time = built.build_time_s if nlp.build.cache_info().currsize > cached else 0.0
+    built, build_time = planner._built(structure, problem)
     lbx, ubx = planner._bounds(built, meshed)
     winding = _turns(previous, problem)
     duration = float(previous.duration)
@@ -127,7 +125,8 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
     x0 = planner._initial_vector_from(built, _motion(previous.trajectory), duration, mesh)
     outcome = planner._run(built, p, lbx, ubx, x0)
     if outcome.status not in planner.SUCCESS and structure.solver == "fatrop":
-        built = nlp.build(dataclasses.replace(structure, solver="ipopt"))
+        built, extra_build = planner._built(dataclasses.replace(structure, solver="ipopt"), problem)
+        build_time += extra_build
         lbx, ubx = planner._bounds(built, meshed)
         x0 = planner._initial_vector_from(built, _motion(previous.trajectory), duration, mesh)
         retry = planner._run(built, p, lbx, ubx, x0)
