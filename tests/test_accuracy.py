@@ -231,7 +231,13 @@ def test_batch_track_exits_1_when_a_controller_fails(tmp_path):
 # ---------------------------------------------------------------------- holds
 @pytest.mark.parametrize(
     "transcription",
-    [{"method": "hermite-simpson"}, {"method": "trapezoidal"}, {"method": "radau"}, {"method": "hermite-simpson", "dynamics": "explicit"}],
+    [
+        {"method": "hermite-simpson", "dynamics": "implicit"},
+        {"method": "hermite-simpson", "dynamics": "explicit"},
+        {"method": "trapezoidal", "dynamics": "implicit"},
+        {"method": "radau", "dynamics": "implicit"},
+        {"method": "radau", "dynamics": "explicit"},
+    ],
     ids=lambda t: "-".join(t.values()),
 )
 def test_a_hold_ends_at_the_holding_torque_with_zero_acceleration(transcription):

@@ -362,9 +362,11 @@ def test_without_mujoco_the_engine_is_one_input_error(tmp_path):
 
 def test_cli_track_with_both_engines_writes_them_side_by_side(tmp_path):
     result = _armopt("track", ROOT / "problems" / "reach.yaml", "--engine", "both", "--out", tmp_path, "--no-figures")
-    assert result.returncode == 0, result.stderr
+    # reach.yaml's spring without feedforward (~25 mm, for contrast) misses tracking.max_rms_m in both engines.
+    assert result.returncode == 1, result.stderr
     entries = json.loads((tmp_path / "reach" / "tracking.json").read_text())
     assert [e["engine"] for e in entries] == ["builtin", "mujoco"] * 4
+    assert [e["status"] for e in entries] == ["ok", "ok", "failed", "failed"] + ["ok"] * 4
     for builtin, in_mujoco in zip(entries[::2], entries[1::2]):
         assert in_mujoco["kind"] == builtin["kind"]
         assert in_mujoco["rms_error_m"] == pytest.approx(builtin["rms_error_m"], rel=0.1)

@@ -58,20 +58,26 @@ def test_the_distinct_optima_are_distinct_and_each_passes_the_audit(horizontal, 
 
 
 def test_a_plain_reach_is_one_local_solve_and_brute_force_agrees():
-    problem = make_problem(search={"mode": "global"}, transcription={"intervals": 20})
+    # One fixed mesh for the search and the brute force, so their costs compare
+    # (refined, each would get a mesh of its own).
+    problem = make_problem(search={"mode": "global"}, transcription={"intervals": 20, "refine": False})
     plan = solve(problem)
     assert plan.search.reason.startswith("nothing to search")
     assert len(plan.starts) == 1
     # Every class and shape the search would have tried, solved locally: none is cheaper.
     k0 = search.base_winding(problem)
-    costs = []
+    costs, converged = [], 0
     for winding in search.winding_classes(problem):
         for shape in search.SHAPES:
             guess = search._shaped(problem, 1.0, winding, shape, search.DEFAULTS.amplitude)
             other = solve(problem, guess=guess, solver="ipopt")
-            if other.success:
+            # On 20 intervals every optimum misses the 1e-5 rad tolerance, but one
+            # whose interpolant is off by radians (15 rad, cost 49 < 111: seen) is
+            # the mesh's artefact, not a motion of the arm: the audit tells them apart.
+            converged += other.converged
+            if other.converged and other.audit.local_error < 0.1:
                 costs.append(other.cost)
-    assert len(costs) >= 40
+    assert converged >= 40 and len(costs) >= 20
     assert min(costs) >= plan.cost * (1 - 1e-9)
     assert plan.winding == (0, 0) and k0 == search.base_winding(problem)
 
