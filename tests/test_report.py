@@ -32,7 +32,8 @@ start: {xy: [1.2, -0.6]}
 goal: {xy: [-0.4, 1.3]}
 duration: 1.0
 limits: {torque: [20, 20]}
-transcription: {intervals: 20}
+# A uniform mesh (its nodes fall on the 50 Hz samples) with the tolerance it meets (6.9e-5 rad):
+transcription: {intervals: 20, refine: false, tolerance: 1.0e-4}
 search: {mode: local}      # one local solve: the global search is tested elsewhere
 tracking:
   settle: 0.2

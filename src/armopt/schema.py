@@ -109,6 +109,9 @@ KEYS: tuple[Key, ...] = (
             Key(f"{which}.elbow", "choice", "", "positive",
                 "IK branch, the sign of q2 - q1 (with `xy` only).", "negative", choices=ELBOWS),
             Key(f"{which}.velocity", "pair", "rad/s", "[0, 0]", "Absolute angular velocities (qd1, qd2).", [0.1, 0.0]),
+            Key(f"{which}.hold", "boolean", "", "false", "At rest with zero acceleration here, so the torque is the "
+                "holding torque G(q) and a controller meets no torque step (docs/accuracy.md). Needs zero velocity"
+                + ("; not with radau." if which == "start" else "."), True),
         )
     ),
     # ------------------------------------------------------------------ duration
@@ -155,6 +158,14 @@ KEYS: tuple[Key, ...] = (
         choices=("implicit", "explicit")),
     Key("transcription.jit", "boolean", "", "false", "Compile the NLP's functions to C with `$CC` (default gcc): "
         "about 1 s more to build, faster solves. Also `--jit`.", False),
+    Key("transcription.tolerance", "number", "rad", "1e-5", "Local state error allowed per interval: the plan's "
+        "own torques integrated over each interval against its polynomial (docs/accuracy.md). The mesh is refined "
+        "until every interval meets it; a plan that does not is `inaccurate` (exit 1).", 1e-6, minimum=0,
+        exclusive=True),
+    Key("transcription.refine", "boolean", "", "true", "Refine the mesh to meet the tolerance; `false` keeps "
+        "`intervals` uniform (the verdict still applies).", False),
+    Key("transcription.max_intervals", "integer", "", "max(400, intervals)", "The cap on refinement's intervals "
+        "(>= `intervals`).", 100, minimum=1, maximum=5000),
     # ------------------------------------------------------------------ tracking
     Key("tracking", "mapping", description="How `armopt track` replays the plan in closed loop."),
     Key("tracking.rate_hz", "number", "Hz", "1000", "Control loop rate; torques are held between ticks.", 500,
@@ -196,6 +207,9 @@ KEYS: tuple[Key, ...] = (
     Key("tracking.noise", "number", "rad", "0", "Standard deviation of the angle measurement noise; the measured velocities get noise x rate_hz / 10 [rad/s].", 0.001,
         minimum=0),
     Key("tracking.seed", "integer", "", "0", "Seed of the noise.", 3, minimum=0),
+    Key("tracking.max_rms_m", "number", "m", "0.005", "A controller whose RMS end-effector error exceeds this "
+        "fails, as does one whose loop diverges: `track` and `batch --track` exit 1.", 0.01, minimum=0,
+        exclusive=True),
     # ------------------------------------------------------------------ search
     Key("search", "mapping", description="How hard to look for the best local optimum (armopt.search)."),
     Key("search.mode", "choice", "", "global", "`global`: screen many starts on a coarse mesh and refine the best; "
