@@ -25,8 +25,13 @@ browser:
 	fi
 
 # Writes into $(OUT)/ (git-ignored), never over the committed results/.
+# The demo's table includes a contrast controller (the spring without
+# feedforward) that misses tracking.max_rms_m on purpose: track then exits 1,
+# which the demo accepts; any other failure stops it.
 demo: $(STAMP)
-	$(BIN)/armopt track problems/reach.yaml --out $(OUT) --animate --report
+	@$(BIN)/armopt track problems/reach.yaml --out $(OUT) --animate --report; code=$$?; \
+	if [ $$code -eq 1 ]; then echo "(exit code 1: a controller above fails its threshold, as its verdict says)"; \
+	elif [ $$code -ne 0 ]; then exit $$code; fi
 	@echo "open $(OUT)/reach/report.html (figures: $(OUT)/reach/*.png, animation: $(OUT)/reach/animation.gif)"
 
 # ARMOPT_REQUIRE_BROWSER: the browser test fails rather than skips without Chromium.

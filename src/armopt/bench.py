@@ -7,6 +7,7 @@ explicit dynamics, one SX NLP), so the comparison is on the same machine.
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import time
@@ -38,6 +39,22 @@ def problem(method="hermite-simpson", intervals=50, degree=None, solver="ipopt",
         tr["degree"] = degree
     data["transcription"] = tr
     return parse_problem(data, source="<bench>")
+
+
+@contextlib.contextmanager
+def fatrop_in_process():
+    """fatrop solved in this process, as in a batch worker, while the bench
+    times it: its problems are known to converge, and the forked child that
+    bounds a fatrop solve elsewhere (planner.FATROP_IN_CHILD) would be timed too
+    and would keep fatrop's statistics from this process's solver."""
+    from . import planner
+
+    before = planner.FATROP_IN_CHILD
+    planner.FATROP_IN_CHILD = False
+    try:
+        yield
+    finally:
+        planner.FATROP_IN_CHILD = before
 
 
 def _best_of(fn, repeats):
@@ -292,6 +309,7 @@ def accuracy(meshes=(10, 20, 40, 80, 160)):
     return reference, rows
 
 
+@fatrop_in_process()
 def speed(repeats=7):
     out = {}
     for solver in ("ipopt", "fatrop"):
@@ -327,6 +345,7 @@ def _interleaved(problems: dict, repeats: int) -> tuple[dict, dict]:
     return first, best
 
 
+@fatrop_in_process()
 def scaling(meshes=(25, 50, 100, 200, 400), repeats=5, method="hermite-simpson", degree=None, jit=False):
     """Both solvers on the same transcription at each N."""
     rows = []
@@ -350,6 +369,7 @@ def goals(count=10, seed=0):
     return [[round(float(r * np.cos(a)), 3), round(float(r * np.sin(a)), 3)] for r, a in zip(radius, angle)]
 
 
+@fatrop_in_process()
 def speedup_over_goals(meshes=(50, 100, 200, 400), count=10, repeats=3, jit=False):
     """fatrop's speed-up over IPOPT on ``count`` reaches to other goals (HS), per N:
     one reach's iteration counts are luck, the median over several is not."""
@@ -368,6 +388,7 @@ def speedup_over_goals(meshes=(50, 100, 200, 400), count=10, repeats=3, jit=Fals
     return rows
 
 
+@fatrop_in_process()
 def fatrop_breakdown(intervals=400, repeats=5, jit=False):
     """Where fatrop's solve time goes (HS, N = ``intervals``), from its own
     statistics and CasADi's, for the fastest of ``repeats`` solves."""
