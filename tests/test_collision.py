@@ -214,7 +214,7 @@ def test_end_effector_collision_reproduces_the_costs_before(key):
         duration=1.2,
         obstacles=[{"center": [0.3, 0.45], "radius": 0.2}, {"center": [-1.0, -1.0], "radius": 0.3}],
         collision="end-effector",
-        transcription={"intervals": 20, "dynamics": "implicit"},  # the default before issue 12
+        transcription={"intervals": 20, "dynamics": "implicit", "refine": False},  # as before issue 12: no mesh refinement
     )
     guess = Guess("before", 1.2, winding, bump)
     built = nlp.build(structure_of(problem, solver))
@@ -284,7 +284,7 @@ def _opti_hermite_simpson(problem, plan, margins):
 
 def test_cost_agrees_with_an_independent_opti_solve():
     problem = load_problem(ROOT / "problems" / "obstacle.yaml")
-    problem = problem.with_changes(transcription=dataclasses.replace(problem.transcription, intervals=20))
+    problem = problem.with_changes(transcription=dataclasses.replace(problem.transcription, intervals=20, refine=False, tolerance=1e-3))  # a uniform coarse mesh, as written out (its local error 7e-5 rad)
     plan = solve(problem, solver="ipopt", mode="local")
     assert plan.success and plan.method == "hermite-simpson"
     solution = _opti_hermite_simpson(problem, plan, plan.obstacle_margins)

@@ -25,11 +25,12 @@ def converged_cost():
 
 
 def _cost(method, degree, intervals):
-    tr = {"method": method, "intervals": intervals}
+    # A fixed uniform mesh: these tests study the schemes, not the refinement.
+    tr = {"method": method, "intervals": intervals, "refine": False}
     if degree:
         tr["degree"] = degree
     plan = solve(make_problem(transcription=tr))
-    assert plan.success, plan.message
+    assert plan.converged, plan.message
     return plan
 
 
@@ -118,9 +119,10 @@ def test_free_duration_is_no_worse_than_any_fixed_duration():
         fixed = solve(make_problem(duration=T), starts=2)
         assert fixed.success
         assert free.cost <= fixed.effort + weight * T + 1e-6 * free.cost, T
-    # Distinct local optima were found and reported; the best is kept.
+    # Distinct local optima were found and reported; the best is kept (and then
+    # refined: the search's costs are on the problem's mesh, as is the first one refined).
     assert free.search.distinct >= 2
-    assert free.cost == min(o.cost for o in free.search.optima if o.status == "optimal")
+    assert free.refinement["meshes"][0]["cost"] == min(o.cost for o in free.search.optima if o.status == "optimal")
 
 
 def test_an_active_torque_limit_holds_densely():

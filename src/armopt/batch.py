@@ -41,7 +41,7 @@ BASE_COLUMNS = [
     "success", "effort", "build_time_s", "method", "intervals", "solver",
     "max_defect", "max_violation", "replay_error", "source", "content_hash", "reused", "error",
 ]
-TRACK_COLUMNS = ["track_kind", "track_rms_error_m", "track_max_error_m", "track_final_error_m"]
+TRACK_COLUMNS = ["track_kind", "track_rms_error_m", "track_max_error_m", "track_final_error_m", "track_failed"]
 
 #: Default wall time [s] one problem may take in a batch (build, solve, tracking, figures).
 TIME_LIMIT_S = 300.0
@@ -199,6 +199,7 @@ def _row(point: Point, summary: dict | None, tracking: list | None, digest: str,
             track_rms_error_m=first.get("rms_error_m"),
             track_max_error_m=first.get("max_error_m"),
             track_final_error_m=first.get("final_error_m"),
+            track_failed=sum(1 for r in tracking if r.get("status") == "failed"),  # controllers that fail
         )
     columns = swept_columns([k for k, _ in point.values])
     for key, value in point.values:

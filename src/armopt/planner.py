@@ -49,6 +49,8 @@ UNIFIED_STATUS = {
     "SOLVER_RET_NAN": "invalid-number",
 }
 SUCCESS = ("optimal", "acceptable")
+#: a converged plan whose audit finds it misses its tolerance, or a limit between the nodes
+VERDICT_STATUS = ("inaccurate", "violates-limits")
 
 
 # ---------------------------------------------------------------------- results
@@ -71,7 +73,11 @@ class Plan:
     Arrays are at the mesh nodes ``t`` (shape (N + 1,)): ``q``, ``qd`` shape
     (N + 1, 2) [rad, rad/s], ``tau`` motor torques in the arm's actuation
     (N + 1, 2) [N m]. ``trajectory`` is the scheme's own interpolant, for any time.
-    A failed solve keeps its status and its last iterate.
+    A failed solve keeps its status and its last iterate. A converged solve
+    whose audit finds a limit violated between the nodes, or an interval
+    above ``transcription.tolerance``, has status ``violates-limits`` or
+    ``inaccurate`` and ``success`` False; ``solver_status`` keeps the solver's
+    word and ``warnings`` says what is wrong, in words.
     """
 
     problem: Problem
@@ -107,6 +113,22 @@ class Plan:
     #: the NLP's solution vector and the structure it belongs to (for warm starts)
     solution: np.ndarray | None = None
     structure: object = None
+    #: the solver's own status (``status`` may be the audit's verdict instead)
+    solver_status: str = ""
+    #: what the audit found wrong, one line each (empty when the plan is sound)
+    warnings: list = field(default_factory=list)
+    #: how the mesh was refined (see :mod:`armopt.refine`), or None
+    refinement: dict | None = None
+
+    @property
+    def converged(self) -> bool:
+        """Whether the solver converged (whatever the audit then found)."""
+        return self.solver_status in SUCCESS
+
+    @property
+    def mesh(self) -> np.ndarray:
+        """Each interval's length as a fraction of the duration, shape (N,)."""
+        return np.diff(self.t) / self.duration
 
     @property
     def jit(self) -> bool:
@@ -134,6 +156,30 @@ class Plan:
         return found
 
 
+def mesh_of(problem: Problem) -> np.ndarray:
+    """The problem's mesh: each interval's fraction of the duration, shape (N,),
+    summing to 1 (uniform unless :func:`armopt.refine.refine` moved its points)."""
+    tr = problem.transcription
+    if tr.mesh is not None:
+        return np.asarray(tr.mesh, dtype=float)
+    return np.full(tr.intervals, 1.0 / tr.intervals)
+
+
+def _mesh_for(built: nlp.Built, problem: Problem) -> np.ndarray:
+    """The problem's mesh where ``built`` has its interval count (else uniform: a
+    coarse screening mesh of the search)."""
+    N = built.structure.intervals
+    mesh = mesh_of(problem)
+    return mesh if len(mesh) == N else np.full(N, 1.0 / N)
+
+
+def node_fractions(mesh: np.ndarray) -> np.ndarray:
+    """The nodes' times as fractions of the duration, shape (N + 1,), from 0 to 1."""
+    breaks = np.concatenate([[0.0], np.cumsum(mesh)])
+    breaks[-1] = 1.0
+    return breaks
+
+
 def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndarray:
     """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
     guess satisfies the dynamics and only the cost is left to improve."""
@@ -144,21 +190,28 @@ def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndar
         q, qd, qdd = guess_motion(problem, guess, t)
         return np.hstack([q, qd]), qdd, _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
 
-    return _initial_vector_from(built, sample, guess.duration, problem)
+    return _initial_vector_from(built, sample, guess.duration, _mesh_for(built, problem), problem)
 
 
-def _initial_vector_from(built: nlp.Built, sample, duration: float, problem: Problem | None = None) -> np.ndarray:
+def _initial_vector_from(built: nlp.Built, sample, duration: float, mesh: np.ndarray | None = None, problem: Problem | None = None) -> np.ndarray:
     """A motion on the NLP's blocks: ``sample(t)`` gives states (n, 4),
-    accelerations (n, 2) and motor torques (n, 2) at times ``t`` [s]; it is
+    accelerations (n, 2) and motor torques (n, 2) at times ``t`` [s], taken at
+    each block's time on ``mesh`` (interval fractions; default uniform); it is
     called once, on every block's times together. With obstacles, ``problem``
     gives the separating lines' guess (:func:`separation_guess`)."""
     N = built.structure.intervals
     T = duration
     x0 = np.zeros(built.nx)
-    blocks = [(c, built.index[name], np.arange(N) / N) for name, c in built.components.items()]
-    blocks += [(built.components[name], idx[None, :], np.array([1.0])) for name, idx in built.last.items()]
-    timed = [(component, idx, (t_nodes + component.offset / N) * T) for component, idx, t_nodes in blocks if component.kind != "duration"]
-    for component, idx, _ in blocks:
+    mesh = np.full(N, 1.0 / N) if mesh is None else np.asarray(mesh, dtype=float)
+    starts = node_fractions(mesh)[:-1]
+    blocks = [(c, built.index[name], starts, mesh) for name, c in built.components.items()]
+    blocks += [(built.components[name], idx[None, :], np.array([1.0]), np.zeros(1)) for name, idx in built.last.items()]
+    timed = [
+        (component, idx, np.minimum(t_nodes + component.offset * h, 1.0) * T)
+        for component, idx, t_nodes, h in blocks
+        if component.kind != "duration"
+    ]
+    for component, idx, *_ in blocks:
         if component.kind == "duration":
             x0[idx] = T
     if not timed:
@@ -275,6 +328,7 @@ def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: floa
         obstacles=obstacles,
         margins=margins.ravel(),
         link_radius=problem.arm.link_radius,
+        mesh=_mesh_for(built, problem),
     )
 
 
@@ -295,7 +349,29 @@ def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]
             lbx[idx], ubx[idx] = -tau, tau
         elif component.kind == "duration":
             lbx[idx], ubx[idx] = problem.duration.min, problem.duration.max
+    for endpoint, at_start in ((problem.start, True), (problem.goal, False)):
+        if endpoint.hold:
+            idx, value = _hold(built, problem, endpoint, at_start)
+            lbx[idx], ubx[idx] = value, value
     return lbx, ubx
+
+
+def _hold(built: nlp.Built, problem: Problem, endpoint, at_start: bool):
+    """Where and to what an end's hold fixes the NLP: at rest there (the end
+    state's velocity is zero), zero acceleration makes the torque the holding
+    torque ``S^-1 G(q)``. With accelerations as variables, the acceleration at
+    the end is fixed at 0 and the dynamics rows give the torque; with them
+    substituted (explicit), the torque is fixed at the holding torque."""
+    explicit = built.structure.dynamics == "explicit"
+    if built.structure.method == "radau":  # the last Radau point is the end; none is the start
+        d = built.structure.degree
+        idx = built.index[f"U{d}" if explicit else f"A{d}"][-1]
+    elif at_start:
+        idx = built.index["u" if explicit else "a"][0]
+    else:
+        idx = built.last["u" if explicit else "a"]
+    value = problem.arm.gravity_torques(endpoint.q) if explicit else np.zeros(2)
+    return idx, value
 
 
 # ---------------------------------------------------------------------- solving
@@ -452,7 +528,7 @@ def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float)
     x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], S_next, p))
     x_coeffs = x_coeffs.reshape(4, N, -1).transpose(1, 2, 0)
     u_coeffs = u_coeffs.reshape(2, N, -1).transpose(1, 2, 0)
-    breaks = np.linspace(0.0, duration, N + 1)
+    breaks = duration * node_fractions(built.parameters.mesh(p))
     return Trajectory(PiecewisePolynomial(breaks, x_coeffs), PiecewisePolynomial(breaks, u_coeffs))
 
 
@@ -467,7 +543,7 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
     p = _parameters(built, problem, guess.winding, duration)
     trajectory = _trajectory(built, x, p, duration)
     N = built.structure.intervals
-    t = np.linspace(0.0, duration, N + 1)
+    t = trajectory.state_poly.breaks
     states = trajectory.state(t)
     tau = trajectory.torque(t)
     # The scheme's own quadrature of the effort, as in the objective.
@@ -499,9 +575,14 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
         winding=tuple(int(v) for v in np.array(guess.turns) - np.array(base_winding(problem))),
         solution=x,
         structure=built.structure,
+        solver_status=outcome.status,
     )
     if np.all(np.isfinite(x)):
         plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
+        plan.warnings = list(plan.audit.warnings)
+        if success and plan.audit.verdict != "ok":
+            plan.status, plan.success = plan.audit.verdict, False
+            plan.message += f"; audit: {plan.audit.verdict}"
     return plan
 
 
@@ -557,7 +638,7 @@ class LocalSolve:
             t = np.clip(t, 0.0, duration)
             return trajectory.state(t), trajectory.state_rate(t)[:, 2:], trajectory.torque(t)
 
-        x0 = _initial_vector_from(self.built, sample, duration, self.problem)
+        x0 = _initial_vector_from(self.built, sample, duration, _mesh_for(self.built, self.problem), self.problem)
         p = _parameters(self.built, self.problem, guess.winding, duration if self.problem.duration.free else self.problem.duration.value)
         result = _run(self.built, p, self.lbx, self.ubx, x0)
         self.solve_time_s += result.solve_time_s
@@ -711,8 +792,9 @@ def _solve_mesh(
             starts_run=len(plan.starts), converged=sum(s.status in SUCCESS for s in plan.starts),
             optima=[], coarse_intervals=plan.intervals, time_s=plan.solve_time_s, seed=seed,
         )
-        return plan
-    return _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason)
+    else:
+        plan = _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason)
+    return _refined(problem, plan)  # accuracy (issue 13): refine the chosen optimum's mesh to the tolerance
 
 
 def _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason) -> Plan:
@@ -851,3 +933,9 @@ def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: i
         outcome = refined
     return outcome, margins, extra_time
 
+
+def _refined(problem: Problem, plan: Plan) -> Plan:
+    """The plan on a mesh refined to meet ``transcription.tolerance`` (see :mod:`armopt.refine`)."""
+    from .refine import refine
+
+    return refine(problem, plan) if problem.transcription.refine else plan
