@@ -4,7 +4,7 @@
 # forearm turns over the top (class -1,+1 of the global search) so that both
 # link capsules stay above the floor. On the way out the forearm would sweep
 # through the box on the right; it touches the box and goes round it instead
-# (67.03 against 65.49 without the box).
+# (67.04 against 65.49 without the box).
 name: box_and_floor
 arm: {lengths: [1.0, 1.0], masses: [1.0, 1.0], gravity: 9.81, link_radius: [0.05, 0.05]}
 start: {xy: [1.4, -0.3], elbow: negative}
