@@ -28,7 +28,7 @@ from typing import Protocol
 
 import numpy as np
 
-from . import dynamics
+from . import dynamics, geometry
 from .problem import Problem
 
 TWO_PI = 2 * math.pi
@@ -155,6 +155,14 @@ def winding_classes(problem: Problem, turns: int = DEFAULTS.turns) -> list[tuple
         return float(np.abs(goal_state(problem, c)[:2] - start).sum())
 
     classes.sort(key=lambda c: (rotation(c), c))
+    if problem.obstacles:
+        # Link 1 pivots at the base: a class whose shoulder turn sweeps it
+        # through an obstacle has no collision-free plan (measured on
+        # obstacle.yaml: such starts took about 3 s each to fail). All are kept
+        # if none passes, for the planner to report the collision.
+        q1 = problem.start.state[0]
+        passable = [c for c in classes if geometry.link1_sweep_clear(problem, q1, goal_state(problem, c)[0])]
+        classes = passable or classes
     return classes
 
 
@@ -268,8 +276,9 @@ def _ee_path(problem: Problem, guess: Guess, samples: int = 60) -> np.ndarray:
     return problem.arm.fk_many(q)
 
 
-def _clearance(problem: Problem, path: np.ndarray) -> float:
-    return min((np.hypot(*(path - o.center).T).min() - o.radius for o in problem.obstacles), default=np.inf)
+def _joint_path(problem: Problem, guess: Guess, samples: int = 60) -> np.ndarray:
+    q, _, _ = guess_motion(problem, guess, np.linspace(0, guess.duration, samples))
+    return q
 
 
 def _side(path: np.ndarray, centre) -> float:
@@ -288,11 +297,13 @@ def _obstacle_guesses(problem: Problem, duration: float, winding) -> list[Guess]
     candidates += [Guess("bump", duration, winding, tuple(m * d)) for m in magnitudes for d in directions]
     scored = []
     for candidate in candidates:
-        path = _ee_path(problem, candidate)
-        if _clearance(problem, path) >= margin:
-            scored.append((float(np.hypot(*candidate.bump)), candidate, path))
+        # The whole arm's clearance (or the tip's, with collision: end-effector).
+        if float(geometry.clearance(problem, _joint_path(problem, candidate)).min()) >= margin:
+            scored.append((float(np.hypot(*candidate.bump)), candidate, _ee_path(problem, candidate)))
     guesses = []
     for i, obstacle in enumerate(problem.obstacles):
+        if getattr(obstacle, "shape", "circle") == "wall":
+            continue  # a half-plane has no sides to pass it by
         for side, sign in (("left", 1.0), ("right", -1.0)):
             options = [(size, c) for size, c, path in scored if np.sign(_side(path, obstacle.center)) == sign]
             if options:
