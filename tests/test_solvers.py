@@ -56,7 +56,13 @@ def test_auto_picks_the_solver_measured_faster():
     assert choose_solver(free, starts=6) == "ipopt"  # held durations need equal bounds
     assert choose_solver(make_problem(transcription={"solver": "fatrop"})) == "fatrop"
     assert choose_solver(reach, "ipopt", reuse=True) == "ipopt"
-    obstacle = solve(make_problem(duration=1.2, obstacles=[{"center": [0.1, 0.5], "radius": 0.1}]))
+    # A keep-out for the tip only: both sides of it are open, so the local
+    # multi-start runs several starts (with the whole arm, link 1 by the base
+    # leaves one side, and one start goes to IPOPT).
+    obstacle = solve(
+        make_problem(duration=1.2, obstacles=[{"center": [0.1, 0.5], "radius": 0.1}], collision="end-effector"), mode="local"
+    )
+    assert len(obstacle.starts) > 1
     assert obstacle.solver == "fatrop" and obstacle.success
 
 

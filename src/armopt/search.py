@@ -290,7 +290,11 @@ def _side(path: np.ndarray, centre) -> float:
 def _obstacle_guesses(problem: Problem, duration: float, winding) -> list[Guess]:
     """For each obstacle and each side of it, the smallest joint-space bump whose
     end-effector path clears every obstacle with a margin and passes on that side."""
-    margin = 0.05 * sum(problem.arm.lengths)
+    # Clear of every obstacle with a margin: 5% of the reach for the tip alone;
+    # 1% for the whole arm, whose links pass near an obstacle by the base far
+    # more often (at 5% no bump kept link 1 clear of a post by the base).
+    whole_arm = getattr(problem, "collision", "arm") != "end-effector"
+    margin = (0.01 if whole_arm else 0.05) * sum(problem.arm.lengths)
     directions = [np.array([math.cos(a), math.sin(a)]) for a in np.linspace(0, TWO_PI, 16, endpoint=False)]
     magnitudes = np.linspace(0.2, 3.0, 15)
     candidates = [Guess("straight", duration, winding)]
