@@ -84,3 +84,18 @@ def test_a_spinning_fatrop_solve_is_stopped_and_ipopt_takes_over():
     assert run.returncode == 0, run.stderr
     solver, fallback = run.stdout.strip().split(" | ")
     assert solver == "ipopt" and "wall-time limit" in fallback
+
+
+@pytest.mark.parametrize("transcription", [{"method": "hermite-simpson", "intervals": 12}, {"method": "radau", "intervals": 8, "degree": 3}])
+def test_the_compiled_local_error_agrees_with_dop853(transcription):
+    from armopt import audit
+
+    transcription = dict(transcription, refine=False)
+    plan = solve(make_problem(transcription=transcription, duration=1.4), mode="local")
+    fast = audit.local_errors(plan.problem.arm, plan.trajectory)
+    reference = audit.local_errors_dop853(plan.problem.arm, plan.trajectory)
+    assert fast[0].max() > 1e-7  # a coarse mesh: errors well above the integrators' own
+    # The estimate to 1e-5 of itself (measured: 2e-6 at these long intervals,
+    # 9e-11 absolute on the bundled problems' meshes).
+    np.testing.assert_allclose(fast[0], reference[0], rtol=1e-5, atol=1e-10)
+    np.testing.assert_allclose(fast[1], reference[1], rtol=1e-5, atol=1e-10)

@@ -20,8 +20,10 @@ thresholds and a verdict (docs/accuracy.md).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
@@ -127,15 +129,70 @@ def _piece_values(coeffs: np.ndarray, s: float) -> np.ndarray:
     return out
 
 
+#: RK4 steps between two compared points of an interval in :func:`local_errors`
+#: (32 per interval): against DOP853 at RTOL/ATOL the integration differs by
+#: under 1e-9 rad on the bundled problems, far below any tolerance it checks.
+RK4_STEPS = 4
+
+
+@functools.lru_cache(maxsize=32)
+def _interval_integrator(actuation: str, torque_degree: int, samples: int, steps: int) -> ca.Function:
+    """One interval in normalised time ``s`` in [0, 1]: ``dx/ds = h f(x, S tau(s))``
+    with ``tau(s) = sum_i c_i s^i``, by RK4; the states at ``samples + 1``
+    evenly spaced ``s``. (x (4), c (2 (degree + 1)), h, p) -> (4, samples + 1)."""
+    x0 = ca.SX.sym("x", 4)
+    c = ca.SX.sym("c", 2 * (torque_degree + 1))
+    h = ca.SX.sym("h")
+    p = ca.SX.sym("p", len(dynamics.PARAMETER_NAMES))
+    S = ca.DM(dynamics.actuation_matrix(actuation))
+
+    def f(x, s):
+        tau = sum(c[2 * i : 2 * i + 2] * s**i for i in range(torque_degree + 1))
+        return h * dynamics.ode(x, ca.mtimes(S, tau), p)
+
+    dt = 1.0 / (samples * steps)
+    x, out = x0, [x0]
+    for k in range(samples * steps):
+        s = k * dt
+        k1 = f(x, s)
+        k2 = f(x + dt / 2 * k1, s + dt / 2)
+        k3 = f(x + dt / 2 * k2, s + dt / 2)
+        k4 = f(x + dt * k3, s + dt)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if (k + 1) % steps == 0:
+            out.append(x)
+    return ca.Function("interval_rk4", [x0, c, h, p], [ca.horzcat(*out)], {"cse": True})
+
+
 def local_errors(arm, trajectory: Trajectory, samples: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """Each interval's local error: (angle error [rad], rate error [rad/s]), shape (N,) each.
 
-    All intervals are integrated together in normalised time ``s`` in [0, 1]
-    (``dx_k/ds = h_k f(x_k, tau_k(s))``, each from its own start state and with
-    its own torque polynomial, so a torque that jumps at a node is followed
-    exactly) by DOP853 at ``RTOL``/``ATOL``, and compared with the state
-    polynomial at ``samples + 1`` points of each interval.
+    Every interval is integrated from its own start state with its own torque
+    polynomial (so a torque that jumps at a node is followed exactly), in one
+    compiled call for all intervals (RK4, :data:`RK4_STEPS` steps between
+    compared points; checked against DOP853 at RTOL/ATOL in the tests), and
+    compared with the state polynomial at ``samples + 1`` points of each interval.
     """
+    state, torque = trajectory.state_poly, trajectory.torque_poly
+    h = np.diff(state.breaks)
+    N = len(h)
+    degree = torque.coeffs.shape[1] - 1
+    integrate = _interval_integrator(arm.actuation, degree, samples, RK4_STEPS).map(N)
+    x0 = _piece_values(state.coeffs, 0.0)
+    coefficients = torque.coeffs.reshape(N, -1).T  # per interval: c_0 (2), c_1 (2), ...
+    integrated = np.asarray(integrate(x0.T, coefficients, h[None, :], arm.parameters))
+    if not np.all(np.isfinite(integrated)):
+        return np.full(N, np.inf), np.full(N, np.inf)
+    integrated = integrated.reshape(4, N, samples + 1).transpose(1, 0, 2)
+    s_eval = np.linspace(0.0, 1.0, samples + 1)
+    polynomial = np.stack([_piece_values(state.coeffs, s) for s in s_eval], axis=2)
+    error = np.abs(integrated - polynomial)
+    return error[:, :2].max(axis=(1, 2)), error[:, 2:].max(axis=(1, 2))
+
+
+def local_errors_dop853(arm, trajectory: Trajectory, samples: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`local_errors` by SciPy's DOP853 at RTOL/ATOL: the reference the
+    compiled RK4 is checked against (tests), about 8 ms a call at N = 50."""
     state, torque = trajectory.state_poly, trajectory.torque_poly
     h = np.diff(state.breaks)
     N = len(h)
