@@ -219,3 +219,17 @@ def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):
             os.killpg(process.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def test_a_second_refinement_reuses_the_screen(horizontal):
+    # The planner's fallback from fatrop to IPOPT refines the same coarse optima.
+    from armopt import planner
+
+    fine = planner.LocalSolve(horizontal, planner.structure_of(horizontal, "ipopt"))
+    coarse = planner.LocalSolve(horizontal, planner._coarse_structure(horizontal, fine.structure), hold_first=False)
+    first = search.global_search(horizontal, coarse, fine, 30, seed=1)
+    screened_time = coarse.solve_time_s
+    again = search.global_search(horizontal, coarse, fine, 30, seed=1, screened=first)
+    assert coarse.solve_time_s == screened_time  # no coarse start ran again
+    assert again.starts_run == first.starts_run == 30
+    assert [o.cost for o in again.optima] == pytest.approx([o.cost for o in first.optima], rel=1e-9)

@@ -797,6 +797,11 @@ def _solve_mesh(
     return _refined(problem, plan)  # accuracy (issue 13): refine the chosen optimum's mesh to the tolerance
 
 
+def _rank(outcome: _Outcome) -> tuple:
+    """Converged before not, then the cheaper first."""
+    return (outcome.status not in SUCCESS, outcome.f if math.isfinite(outcome.f) else np.inf)
+
+
 def _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason) -> Plan:
     started = time.perf_counter()
     fine_solver = choose_solver(problem, solver, starts=1, reuse=reuse)
@@ -808,7 +813,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
         # fatrop lost every refinement: IPOPT refines the same coarse optima.
         fallback = "fatrop did not converge; refined again with ipopt"
         fine = LocalSolve(problem, structure_of(problem, "ipopt", options, expand))
-        report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason)
+        report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason, screened=report)
     candidates = [(o.outcome, o.guess) for o in report.optima]
     if warm_start is not None and warm_start.structure == fine.structure and warm_start.solution is not None:
         duration = float(warm_start.duration) if problem.duration.free else problem.duration.value
@@ -819,7 +824,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     if not candidates:  # not one start converged on the coarse mesh: the local solve's own guesses
         local = candidate_guesses(problem, None)
         candidates = list(zip(fine.solve_guesses(local, workers), local))
-    ranked = sorted(candidates, key=lambda c: (c[0].status not in SUCCESS, c[0].f if math.isfinite(c[0].f) else np.inf))
+    ranked = sorted(candidates, key=lambda c: _rank(c[0]))
     outcome, chosen = ranked[0]
     starts_info = [
         StartOutcome(g.label, o.status, o.f, coarse.duration_of(o), o.iterations, o.solve_time_s) for g, o in report.outcomes
@@ -842,7 +847,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
 
 def _solve_local(problem, solver, starts, workers, guess, options, warm_start, expand, reuse) -> Plan:
     """The nearest class's few guesses (or one given guess), solved on the problem's mesh."""
-    guesses = [guess] if guess is not None else _passable(problem, candidate_guesses(problem, starts))
+    guesses = [guess] if guess is not None else search.passable(problem, candidate_guesses(problem, starts), winding=lambda g: g.winding)
     solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)
     local = LocalSolve(problem, structure_of(problem, solver, options, expand))
     built, lbx, ubx, build_time = local.built, local.lbx, local.ubx, local.build_time_s
@@ -868,10 +873,7 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
     starts_info = []
     for g, o in zip(guesses, outcomes):
         starts_info.append(StartOutcome(g.label, o.status, o.f, _duration(built, problem, o.x), o.iterations, o.solve_time_s))
-    ranked = sorted(
-        range(len(outcomes)),
-        key=lambda i: (outcomes[i].status not in SUCCESS, outcomes[i].f if math.isfinite(outcomes[i].f) else np.inf),
-    )
+    ranked = sorted(range(len(outcomes)), key=lambda i: _rank(outcomes[i]))
     best = ranked[0]
     outcome, chosen = outcomes[best], guesses[best]
     solve_time = sum(o.solve_time_s for o in outcomes)
@@ -883,16 +885,6 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
     plan = _plan(built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
     plan.obstacle_margins = None if margins is None else margins.tolist()
     return _mark_collision(plan)
-
-
-def _passable(problem: Problem, guesses: list[Guess]) -> list[Guess]:
-    """The guesses whose turn of link 1 does not have to cross an obstacle
-    (:func:`armopt.geometry.link1_sweep_clear`): a local solve from one of the
-    others only finds out slowly that its class has no collision-free plan.
-    All of them if none passes."""
-    q1 = problem.start.q[0]
-    kept = [g for g in guesses if geometry.link1_sweep_clear(problem, q1, _goal_state(problem, g.winding)[0])]
-    return kept or guesses
 
 
 def _dense_clearance(built, problem, outcome, guess) -> float:

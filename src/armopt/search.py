@@ -155,15 +155,21 @@ def winding_classes(problem: Problem, turns: int = DEFAULTS.turns) -> list[tuple
         return float(np.abs(goal_state(problem, c)[:2] - start).sum())
 
     classes.sort(key=lambda c: (rotation(c), c))
-    if problem.obstacles:
-        # Link 1 pivots at the base: a class whose shoulder turn sweeps it
-        # through an obstacle has no collision-free plan (measured on
-        # obstacle.yaml: such starts took about 3 s each to fail). All are kept
-        # if none passes, for the planner to report the collision.
-        q1 = problem.start.state[0]
-        passable = [c for c in classes if geometry.link1_sweep_clear(problem, q1, goal_state(problem, c)[0])]
-        classes = passable or classes
-    return classes
+    return passable(problem, classes)
+
+
+def passable(problem: Problem, items: list, winding=lambda item: item) -> list:
+    """The ``items`` (classes, or guesses with ``winding=lambda g: g.winding``)
+    whose turn of link 1 does not sweep it through an obstacle
+    (:func:`armopt.geometry.link1_sweep_clear`): link 1 pivots at the base, so
+    such a class has no collision-free plan, and a solve from it only finds
+    that out slowly (measured on obstacle.yaml: about 3 s a start). All of
+    them if none passes, for the planner to report the collision."""
+    if not problem.obstacles:
+        return items
+    q1 = problem.start.state[0]
+    kept = [item for item in items if geometry.link1_sweep_clear(problem, q1, goal_state(problem, winding(item))[0])]
+    return kept or items
 
 
 @dataclass(frozen=True)
@@ -612,6 +618,22 @@ def _class_text(problem: Problem, winding) -> str:
     return f"{turns[0]:+d},{turns[1]:+d}"
 
 
+def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadline: float, seed: int, defaults: SearchDefaults):
+    """The screen: every start on ``coarse``, then the hops around its best
+    optima, until ``deadline`` [time.monotonic()]. Returns the (guess, outcome)
+    pairs that ran and whether the deadline cut some off."""
+    n_hops = hop_count(starts, defaults)
+    guesses = global_starts(problem, None if starts is None else int(starts) - n_hops, seed, defaults)
+    outcomes = coarse.solve_guesses(guesses, workers, deadline)
+    ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
+    # Basin-hopping: perturb the best distinct coarse optima and screen again.
+    hops = hop_guesses(problem, coarse, ran, seed, n_hops, defaults)
+    if hops and time.monotonic() < deadline:
+        hop_outcomes = coarse.solve_guesses(hops, workers, deadline)
+        ran += [(g, o) for g, o in zip(hops, hop_outcomes) if o is not None]
+    return ran, len(ran) < len(guesses) + len(hops)
+
+
 def global_search(
     problem: Problem,
     coarse: LocalSolver,
@@ -623,23 +645,19 @@ def global_search(
     seed: int = 0,
     reason: str | None = None,
     defaults: SearchDefaults = DEFAULTS,
+    screened: "SearchReport | None" = None,
 ) -> SearchReport:
     """Screen the starts on ``coarse`` (``starts`` of them exactly, hops included,
-    if given), refine the best distinct ones on ``fine``."""
+    if given), refine the best distinct ones on ``fine``. ``screened``: an
+    earlier report of the same problem whose screen is reused, only the
+    refinement runs again (the planner's fallback from fatrop to IPOPT)."""
     started = time.perf_counter()
-    deadline = time.monotonic() + budget_s
-    n_hops = hop_count(starts, defaults)
-    guesses = global_starts(problem, None if starts is None else int(starts) - n_hops, seed, defaults)
     k0 = np.array(base_winding(problem))
-    outcomes = coarse.solve_guesses(guesses, workers, deadline)
-    ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
-    # Basin-hopping: perturb the best distinct coarse optima and screen again.
-    hops = hop_guesses(problem, coarse, ran, seed, n_hops, defaults)
-    if hops and time.monotonic() < deadline:
-        hop_outcomes = coarse.solve_guesses(hops, workers, deadline)
-        ran += [(g, o) for g, o in zip(hops, hop_outcomes) if o is not None]
+    if screened is not None:
+        ran, exhausted = list(screened.outcomes), screened.budget_exhausted
+    else:
+        ran, exhausted = _screen(problem, coarse, starts, workers, time.monotonic() + budget_s, seed, defaults)
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
-    exhausted = len(ran) < len(guesses) + len(hops)
     # The cheapest of each class and cost, then the best few (and any close one).
     pool = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
     chosen = []
