@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from . import dynamics, geometry
 from .integrate import integrate_torques
@@ -35,6 +34,24 @@ from .trajectory import Trajectory
 #: DOP853's tolerances for the local error: far below any sensible ``transcription.tolerance``.
 RTOL, ATOL = 1e-11, 1e-13
 UNITS = {"torque": "N m", "velocity": "rad/s", "elbow": "rad", "obstacle": "m"}
+
+
+class Deferred:
+    """A value computed on first access: ``fn(*args)`` with ``fn`` a module-level
+    function (so an audit still pickles). The diagnostics that decide no verdict
+    (``max_defect``, the open-loop replay) are deferred: a repeated solve that
+    never reads them does not pay for them (1.5 ms of a 12 ms solve at N = 50)."""
+
+    __slots__ = ("fn", "args", "value")
+
+    def __init__(self, fn, *args):
+        self.fn, self.args = fn, args
+
+    def __call__(self):
+        # Memoised: two fields may share one deferred computation (the replay).
+        if not hasattr(self, "value"):
+            self.value = self.fn(*self.args)
+        return self.value
 
 
 @dataclass
@@ -66,6 +83,13 @@ class Audit:
     thresholds: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     contact: geometry.Contact | None = None
+
+    def __getattribute__(self, name):
+        value = object.__getattribute__(self, name)
+        if type(value) is Deferred:
+            value = value()
+            object.__setattr__(self, name, value)
+        return value
 
     @property
     def clearance(self) -> float:
@@ -164,6 +188,12 @@ def _interval_integrator(actuation: str, torque_degree: int, samples: int, steps
     return ca.Function("interval_rk4", [x0, c, h, p], [ca.horzcat(*out)], {"cse": True})
 
 
+@functools.lru_cache(maxsize=64)
+def _mapped_integrator(actuation: str, torque_degree: int, samples: int, steps: int, intervals: int) -> ca.Function:
+    # Mapping costs 0.15 ms a call: once per mesh size.
+    return _interval_integrator(actuation, torque_degree, samples, steps).map(intervals)
+
+
 def local_errors(arm, trajectory: Trajectory, samples: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """Each interval's local error: (angle error [rad], rate error [rad/s]), shape (N,) each.
 
@@ -177,7 +207,7 @@ def local_errors(arm, trajectory: Trajectory, samples: int = 8) -> tuple[np.ndar
     h = np.diff(state.breaks)
     N = len(h)
     degree = torque.coeffs.shape[1] - 1
-    integrate = _interval_integrator(arm.actuation, degree, samples, RK4_STEPS).map(N)
+    integrate = _mapped_integrator(arm.actuation, degree, samples, RK4_STEPS, N)
     x0 = _piece_values(state.coeffs, 0.0)
     coefficients = torque.coeffs.reshape(N, -1).T  # per interval: c_0 (2), c_1 (2), ...
     integrated = np.asarray(integrate(x0.T, coefficients, h[None, :], arm.parameters))
@@ -207,6 +237,8 @@ def local_errors_dop853(arm, trajectory: Trajectory, samples: int = 8) -> tuple[
 
     s_eval = np.linspace(0.0, 1.0, samples + 1)
     x0 = _piece_values(state.coeffs, 0.0)
+    from scipy.integrate import solve_ivp  # the reference only: SciPy costs 0.3 s of import
+
     result = solve_ivp(rate, (0.0, 1.0), x0.ravel(), method="DOP853", rtol=RTOL, atol=ATOL, t_eval=s_eval)
     if not result.success or result.y.shape[1] != len(s_eval):
         return np.full(N, np.inf), np.full(N, np.inf)
@@ -236,9 +268,6 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     arm = plan_problem.arm
     t = trajectory.sample(samples_per_interval)
     x, xdot, tau = trajectory.state(t), trajectory.state_rate(t), trajectory.torque(t)
-    u = tau @ arm.actuation_matrix.T
-    f = np.asarray(dynamics.ode(x.T, u.T, arm.parameters)).T  # column-wise over the samples
-    defect = float(np.abs(xdot - f).max())
     limits = plan_problem.limits
     excess = {}
     if limits.torque is not None:
@@ -254,17 +283,12 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     violations = {kind: max(0.0, value) for kind, value in excess.items()}
     angle_errors, rate_errors = local_errors(arm, trajectory)
     local = np.maximum(angle_errors, rate_errors * np.diff(trajectory.state_poly.breaks))
-    # Open-loop replay through RK4 at a step far below the mesh's.
-    N = len(trajectory.state_poly.breaks) - 1
-    steps = max(400, 8 * N)
-    times = np.linspace(0.0, trajectory.duration, steps + 1)
-    replay = integrate_torques(arm, x[0], times, trajectory.torque, substeps=1)
-    end = replay[-1]
+    replay = Deferred(_replay, arm, trajectory, np.asarray(goal, dtype=float))
     result = Audit(
-        max_defect=defect,
+        max_defect=Deferred(_max_defect, arm, x, xdot, tau),
         violations=violations,
-        replay_error=float(np.abs(end[:2] - goal[:2]).max()),
-        replay_velocity_error=float(np.abs(end[2:] - goal[2:]).max()),
+        replay_error=Deferred(_replay_error, replay, slice(0, 2)),
+        replay_velocity_error=Deferred(_replay_error, replay, slice(2, 4)),
         samples_per_interval=samples_per_interval,
         local_errors=local,
         tolerance=plan_problem.transcription.tolerance,
@@ -273,6 +297,29 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     )
     result.warnings = _warnings(result)
     return result
+
+
+def _max_defect(arm, x, xdot, tau) -> float:
+    """The largest ``|xdot_interp - f(x, tau)|`` over the samples."""
+    u = tau @ arm.actuation_matrix.T
+    f = np.asarray(dynamics.ode(x.T, u.T, arm.parameters)).T  # column-wise over the samples
+    return float(np.abs(xdot - f).max())
+
+
+def _replay(arm, trajectory: Trajectory, goal: np.ndarray) -> np.ndarray:
+    """The state error at the goal when the plan's torques are replayed open loop
+    from its start, through RK4 at a step far below the mesh's."""
+    N = len(trajectory.state_poly.breaks) - 1
+    steps = max(400, 8 * N)
+    times = np.linspace(0.0, trajectory.duration, steps + 1)
+    x0 = trajectory.state(np.array([0.0]))[0]
+    end = integrate_torques(arm, x0, times, trajectory.torque, substeps=1)[-1]
+    return np.abs(end - goal)
+
+
+def _replay_error(replay: Deferred, rows: slice) -> float:
+    # The angle and rate errors share one replay: the first to be read runs it.
+    return float(replay()[rows].max())
 
 
 def _warnings(audit: Audit) -> list[str]:
