@@ -233,3 +233,21 @@ def test_a_second_refinement_reuses_the_screen(horizontal):
     assert coarse.solve_time_s == screened_time  # no coarse start ran again
     assert again.starts_run == first.starts_run == 30
     assert [o.cost for o in again.optima] == pytest.approx([o.cost for o in first.optima], rel=1e-9)
+
+
+def test_optima_are_ranked_after_refinement_when_the_mesh_was_too_coarse():
+    """A 5.8 s serial swing-up under weak motors: on the problem's 60 intervals
+    the cheapest optimum is not the cheapest once each is refined to the
+    tolerance. The planner refines the rivals too and returns the cheapest
+    accurate plan (planner._refined_best)."""
+    problem = armopt.load_problem(ROOT / "bench" / "global" / "swingup_serial_free.yaml")
+    plan = solve(problem)
+    assert plan.success and plan.audit.accurate, plan.message
+    refined = plan.search.refined
+    assert len(refined) >= 2  # the best on the mesh moved in its refinement, so rivals were refined
+    accurate = [r for r in refined if r["status"] in ("optimal", "acceptable")]
+    assert plan.cost <= min(r["cost"] for r in accurate) * (1 + 1e-9)
+    # The premise: refinement moved the mesh's best by more than RIVALS_MOVED.
+    first = refined[0]
+    assert abs(first["cost"] - first["cost_on_mesh"]) > 1e-3 * abs(first["cost_on_mesh"])
+    assert json.loads(json.dumps(plan.search.to_dict()))["refined"] == refined

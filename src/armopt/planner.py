@@ -8,6 +8,7 @@ and an open-loop replay of the torques through an accurate integrator.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -792,9 +793,46 @@ def _solve_mesh(
             starts_run=len(plan.starts), converged=sum(s.status in SUCCESS for s in plan.starts),
             optima=[], coarse_intervals=plan.intervals, time_s=plan.solve_time_s, seed=seed,
         )
-    else:
-        plan = _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason)
-    return _refined(problem, plan)  # accuracy (issue 13): refine the chosen optimum's mesh to the tolerance
+        return _refined(problem, plan)  # accuracy (issue 13): refine the plan's mesh to the tolerance
+    plan = _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason)
+    return _refined_best(problem, plan)
+
+
+#: When refining the best optimum to the tolerance moves its cost by more than
+#: this (relative), its mesh was too coarse to rank the optima: the rivals
+#: within RIVALS_WITHIN of it (at most RIVALS) are refined too, and the cheapest
+#: accurate plan wins. Measured on bench/global (swing-ups over 3 to 6 s): a
+#: 60-interval optimum 5% ahead can end 10% behind once both are accurate.
+RIVALS_MOVED, RIVALS_WITHIN, RIVALS = 1e-3, 0.3, 3
+
+
+def _refined_best(problem: Problem, plan: Plan) -> Plan:
+    """The global search's plan on a mesh refined to the tolerance, and its
+    rivals too when the refinement changed the ranking's premise (see RIVALS_MOVED)."""
+    rivals = plan.__dict__.pop("_rivals", [])
+    best = _refined(problem, plan)
+    if not (problem.transcription.refine and best.success and plan.converged and rivals):
+        return best
+    if abs(best.cost - plan.cost) <= RIVALS_MOVED * max(1.0, abs(plan.cost)):
+        return best
+    started = time.perf_counter()
+    tried = [{"class": list(plan.winding), "cost_on_mesh": plan.cost, "cost": best.cost, "intervals": best.intervals, "status": best.status}]
+    for make in rivals:
+        rival = make()
+        if not rival.converged:  # converged, if perhaps inaccurate on this mesh
+            continue
+        accurate = _refined(problem, rival)
+        tried.append({"class": list(rival.winding), "cost_on_mesh": rival.cost, "cost": accurate.cost, "intervals": accurate.intervals, "status": accurate.status})
+        if accurate.success and accurate.cost < best.cost:
+            accurate.search, accurate.starts = plan.search, plan.starts
+            accurate.message += f"; ranked after refinement: {rival.cost:.6g} on {rival.intervals} intervals, behind {plan.cost:.6g} there"
+            accurate.build_time_s = best.build_time_s
+            accurate.solve_time_s += best.solve_time_s
+            best = accurate
+    if plan.search is not None:
+        plan.search.refined = tried
+        plan.search.time_s += time.perf_counter() - started
+    return best
 
 
 def _rank(outcome: _Outcome) -> tuple:
@@ -842,6 +880,11 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
             optimum.trajectory = fine.trajectory_of(optimum.outcome, optimum.guess)
     report.time_s = time.perf_counter() - started
     plan.search = report
+    if not problem.obstacles and outcome.status in SUCCESS:
+        # Plans of the rivals, made only if the refinement asks for them (_refined_best).
+        within = outcome.f + RIVALS_WITHIN * max(1.0, abs(outcome.f))
+        rivals = [(o, g) for o, g in ranked[1:] if o is not outcome and o.status in SUCCESS and o.f <= within][:RIVALS]
+        plan._rivals = [functools.partial(_plan, fine.built, problem, o, g, 0.0, o.solve_time_s, starts_info, fallback) for o, g in rivals]
     return plan
 
 

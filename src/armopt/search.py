@@ -547,6 +547,9 @@ class SearchReport:
     budget_exhausted: bool = False
     seed: int = 0
     outcomes: list = field(default_factory=list, repr=False)  # (guess, coarse outcome)
+    #: the best and its rivals refined to the tolerance, when the best's cost moved
+    #: in its refinement (planner._refined_best): class, cost on the problem's mesh, refined cost, intervals, status
+    refined: list = field(default_factory=list)
 
     @property
     def distinct(self) -> int:
@@ -564,6 +567,7 @@ class SearchReport:
             "time_s": self.time_s,
             "budget_exhausted": self.budget_exhausted,
             "optima": [o.to_dict() for o in self.optima],
+            "refined": self.refined,
         }
 
 
