@@ -168,24 +168,36 @@ def _interval_integrator(actuation: str, torque_degree: int, samples: int, steps
     c = ca.SX.sym("c", 2 * (torque_degree + 1))
     h = ca.SX.sym("h")
     p = ca.SX.sym("p", len(dynamics.PARAMETER_NAMES))
+    dt = 1.0 / (samples * steps)
+    step = _rk4_step(actuation, torque_degree, dt)
+    # The steps as calls of one step function (inlined): 9 ms to build against
+    # 100 ms for the same expression written out, the same evaluation.
+    x, out = x0, [x0]
+    for k in range(samples * steps):
+        x = step(x, k * dt, c, h, p)
+        if (k + 1) % steps == 0:
+            out.append(x)
+    return ca.Function("interval_rk4", [x0, c, h, p], [ca.horzcat(*out)])
+
+
+def _rk4_step(actuation: str, torque_degree: int, dt: float) -> ca.Function:
+    """One RK4 step of ``dx/ds = h f(x, S tau(s))`` from ``s``: (x, s, c, h, p) -> x."""
+    x = ca.SX.sym("x", 4)
+    s = ca.SX.sym("s")
+    c = ca.SX.sym("c", 2 * (torque_degree + 1))
+    h = ca.SX.sym("h")
+    p = ca.SX.sym("p", len(dynamics.PARAMETER_NAMES))
     S = ca.DM(dynamics.actuation_matrix(actuation))
 
     def f(x, s):
         tau = sum(c[2 * i : 2 * i + 2] * s**i for i in range(torque_degree + 1))
         return h * dynamics.ode(x, ca.mtimes(S, tau), p)
 
-    dt = 1.0 / (samples * steps)
-    x, out = x0, [x0]
-    for k in range(samples * steps):
-        s = k * dt
-        k1 = f(x, s)
-        k2 = f(x + dt / 2 * k1, s + dt / 2)
-        k3 = f(x + dt / 2 * k2, s + dt / 2)
-        k4 = f(x + dt * k3, s + dt)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        if (k + 1) % steps == 0:
-            out.append(x)
-    return ca.Function("interval_rk4", [x0, c, h, p], [ca.horzcat(*out)], {"cse": True})
+    k1 = f(x, s)
+    k2 = f(x + dt / 2 * k1, s + dt / 2)
+    k3 = f(x + dt / 2 * k2, s + dt / 2)
+    k4 = f(x + dt * k3, s + dt)
+    return ca.Function("interval_rk4_step", [x, s, c, h, p], [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], {"cse": True})
 
 
 @functools.lru_cache(maxsize=64)

@@ -254,11 +254,17 @@ def _assemble(shape, rows, cols, values, upper_only=False):
     rows, cols = np.asarray(rows, dtype=int), np.asarray(cols, dtype=int)
     keep = rows <= cols if upper_only else np.ones(len(rows), dtype=bool)
     rows, cols, source = rows[keep], cols[keep], np.nonzero(keep)[0]
-    positions = np.unique(np.stack([cols, rows], axis=1), axis=0)  # column-major order
-    target = {(c, r): j for j, (c, r) in enumerate(map(tuple, positions))}
-    into = np.array([target[(c, r)] for c, r in zip(cols, rows)], dtype=int)
-    scatter = ca.DM(ca.Sparsity.triplet(len(positions), len(values.nz) if hasattr(values, "nz") else values.numel(), into.tolist(), source.tolist()), 1.0)
-    sparsity = ca.Sparsity.triplet(shape[0], shape[1], positions[:, 1].tolist(), positions[:, 0].tolist())
+    # The distinct positions in column-major order, and where each contribution
+    # goes (np.unique(axis=0) would do it, at 30 ms: it imports numpy.ma).
+    keys = cols.astype(np.int64) * shape[0] + rows
+    order = np.argsort(keys, kind="stable")
+    ordered = keys[order]
+    first = np.concatenate([[True], ordered[1:] != ordered[:-1]]) if len(ordered) else np.zeros(0, dtype=bool)
+    distinct = ordered[first]
+    into = np.empty(len(keys), dtype=int)
+    into[order] = np.cumsum(first) - 1
+    scatter = ca.DM(ca.Sparsity.triplet(len(distinct), len(values.nz) if hasattr(values, "nz") else values.numel(), into.tolist(), source.tolist()), 1.0)
+    sparsity = ca.Sparsity.triplet(shape[0], shape[1], (distinct % shape[0]).tolist(), (distinct // shape[0]).tolist())
     return ca.MX(sparsity, ca.mtimes(scatter, values))
 
 
