@@ -26,6 +26,7 @@ import csv
 import dataclasses
 import json
 import math
+import multiprocessing
 import platform
 import subprocess
 import sys
@@ -110,7 +111,43 @@ def audit_of(plan) -> dict:
     return {"max_defect": a.max_defect, "replay_error": a.replay_error, "max_violation": a.max_violation}
 
 
-def run_problem(path: Path, starts: int, seed: int, log) -> tuple[dict, list[dict]]:
+_PROBLEM = None  # the problem of the starts, set before the workers fork
+
+
+def _one_start(draw):
+    """One random local solve: (the start's row, its plan or None). The plan is
+    returned only where it is needed (the best's audit and shape); a worker
+    sends back the row and a trimmed plan."""
+    i, a, b, T0, bump = draw
+    problem = _PROBLEM
+    label = f"start {i}: class ({a:+d},{b:+d}), T0={T0:.3f}, bump=({bump[0]:+.2f},{bump[1]:+.2f})"
+    t = time.perf_counter()
+    plan = solve(shifted(problem, a, b), guess=Guess(label, T0, 0, bump), solver="ipopt", workers=1)
+    wall = time.perf_counter() - t
+    ok = plan.status in SUCCESS and math.isfinite(plan.cost)
+    row = {
+        "start": i,
+        "a": a,
+        "b": b,
+        "guess_duration": T0,
+        "bump1": bump[0],
+        "bump2": bump[1],
+        "status": plan.status,
+        "converged": ok,
+        "cost": plan.cost if math.isfinite(plan.cost) else None,
+        "duration": plan.duration,
+        "intervals": plan.intervals,
+        "local_error": plan.audit.local_error if plan.audit is not None else None,
+        "iterations": plan.iterations,
+        "solve_time_s": plan.solve_time_s,
+        "wall_s": wall,
+        **audit_of(plan),
+    }
+    summary = {"audit": audit_of(plan), "excursion": excursion(plan), "backswing": backswing(plan)}
+    return row, summary
+
+
+def run_problem(path: Path, starts: int, seed: int, log, workers: int = 1) -> tuple[dict, list[dict]]:
     problem = load_problem(path)
     rng = np.random.default_rng([seed, zlib.crc32(problem.name.encode())])
     classes = allowed_classes(problem)
@@ -131,38 +168,30 @@ def run_problem(path: Path, starts: int, seed: int, log) -> tuple[dict, list[dic
         "audit": audit_of(default),
     }
 
-    rows: list[dict] = []
-    best_plan, best_row = None, None
-    wall0 = time.perf_counter()
+    # Every start's random draws first, in the order of the serial version, so
+    # the starts are the same whatever the number of workers.
+    draws = []
     for i in range(starts):
         a, b = classes[rng.integers(len(classes))]
         angle = rng.uniform(0, TWO_PI)
         magnitude = rng.uniform(0, MAX_BUMP)
         bump = (float(magnitude * math.cos(angle)), float(magnitude * math.sin(angle)))
         T0 = float(math.exp(rng.uniform(math.log(d.min), math.log(d.max)))) if free else float(d.value)
-        label = f"start {i}: class ({a:+d},{b:+d}), T0={T0:.3f}, bump=({bump[0]:+.2f},{bump[1]:+.2f})"
-        t = time.perf_counter()
-        plan = solve(shifted(problem, a, b), guess=Guess(label, T0, 0, bump), solver="ipopt", workers=1)
-        wall = time.perf_counter() - t
-        ok = plan.status in SUCCESS and math.isfinite(plan.cost)
-        row = {
-            "start": i,
-            "a": a,
-            "b": b,
-            "guess_duration": T0,
-            "bump1": bump[0],
-            "bump2": bump[1],
-            "status": plan.status,
-            "converged": ok,
-            "cost": plan.cost if math.isfinite(plan.cost) else None,
-            "duration": plan.duration,
-            "iterations": plan.iterations,
-            "solve_time_s": plan.solve_time_s,
-            "wall_s": wall,
-            **audit_of(plan),
-        }
+        draws.append((i, int(a), int(b), T0, bump))
+
+    rows: list[dict] = []
+    best_plan, best_row = None, None
+    wall0 = time.perf_counter()
+    global _PROBLEM
+    _PROBLEM = problem
+    if workers > 1:
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            results = pool.map(_one_start, draws, chunksize=1)
+    else:
+        results = [_one_start(draw) for draw in draws]
+    for row, plan in results:
         rows.append(row)
-        if ok and (best_row is None or plan.cost < best_row["cost"]):
+        if row["converged"] and (best_row is None or row["cost"] < best_row["cost"]):
             best_plan, best_row = plan, row
     brute_wall = time.perf_counter() - wall0
 
@@ -210,9 +239,10 @@ def run_problem(path: Path, starts: int, seed: int, log) -> tuple[dict, list[dic
         "best_duration": best_row["duration"] if best_row else None,
         "best_start": best_row["start"] if best_row else None,
         "best_hits": optima[0]["hits"] if optima else 0,
-        "best_audit": audit_of(best_plan) if best_plan else None,
-        "best_excursion": excursion(best_plan) if best_plan else None,
-        "best_backswing": backswing(best_plan) if best_plan else None,
+        "best_audit": best_plan["audit"] if best_plan else None,
+        "best_excursion": best_plan["excursion"] if best_plan else None,
+        "best_backswing": best_plan["backswing"] if best_plan else None,
+        "best_intervals": best_row["intervals"] if best_row else None,
         "top_optima": optima[:TOP],
         "default": default_record,
         "default_gap": gap,
@@ -248,6 +278,7 @@ def main(argv=None):
     parser.add_argument("--only", nargs="*", help="problem names (file stems) to run")
     parser.add_argument("--out", default=str(HERE / "reference.json"))
     parser.add_argument("--starts-dir", default=str(HERE / "starts"))
+    parser.add_argument("--workers", type=int, default=1, help="processes for the starts (the same starts and results for any number)")
     parser.add_argument("--finalize", action="store_true", help="only recompute the derived fields of --out, no solves")
     args = parser.parse_args(argv)
     if args.finalize:
@@ -282,7 +313,7 @@ def main(argv=None):
     }
     total0 = time.perf_counter()
     for path in files:
-        record, rows = run_problem(path, args.starts, args.seed, lambda s: print(s, flush=True))
+        record, rows = run_problem(path, args.starts, args.seed, lambda s: print(s, flush=True), args.workers)
         reference["problems"][record["name"]] = record
         with open(starts_dir / f"{record['name']}.csv", "w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(rows[0]))

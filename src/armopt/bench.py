@@ -466,7 +466,8 @@ def cli_breakdown(problem_file="problems/reach.yaml"):
 def batch_throughput(goals_per_axis=20):
     """A sweep of goals over the workspace on the basic arm, HS N = 50, no figures,
     with 1 and 2 workers, and with 2 workers and compiled functions (if there is a
-    C compiler); the bare script's solve time measured in the same run."""
+    C compiler); the careful script's IPOPT solve (:data:`CAREFUL_SCRIPT`, median
+    of 15) measured in the same run."""
     import tempfile
 
     import yaml
@@ -494,8 +495,8 @@ def batch_throughput(goals_per_axis=20):
             n = result.counts["solved"] + result.counts["failed"]
             solve = sum(float(r["solve_time_s"]) for r in result.rows if r.get("solve_time_s") not in (None, "")) / max(n, 1)
             rows.append({"jobs": jobs, "jit": jit, "problems": n, "wall_s": result.wall_time_s, "rate": n / result.wall_time_s, "mean_solve_s": solve})
-    _, bare_solve, _ = bare_script()
-    return rows, bare_solve
+    _, careful_solves, _, _ = careful_script(50, repeats=15)
+    return rows, float(np.median(careful_solves))
 
 
 def _fmt_table(header, rows):
@@ -531,12 +532,12 @@ def plot_accuracy(rows, path: Path):
 def run_batch_bench(out: Path) -> str:
     rows, bare = batch_throughput()
     text = "### Batch: a sweep of 400 goals, HS N = 50, no figures (wall time includes start-up)\n\n" + _fmt_table(
-        ["workers", "problems", "wall [s]", "problems/s", "wall per problem [ms]", "mean solve [ms]", "per problem / bare solve"],
+        ["workers", "problems", "wall [s]", "problems/s", "wall per problem [ms]", "mean solve [ms]", "per problem / careful solve"],
         [
             [str(r["jobs"]) + (", --jit" if r["jit"] else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] * 1e3:.1f} (x{r['jobs']} workers)" if r["jobs"] > 1 else f"{r['wall_s'] / r['problems'] * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / bare:.2f}"]
             for r in rows
         ],
-    ) + f"\n\nspeed-up from 1 to 2 workers: {rows[1]['rate'] / rows[0]['rate']:.2f}x; bare script's IPOPT solve in the same run: {bare * 1e3:.1f} ms\n"
+    ) + f"\n\nspeed-up from 1 to 2 workers: {rows[1]['rate'] / rows[0]['rate']:.2f}x; the careful script's IPOPT solve in the same run: {bare * 1e3:.1f} ms\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / "batch_bench.md").write_text(text)
     return text
