@@ -115,16 +115,18 @@ _PROBLEM = None  # the problem of the starts, set before the workers fork
 
 
 def _one_start(draw):
-    """One random local solve: (the start's row, its plan or None). The plan is
-    returned only where it is needed (the best's audit and shape); a worker
-    sends back the row and a trimmed plan."""
-    i, a, b, T0, bump = draw
+    """One random local solve: (the start's row, a summary of its plan's shape).
+    ``refine``: refined to the tolerance (the planner's default) and judged by
+    its audit; else on the file's mesh, judged by the solver alone."""
+    i, a, b, T0, bump, refine = draw
     problem = _PROBLEM
+    if not refine:
+        problem = problem.with_changes(transcription=dataclasses.replace(problem.transcription, refine=False))
     label = f"start {i}: class ({a:+d},{b:+d}), T0={T0:.3f}, bump=({bump[0]:+.2f},{bump[1]:+.2f})"
     t = time.perf_counter()
     plan = solve(shifted(problem, a, b), guess=Guess(label, T0, 0, bump), solver="ipopt", workers=1)
     wall = time.perf_counter() - t
-    ok = plan.status in SUCCESS and math.isfinite(plan.cost)
+    ok = (plan.status in SUCCESS if refine else plan.converged) and math.isfinite(plan.cost)
     row = {
         "start": i,
         "a": a,
@@ -147,7 +149,7 @@ def _one_start(draw):
     return row, summary
 
 
-def run_problem(path: Path, starts: int, seed: int, log, workers: int = 1) -> tuple[dict, list[dict]]:
+def run_problem(path: Path, starts: int, seed: int, log, workers: int = 1, refine_top: int = 40) -> tuple[dict, list[dict]]:
     problem = load_problem(path)
     rng = np.random.default_rng([seed, zlib.crc32(problem.name.encode())])
     classes = allowed_classes(problem)
@@ -184,15 +186,36 @@ def run_problem(path: Path, starts: int, seed: int, log, workers: int = 1) -> tu
     wall0 = time.perf_counter()
     global _PROBLEM
     _PROBLEM = problem
-    if workers > 1:
-        with multiprocessing.get_context("fork").Pool(workers) as pool:
-            results = pool.map(_one_start, draws, chunksize=1)
-    else:
-        results = [_one_start(draw) for draw in draws]
-    for row, plan in results:
-        rows.append(row)
-        if row["converged"] and (best_row is None or row["cost"] < best_row["cost"]):
-            best_plan, best_row = plan, row
+
+    def run(items):
+        if workers > 1:
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                return pool.map(_one_start, items, chunksize=1)
+        return [_one_start(item) for item in items]
+
+    # Stage 1: every start on the file's mesh. Stage 2: the best REFINE_TOP
+    # distinct optima of stage 1 solved again from their starts and refined to
+    # the tolerance, as the planner returns plans; the best accurate one wins.
+    screened = run([(*draw, False) for draw in draws])
+    ranked, seen = [], []
+    for row, _ in sorted((r for r in screened if r[0]["converged"]), key=lambda r: r[0]["cost"]):
+        key = (row["a"], row["b"], round(row["cost"], 6))
+        if key not in seen:
+            seen.append(key)
+            ranked.append(row)
+    top = ranked[:refine_top]
+    refined = {row["start"]: result for row, result in zip(top, run([(row["start"], row["a"], row["b"], row["guess_duration"], (row["bump1"], row["bump2"]), True) for row in top]))}
+    for row, _ in screened:
+        accurate = refined.get(row["start"])
+        out = {**row, "cost_on_mesh": row["cost"], "intervals_on_mesh": row["intervals"], "status_on_mesh": row["status"]}
+        if accurate is None:
+            out.update(refined_here=False, converged=False, cost=None, status="not refined")
+        else:
+            arow, summary = accurate
+            out.update(arow, refined_here=True, cost_on_mesh=row["cost"], intervals_on_mesh=row["intervals"], status_on_mesh=row["status"])
+            if out["converged"] and (best_row is None or out["cost"] < best_row["cost"]):
+                best_plan, best_row = summary, out
+        rows.append(out)
     brute_wall = time.perf_counter() - wall0
 
     converged = [r for r in rows if r["converged"]]
@@ -232,7 +255,9 @@ def run_problem(path: Path, starts: int, seed: int, log, workers: int = 1) -> tu
         "classes_allowed": [list(c) for c in classes],
         "seed": seed,
         "starts": starts,
-        "converged": len(converged),
+        "converged": len(converged),  # of the refined ones: accurate plans
+        "converged_on_mesh": sum(1 for r, _ in screened if r["converged"]),
+        "refined": len(top),
         "distinct_optima": len(optima),
         "best_cost": best_cost,
         "best_class": [best_row["a"], best_row["b"]] if best_row else None,
@@ -278,6 +303,7 @@ def main(argv=None):
     parser.add_argument("--only", nargs="*", help="problem names (file stems) to run")
     parser.add_argument("--out", default=str(HERE / "reference.json"))
     parser.add_argument("--starts-dir", default=str(HERE / "starts"))
+    parser.add_argument("--refine-top", type=int, default=40, help="distinct optima of the first stage refined to the tolerance (default 40)")
     parser.add_argument("--workers", type=int, default=1, help="processes for the starts (the same starts and results for any number)")
     parser.add_argument("--finalize", action="store_true", help="only recompute the derived fields of --out, no solves")
     args = parser.parse_args(argv)
@@ -313,7 +339,7 @@ def main(argv=None):
     }
     total0 = time.perf_counter()
     for path in files:
-        record, rows = run_problem(path, args.starts, args.seed, lambda s: print(s, flush=True), args.workers)
+        record, rows = run_problem(path, args.starts, args.seed, lambda s: print(s, flush=True), args.workers, args.refine_top)
         reference["problems"][record["name"]] = record
         with open(starts_dir / f"{record['name']}.csv", "w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(rows[0]))

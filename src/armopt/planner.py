@@ -655,7 +655,7 @@ def _coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
 
     return replace(
         fine,
-        intervals=min(fine.intervals, search.DEFAULTS.coarse_intervals),
+        intervals=min(fine.intervals, search.coarse_intervals(problem)),
         dynamics="explicit",
         solver="ipopt",
         options=tuple(sorted(search.DEFAULTS.coarse_options().items())),

@@ -40,6 +40,9 @@ SUCCESS = ("optimal", "acceptable")
 class SearchDefaults:
     #: intervals of the screening mesh (the problem's own if it has fewer)
     coarse_intervals: int = 20
+    #: ... or more, to take at least this many steps per pendulum period
+    #: 2 pi sqrt((l1 + l2) / g) over the screened duration (None: no more)
+    coarse_per_period: float | None = None
     #: IPOPT iterations allowed to one screening start: measured on the bench
     #: set, the starts past 60 took 27% to 76% of the screen's iterations while
     #: nearly all of the ten best coarse optima converged within it
@@ -54,6 +57,9 @@ class SearchDefaults:
     refine_within: float = 0.05
     #: whole turns per joint tried around the nearest class
     turns: int = 1
+    #: ... of which only the classes whose total rotation |dq1| + |dq2| is within
+    #: this of the least are kept [rad] (None: all of them)
+    extra_rotation: float | None = None
     #: amplitude of the shaped starts [rad]
     amplitude: float = 2.0
     #: durations of a free window screened (log-spaced, end points included)
@@ -110,6 +116,21 @@ def goal_state(problem: Problem, winding) -> np.ndarray:
 _goal_state = goal_state  # the name the planner has used
 
 
+def coarse_intervals(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> int:
+    """The screening mesh's interval count: ``defaults.coarse_intervals``, or
+    more for a long motion under gravity, so that a step resolves the swing
+    (``coarse_per_period`` steps per pendulum period of the stretched arm), at
+    most the problem's own count. The screened duration is the fixed one, or
+    the geometric middle of a free window."""
+    n = defaults.coarse_intervals
+    arm, d = problem.arm, problem.duration
+    if defaults.coarse_per_period and arm.gravity > 0:
+        period = 2 * math.pi * math.sqrt(sum(arm.lengths) / arm.gravity)
+        duration = math.sqrt(d.min * d.max) if d.free else d.value
+        n = max(n, math.ceil(duration / period * defaults.coarse_per_period))
+    return min(problem.transcription.intervals, n)
+
+
 def base_winding(problem: Problem) -> tuple[int, int]:
     """The class of a local solve, the one the others are counted from. For a
     goal given as a point: the same whole turns ``k`` for both joints (so the
@@ -133,7 +154,7 @@ def _elbow_allows(problem: Problem, winding) -> bool:
     return lo - 1e-9 <= goal[1] - goal[0] <= hi + 1e-9
 
 
-def winding_classes(problem: Problem, turns: int = DEFAULTS.turns) -> list[tuple[int, int]]:
+def winding_classes(problem: Problem, turns: int = DEFAULTS.turns, extra_rotation: float | None = DEFAULTS.extra_rotation) -> list[tuple[int, int]]:
     """The classes (a, b) within ``turns`` whole turns per joint of the nearest
     one that the elbow range allows, least total rotation first.
 
@@ -155,6 +176,9 @@ def winding_classes(problem: Problem, turns: int = DEFAULTS.turns) -> list[tuple
         return float(np.abs(goal_state(problem, c)[:2] - start).sum())
 
     classes.sort(key=lambda c: (rotation(c), c))
+    if extra_rotation is not None and classes:
+        least = rotation(classes[0])
+        classes = [c for c in classes if rotation(c) <= least + extra_rotation + 1e-9]
     return passable(problem, classes)
 
 
@@ -414,7 +438,7 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     back-swing shapes only (measured: the winners of the bench set came from
     the guess's duration or the straight and back-swing shapes)."""
     durations = _durations(problem, defaults.durations)
-    classes = _classes_worth_trying(problem, winding_classes(problem, defaults.turns), durations, defaults)
+    classes = _classes_worth_trying(problem, winding_classes(problem, defaults.turns, defaults.extra_rotation), durations, defaults)
     guesses: list[Guess] = []
     for shape in SHAPES:
         for duration in durations:
@@ -438,7 +462,7 @@ def random_guesses(problem: Problem, count: int, seed: int, defaults: SearchDefa
     """``count`` seeded random starts: a random allowed class (nearer ones likelier),
     random bump and wave, and for a free duration a log-uniform duration."""
     rng = np.random.default_rng(seed)
-    classes = winding_classes(problem, defaults.turns)
+    classes = winding_classes(problem, defaults.turns, defaults.extra_rotation)
     weights = np.array([1.0 / (1 + i) for i in range(len(classes))])
     weights /= weights.sum()
     d = problem.duration
