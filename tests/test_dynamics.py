@@ -13,25 +13,32 @@ from armopt import dynamics
 
 
 def closed_form(arm: Arm, q, qd):
-    """docs/model.md's M, c, G written out independently of the derivation."""
+    """docs/model.md's M, c, G written out independently of the derivation, with
+    the payload's terms (eqs. (M_p), (c_p), (G_p)): a point mass mp at the tip adds
+    mp l1^2, mp l1 l2 cos, mp l2^2 to M and mp to m2/2 in c and G; its inertia Ip
+    about its centre turns with link 2 and adds to M22 alone."""
     (l1, l2), (m1, m2), g = arm.lengths, arm.masses, arm.gravity
+    mp, ip = arm.payload
     q1, q2 = q
     qd1, qd2 = qd
     s, c = math.sin(q2 - q1), math.cos(q2 - q1)
-    mass = np.array([[(m1 / 3 + m2) * l1**2, m2 * l1 * l2 / 2 * c], [m2 * l1 * l2 / 2 * c, m2 * l2**2 / 3]])
-    bias = np.array([-(m2 * l1 * l2 / 2) * s * qd2**2, (m2 * l1 * l2 / 2) * s * qd1**2])
-    gravity = np.array([(m1 / 2 + m2) * g * l1 * math.cos(q1), m2 * g * l2 / 2 * math.cos(q2)])
+    coupling = (m2 / 2 + mp) * l1 * l2
+    mass = np.array([[(m1 / 3 + m2 + mp) * l1**2, coupling * c], [coupling * c, (m2 / 3 + mp) * l2**2 + ip]])
+    bias = np.array([-coupling * s * qd2**2, coupling * s * qd1**2])
+    gravity = np.array([(m1 / 2 + m2 + mp) * g * l1 * math.cos(q1), (m2 / 2 + mp) * g * l2 * math.cos(q2)])
     return mass, bias, gravity
 
 
+payloads = st.one_of(st.just((0.0, 0.0)), st.tuples(st.floats(0.0, 5.0), st.floats(0.0, 0.5)))
 arms = st.builds(
-    lambda l1, l2, m1, m2, g, actuation: Arm((l1, l2), (m1, m2), g, actuation),
+    lambda l1, l2, m1, m2, g, actuation, payload: Arm((l1, l2), (m1, m2), g, actuation, payload=payload),
     st.floats(0.2, 2.0),
     st.floats(0.2, 2.0),
     st.floats(0.1, 10.0),
     st.floats(0.1, 10.0),
     st.sampled_from([0.0, 9.81, 1.62]),
     st.sampled_from(["absolute", "relative"]),
+    payloads,
 )
 angles = st.lists(st.floats(-6.5, 6.5), min_size=2, max_size=2)
 rates = st.lists(st.floats(-10, 10), min_size=2, max_size=2)
@@ -55,16 +62,20 @@ def test_derived_dynamics_match_the_closed_form(arm, q, qd, qdd):
 
 
 def _lagrangian_from_positions():
-    """The Euler-Lagrange terms from link 2's centre *position*, differentiated by
-    CasADi here: an independent derivation of what dynamics.py writes via eq. (K)."""
+    """The Euler-Lagrange terms from link 2's centre *position* and the tip's
+    (the payload), differentiated by CasADi here: an independent derivation of
+    what dynamics.py writes via eq. (K)."""
     import casadi as ca
 
-    q, qd, qdd, p = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("p", 5)
-    l1, l2, m1, m2, g = ca.vertsplit(p)
+    q, qd, qdd, p = ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("qdd", 2), ca.SX.sym("p", 7)
+    l1, l2, m1, m2, g, mp, ip = ca.vertsplit(p)
     centre = ca.vertcat(l1 * ca.cos(q[0]) + l2 / 2 * ca.cos(q[1]), l1 * ca.sin(q[0]) + l2 / 2 * ca.sin(q[1]))
+    tip = ca.vertcat(l1 * ca.cos(q[0]) + l2 * ca.cos(q[1]), l1 * ca.sin(q[0]) + l2 * ca.sin(q[1]))
     velocity = ca.jtimes(centre, q, qd)
+    tip_velocity = ca.jtimes(tip, q, qd)
     kinetic = 0.5 * m1 * l1**2 / 3 * qd[0] ** 2 + 0.5 * m2 * l2**2 / 12 * qd[1] ** 2 + 0.5 * m2 * ca.dot(velocity, velocity)
-    potential = m1 * g * l1 / 2 * ca.sin(q[0]) + m2 * g * centre[1]
+    kinetic += 0.5 * mp * ca.dot(tip_velocity, tip_velocity) + 0.5 * ip * qd[1] ** 2
+    potential = m1 * g * l1 / 2 * ca.sin(q[0]) + m2 * g * centre[1] + mp * g * tip[1]
     momentum = ca.gradient(kinetic, qd)
     u = ca.mtimes(ca.jacobian(momentum, qd), qdd) + ca.mtimes(ca.jacobian(momentum, q), qd) - ca.gradient(kinetic - potential, q)
     return ca.Function("oracle", [q, qd, qdd, p], [u, kinetic, potential])
@@ -147,6 +158,40 @@ def test_unforced_motion_conserves_energy(arm):
     # The test exercises real motion: the elbow angle, on which M depends, swings.
     elbow = sol.y[1] - sol.y[0]
     assert elbow.max() - elbow.min() > 0.5
+
+
+def _energy_written_out(arm: Arm, x) -> float:
+    """K + V [J] of docs/model.md's (K), (V) and the payload's (K_p), (V_p), written
+    here from positions and velocities: the rods, and a point mass mp at the tip
+    with inertia Ip turning with link 2."""
+    (l1, l2), (m1, m2), g = arm.lengths, arm.masses, arm.gravity
+    mp, ip = arm.payload
+    q1, q2, qd1, qd2 = x
+    centre_velocity = np.array([-l1 * math.sin(q1) * qd1 - l2 / 2 * math.sin(q2) * qd2, l1 * math.cos(q1) * qd1 + l2 / 2 * math.cos(q2) * qd2])
+    tip_velocity = np.array([-l1 * math.sin(q1) * qd1 - l2 * math.sin(q2) * qd2, l1 * math.cos(q1) * qd1 + l2 * math.cos(q2) * qd2])
+    kinetic = (m1 * l1**2 / 6) * qd1**2 + (m2 * l2**2 / 24) * qd2**2 + 0.5 * m2 * centre_velocity @ centre_velocity
+    kinetic += 0.5 * mp * tip_velocity @ tip_velocity + 0.5 * ip * qd2**2
+    potential = g * (m1 * l1 / 2 * math.sin(q1) + m2 * (l1 * math.sin(q1) + l2 / 2 * math.sin(q2)) + mp * (l1 * math.sin(q1) + l2 * math.sin(q2)))
+    return kinetic + potential
+
+
+@pytest.mark.parametrize("payload", [(0.5, 0.0), (2.0, 0.05)])
+def test_unforced_motion_with_a_payload_conserves_the_energy_written_out(payload):
+    # The derived ode integrated by DOP853, its energy computed independently here.
+    arm = Arm((1.0, 0.7), (1.2, 0.8), 9.81, payload=payload)
+    x0 = np.array([0.3, 2.0, 1.5, -2.0])
+    sol = _integrate(arm, x0, lambda t: np.zeros(2), 5.0)
+    assert sol.success
+    energies = np.array([_energy_written_out(arm, x) for x in sol.y.T])
+    assert energies[0] == pytest.approx(arm.energy(x0[:2], x0[2:]), rel=1e-12)
+    # The payload is felt: without it the same start has another energy, and the
+    # motion differs by far more than the drift allowed below.
+    bare = arm.replace(payload=(0.0, 0.0))
+    assert abs(_energy_written_out(bare, x0) - energies[0]) > 0.1 * abs(energies[0])
+    kinetic = max(arm.energies(x[:2], x[2:])[0] for x in sol.y.T)
+    assert np.abs(energies - energies[0]).max() / max(abs(energies[0]), kinetic) < 1e-8
+    unloaded = _integrate(bare, x0, lambda t: np.zeros(2), 5.0)
+    assert np.abs(unloaded.y[:, -1] - sol.y[:, -1]).max() > 0.1
 
 
 @pytest.mark.parametrize("actuation", ["absolute", "relative"])

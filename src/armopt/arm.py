@@ -51,6 +51,10 @@ class Arm:
         that goes in or comes out is a motor torque in this actuation.
     link_radius: (r1, r2) [m], both >= 0: each link's half-thickness, the radius
         of its collision capsule (docs/collision.md). No effect on the dynamics.
+    payload: (mass [kg], inertia [kg m^2]), both >= 0: a load held at the tip,
+        centred on it and turning with link 2; ``inertia`` is about its own
+        centre. It enters the energies (docs/model.md, "Payload"), so every
+        dynamic quantity below includes it. Default: none, ``(0, 0)``.
     """
 
     lengths: tuple[float, float] = (1.0, 1.0)
@@ -58,6 +62,7 @@ class Arm:
     gravity: float = 9.81
     actuation: str = "absolute"
     link_radius: tuple[float, float] = (0.0, 0.0)
+    payload: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
         if isinstance(self.gravity, (str, bytes, bool)) or not isinstance(self.gravity, numbers.Real):
@@ -79,12 +84,16 @@ class Arm:
         if not all(math.isfinite(v) and v >= 0 for v in radius):
             raise ValueError(f"link_radius must be finite and >= 0, got {list(radius)}")
         object.__setattr__(self, "link_radius", radius)
+        payload = tuple(float(v) for v in _vector(self.payload, "payload"))
+        if not all(math.isfinite(v) and v >= 0 for v in payload):
+            raise ValueError(f"payload (mass, inertia) must be finite and >= 0, got {list(payload)}")
+        object.__setattr__(self, "payload", payload)
 
     # ------------------------------------------------------------------ parameters
     @property
     def parameters(self) -> np.ndarray:
-        """The parameter vector ``p`` of :mod:`armopt.dynamics`: [l1, l2, m1, m2, g]."""
-        return np.array([*self.lengths, *self.masses, self.gravity])
+        """The parameter vector ``p`` of :mod:`armopt.dynamics`: [l1, l2, m1, m2, g, mp, Ip]."""
+        return np.array([*self.lengths, *self.masses, self.gravity, *self.payload])
 
     @property
     def actuation_matrix(self) -> np.ndarray:
@@ -105,6 +114,7 @@ class Arm:
             "gravity": self.gravity,
             "actuation": self.actuation,
             "link_radius": self.link_radius,
+            "payload": self.payload,
         }
         fields.update(changes)
         return Arm(**fields)

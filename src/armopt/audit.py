@@ -13,7 +13,7 @@ thresholds and a verdict (docs/accuracy.md).
   over the whole plan. An open-loop unstable swing amplifies any local error
   (a pendulum passing upright), so it is reported, not judged.
 - **Violations**, per kind and in its unit (torque [N m], velocity [rad/s],
-  elbow [rad], obstacle [m]): the worst excess over the limit on dense samples
+  elbow [rad], angles [rad], torque rate [N m/s], obstacle [m]): the worst excess over the limit on dense samples
   between the nodes, 0 when the limit holds (slack is not a violation). One
   above its threshold (:func:`thresholds`) makes the plan ``violates-limits``.
 """
@@ -34,7 +34,7 @@ from .trajectory import Trajectory
 
 #: DOP853's tolerances for the local error: far below any sensible ``transcription.tolerance``.
 RTOL, ATOL = 1e-11, 1e-13
-UNITS = {"torque": "N m", "velocity": "rad/s", "elbow": "rad", "obstacle": "m"}
+UNITS = {"torque": "N m", "velocity": "rad/s", "elbow": "rad", "angles": "rad", "torque_rate": "N m/s", "obstacle": "m"}
 
 
 @dataclass
@@ -99,9 +99,10 @@ class Audit:
 def thresholds(problem: Problem) -> dict:
     """The excess over each limit that counts as a violation, in the limit's unit.
 
-    Torque and velocity limits are enforced densely (Bernstein bounds), so only
-    the solver's own tolerance is allowed: 1e-6 of the limit. The elbow (and
-    the angles) are enforced at the collocation points; an excess below the
+    Torque, velocity, joint-range and torque-rate limits are enforced densely
+    (Bernstein bounds), so only the solver's own tolerance is allowed: 1e-6 of
+    the limit (of the largest bound, at least 1 rad, for the joint ranges). The
+    elbow is enforced at the collocation points; an excess below the
     accuracy tolerance [rad] is within what the plan claims to know about its
     path. For obstacles, that tolerance moves the tip by at most the arm's reach
     times it [m].
@@ -115,9 +116,28 @@ def thresholds(problem: Problem) -> dict:
         out["velocity"] = 1e-6 * max(limits.velocity)
     if limits.elbow is not None:
         out["elbow"] = tol
+    if limits.angles is not None:
+        out["angles"] = 1e-6 * max(1.0, float(np.abs(limits.angles).max()))
+    if limits.torque_rate is not None:
+        out["torque_rate"] = 1e-6 * max(limits.torque_rate)
     if problem.obstacles:
         out["obstacle"] = tol * sum(problem.arm.lengths)
     return out
+
+
+def torque_rates(trajectory: Trajectory, samples_per_interval: int = 10) -> np.ndarray:
+    """The torque polynomials' rates ``d tau / dt`` [N m/s] at ``samples_per_interval + 1``
+    evenly spaced points of every interval, both ends included (each interval's
+    own polynomial at its end, where a sampled time would take the next one's):
+    shape (N (samples + 1), 2)."""
+    torque = trajectory.torque_poly
+    h = np.diff(torque.breaks)
+    degree = torque.coeffs.shape[1] - 1
+    if degree == 0:
+        return np.zeros((len(h) * (samples_per_interval + 1), torque.coeffs.shape[2]))
+    slope = torque.coeffs[:, 1:] * np.arange(1, degree + 1)[None, :, None] / h[:, None, None]
+    values = [_piece_values(slope, s) for s in np.linspace(0.0, 1.0, samples_per_interval + 1)]
+    return np.concatenate(values, axis=0)
 
 
 def _piece_values(coeffs: np.ndarray, s: float) -> np.ndarray:
@@ -248,6 +268,12 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     if limits.elbow is not None:
         theta = x[:, 1] - x[:, 0]
         excess["elbow"] = float(max((limits.elbow[0] - theta).max(), (theta - limits.elbow[1]).max()))
+    if limits.angles is not None:
+        ranges = np.array(limits.angles)
+        excess["angles"] = float(np.maximum(ranges[:, 0] - x[:, :2], x[:, :2] - ranges[:, 1]).max())
+    if limits.torque_rate is not None:
+        rates = torque_rates(trajectory, samples_per_interval)
+        excess["torque_rate"] = float((np.abs(rates) - np.array(limits.torque_rate)).max())
     contact = obstacle_contact(plan_problem, trajectory)
     if contact is not None:
         excess["obstacle"] = -contact.clearance

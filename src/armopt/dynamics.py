@@ -17,8 +17,10 @@ Conventions (docs/model.md):
 - ``u``: shape (2,), generalized forces conjugate to the absolute angles [N m].
 - ``tau``: shape (2,), motor torques in the arm's actuation [N m]; ``u = S tau``
   with ``S`` from :func:`actuation_matrix`.
-- ``p``: shape (5,), arm parameters, order [l1, l2, m1, m2, g],
-  units [m, m, kg, kg, m/s^2].
+- ``p``: shape (7,), arm parameters, order [l1, l2, m1, m2, g, mp, Ip],
+  units [m, m, kg, kg, m/s^2, kg, kg m^2]: ``mp`` and ``Ip`` are the payload
+  held at the tip, its mass and its moment of inertia about its own centre
+  (docs/model.md, "Payload"; both 0 without one).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import numpy as np
 ACTUATIONS = ("absolute", "relative")
 
 #: Number of arm parameters in ``p`` and their order.
-PARAMETER_NAMES = ("l1", "l2", "m1", "m2", "g")
+PARAMETER_NAMES = ("l1", "l2", "m1", "m2", "g", "mp", "Ip")
 
 
 def actuation_matrix(actuation: str) -> np.ndarray:
@@ -50,7 +52,9 @@ def actuation_matrix(actuation: str) -> np.ndarray:
 
 
 def _energies(q, qd, p):
-    """Kinetic and potential energy, docs/model.md eqs. (K) and (V).
+    """Kinetic and potential energy, docs/model.md eqs. (K) and (V), with the
+    payload's terms (K_p) and (V_p): a body of mass ``mp`` centred on the tip and
+    held rigidly by link 2, so it turns at ``qd2`` (inertia ``Ip`` about its centre).
 
     Link 2's speed is written with eq. (K)'s ``|vc2|^2`` in terms of
     ``cos(q2 - q1)``: the same energy as differentiating its centre's position,
@@ -58,16 +62,22 @@ def _energies(q, qd, p):
     for ``M qdd + c + G``), which is what every NLP evaluation pays for.
     ``tests/test_dynamics.py`` checks them against the position-based derivation.
     """
-    l1, l2, m1, m2, g = ca.vertsplit(p)
+    l1, l2, m1, m2, g, mp, Ip = ca.vertsplit(p)
     q1, q2 = q[0], q[1]
     qd1, qd2 = qd[0], qd[1]
     vc2_squared = l1**2 * qd1**2 + (l2 / 2) ** 2 * qd2**2 + l1 * l2 * qd1 * qd2 * ca.cos(q2 - q1)
+    tip_squared = l1**2 * qd1**2 + l2**2 * qd2**2 + 2 * l1 * l2 * qd1 * qd2 * ca.cos(q2 - q1)
     kinetic = (
         0.5 * (m1 * l1**2 / 3) * qd1**2  # link 1: rotation about the pivot
         + 0.5 * (m2 * l2**2 / 12) * qd2**2  # link 2: rotation about its centre
         + 0.5 * m2 * vc2_squared  # link 2: translation of its centre
+        + 0.5 * mp * tip_squared + 0.5 * Ip * qd2**2  # the payload: translation of the tip, rotation with link 2
     )
-    potential = m1 * g * (l1 / 2) * ca.sin(q1) + m2 * g * (l1 * ca.sin(q1) + l2 / 2 * ca.sin(q2))
+    potential = (
+        m1 * g * (l1 / 2) * ca.sin(q1)
+        + m2 * g * (l1 * ca.sin(q1) + l2 / 2 * ca.sin(q2))
+        + mp * g * (l1 * ca.sin(q1) + l2 * ca.sin(q2))
+    )
     return kinetic, potential
 
 

@@ -8,6 +8,9 @@ The model (docs/model.md, "MuJoCo"):
   or a visual radius when that is 0), with mass and inertia set explicitly by
   ``<inertial>``: a uniform thin rod, centre of mass at the midpoint, ``m l^2 / 12``
   about the centre of mass, so MuJoCo's dynamics are armopt's exactly;
+- a payload (``arm.payload``: mass at the tip, inertia about its centre) folded
+  into link 2's ``<inertial>`` (the combined mass, centre and inertia), and a
+  sphere drawn at the tip that collides with nothing;
 - no joint damping, armature, friction or limits;
 - motors that make armopt's motor torques (eq. (A)): ``relative`` actuation is an
   ordinary motor on each joint; ``absolute`` drives link 1 on the shoulder joint
@@ -87,6 +90,19 @@ def _rod_inertial(parent, length: float, mass: float, radius: float):
     ET.SubElement(parent, "inertial", pos=_v(length / 2, 0, 0), mass=_f(mass), diaginertia=_v(about_axis, transverse, transverse))
 
 
+def _link2_with_payload(parent, length: float, mass: float, radius: float, payload):
+    """Link 2's ``<inertial>``: the rod and the payload (mass ``mp`` at the tip,
+    ``Ip`` about its centre) as one rigid body, by the parallel-axis theorem."""
+    mp, ip = (float(v) for v in payload)
+    if mp == 0.0 and ip == 0.0:
+        return _rod_inertial(parent, length, mass, radius)
+    total = mass + mp
+    centre = (mass * length / 2 + mp * length) / total
+    transverse = mass * length**2 / 12.0 + mass * (length / 2 - centre) ** 2 + mp * (length - centre) ** 2 + ip
+    about_axis = 0.5 * mass * max(radius, VISUAL_RADIUS) ** 2 + ip
+    ET.SubElement(parent, "inertial", pos=_v(centre, 0, 0), mass=_f(total), diaginertia=_v(about_axis, transverse, transverse))
+
+
 def _link_geom(parent, name: str, length: float, radius: float, rgba: str):
     attributes = {"name": name, "type": "capsule", "fromto": _v(0, 0, 0, length, 0, 0), "rgba": rgba}
     if radius > 0:
@@ -154,10 +170,14 @@ def model_element(
     ET.SubElement(link1, "joint", name="shoulder", type="hinge", axis="0 0 1", damping="0", armature="0", frictionloss="0")
     _link_geom(link1, "link1", l1, r1, "0.2 0.4 0.8 1")
     link2 = ET.SubElement(link1, "body", name="link2", pos=_v(l1, 0, 0))
-    _rod_inertial(link2, l2, m2, r2)
+    payload = getattr(arm, "payload", (0.0, 0.0))
+    _link2_with_payload(link2, l2, m2, r2, payload)
     ET.SubElement(link2, "joint", name="elbow", type="hinge", axis="0 0 1", damping="0", armature="0", frictionloss="0")
     _link_geom(link2, "link2", l2, r2, "0.9 0.6 0.2 1")
     ET.SubElement(link2, "site", name="tip", pos=_v(l2, 0, 0), size="0.01")
+    if payload[0] > 0:  # drawn only: its mass and inertia are in link 2's inertial above
+        ET.SubElement(link2, "geom", name="payload", type="sphere", pos=_v(l2, 0, 0), size=_f(2 * VISUAL_RADIUS),
+                      rgba="0.5 0.5 0.5 1", contype="0", conaffinity="0")
 
     actuators = ET.Element("actuator")
     targets = [("joint", "shoulder"), ("joint", "elbow")]

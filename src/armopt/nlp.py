@@ -43,6 +43,10 @@ class Structure:
     elbow_limits: bool
     torque_limits: bool = False
     velocity_limits: bool = False
+    #: joint ranges on the absolute angles (``limits.angles``), held densely
+    angle_limits: bool = False
+    #: a bound on each motor torque's rate (``limits.torque_rate``), held densely
+    torque_rate_limits: bool = False
     solver: str = "ipopt"
     #: extra solver options, as sorted (key, value) pairs of the solver's own dict
     options: tuple = ()
@@ -152,6 +156,8 @@ class Parameters:
             # inflation [m] of each (body, obstacle) clearance, body-major
             ("margins", bodies * len(obstacles)),
             ("link_radius", 2),
+            ("angles", 4),  # q1min, q1max, q2min, q2max [rad]
+            ("torque_rate", NU),  # [N m/s]
             ("mesh", intervals),
         ):
             self.slices[name] = slice(offset, offset + size)
@@ -571,6 +577,19 @@ def _build(structure: Structure, function_options: dict) -> Built:
         limit = p[layout.slices["velocity_limit"]]
         for b in transcription.bernstein([c[2:] for c in x_coefficients])[1:-1]:
             point_ineq += [limit - b, limit + b]
+    if structure.angle_limits:  # the same hull argument for the angles; the nodes are variable bounds
+        ranges = p[layout.slices["angles"]]
+        low, high = ranges[[0, 2]], ranges[[1, 3]]
+        for b in transcription.bernstein([c[:2] for c in x_coefficients])[1:-1]:
+            point_ineq += [b - low, high - b]
+    if structure.torque_rate_limits:
+        # d tau / dt = (1/h) d tau / ds, a polynomial of one degree less: bound all
+        # its Bernstein coefficients (its end values included: they are no
+        # variables), multiplied through by h > 0 so the rows stay linear.
+        limit = p[layout.slices["torque_rate"]]
+        slope = [i * c for i, c in enumerate(u_coefficients)][1:]
+        for b in transcription.bernstein(slope):
+            point_ineq += [limit * h - b, limit * h + b]
     collocation = ca.vertcat(*[ca.vec(r) for r in scheme.collocation(blocks, h, next_given)], *point_eq)
     inequalities = ca.vertcat(*point_ineq) if point_ineq else ca.SX(0, 1)
     stage_fn = ca.Function(

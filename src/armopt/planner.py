@@ -292,6 +292,8 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         elbow_limits=problem.limits.elbow is not None,
         torque_limits=problem.limits.torque is not None,
         velocity_limits=problem.limits.velocity is not None,
+        angle_limits=problem.limits.angles is not None,
+        torque_rate_limits=problem.limits.torque_rate is not None,
         solver=solver or choose_solver(problem),
         options=options,
         expand=expand,
@@ -328,6 +330,8 @@ def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: floa
         obstacles=obstacles,
         margins=margins.ravel(),
         link_radius=problem.arm.link_radius,
+        angles=np.ravel(problem.limits.angles) if problem.limits.angles is not None else np.zeros(4),
+        torque_rate=problem.limits.torque_rate if problem.limits.torque_rate is not None else (0.0, 0.0),
         mesh=_mesh_for(built, problem),
     )
 
@@ -344,6 +348,9 @@ def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]
         if component.kind == "state" and limits.velocity is not None:
             v = np.array(limits.velocity)
             lbx[idx[:, 2:]], ubx[idx[:, 2:]] = -v, v
+        if component.kind == "state" and limits.angles is not None:
+            ranges = np.array(limits.angles)
+            lbx[idx[:, :2]], ubx[idx[:, :2]] = ranges[:, 0], ranges[:, 1]
         elif component.kind == "torque" and limits.torque is not None:
             tau = np.array(limits.torque)
             lbx[idx], ubx[idx] = -tau, tau

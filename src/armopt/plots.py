@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Patch
 
 from . import plotgeometry
+from .audit import torque_rates
 from .planner import Plan
 
 COLOURS = tuple(f"tab:{c}" for c in ("blue", "orange", "green", "red", "purple", "brown", "pink", "gray", "olive", "cyan"))
@@ -59,8 +60,11 @@ def _limit_lines(ax, limit, unit: str, what: str, colour="0.35"):
 
 
 def plot_joints(plan: Plan, axes=None) -> Figure:
-    """Joint angles, velocities and motor torques against time; limits as labelled lines."""
-    fig, axes = _axes(axes, 3, 1, figsize=(8.5, 7.5), layout="constrained")
+    """Joint angles, velocities and motor torques against time (and, with
+    ``limits.torque_rate``, the torques' rates); limits as labelled lines."""
+    limits = plan.problem.limits
+    rows = 4 if limits.torque_rate is not None else 3
+    fig, axes = _axes(axes, rows, 1, figsize=(8.5, 7.5 if rows == 3 else 9.5), layout="constrained")
     traj = plan.trajectory
     t = traj.sample(10)
     x, tau = traj.state(t), traj.torque(t)
@@ -71,7 +75,6 @@ def plot_joints(plan: Plan, axes=None) -> Figure:
         axes[2].plot(t, tau[:, i], color=COLOURS[i], label=f"tau{i + 1}")
         axes[2].plot(plan.t, plan.tau[:, i], ".", color=COLOURS[i], ms=3)
     _holding_steps(axes[2], plan)
-    limits = plan.problem.limits
     _limit_lines(axes[1], limits.velocity, "rad/s", "velocity")
     _limit_lines(axes[2], limits.torque, "N m", "torque")
     if limits.elbow is not None:
@@ -79,11 +82,27 @@ def plot_joints(plan: Plan, axes=None) -> Figure:
         low, high = limits.elbow
         axes[0].axhline(low, color="0.35", lw=0.9, ls="--", label=f"elbow limits [{low:g}, {high:g}] rad")
         axes[0].axhline(high, color="0.35", lw=0.9, ls="--")
+    if limits.angles is not None:
+        for i, (low, high) in enumerate(limits.angles):
+            axes[0].axhline(low, color=COLOURS[i], lw=0.9, ls=JOINT_STYLES[i], alpha=0.7,
+                            label=f"q{i + 1} range [{low:g}, {high:g}] rad")
+            axes[0].axhline(high, color=COLOURS[i], lw=0.9, ls=JOINT_STYLES[i], alpha=0.7)
+    if rows == 4:
+        # each interval's own polynomial at both its ends: a rate is not continuous at the nodes
+        s_points = np.linspace(0.0, 1.0, 11)
+        breaks = traj.torque_poly.breaks
+        times = (breaks[:-1, None] + np.diff(breaks)[:, None] * s_points[None, :]).T.ravel()
+        rates = torque_rates(traj, 10)
+        order = np.argsort(times, kind="stable")
+        for i in range(2):
+            axes[3].plot(times[order], rates[order, i], color=COLOURS[i], label=f"d tau{i + 1} / dt")
+        _limit_lines(axes[3], limits.torque_rate, "N m/s", "torque rate")
+        axes[3].set_ylabel("motor torque rate [N m/s]")
     actuation = plan.problem.arm.actuation
     axes[0].set_ylabel("absolute angle [rad]")
     axes[1].set_ylabel("angular velocity [rad/s]")
     axes[2].set_ylabel(f"motor torque [N m]\n({actuation} actuation)")
-    axes[2].set_xlabel("time [s]   (dots: mesh nodes)")
+    axes[-1].set_xlabel("time [s]   (dots: mesh nodes)")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0)
@@ -171,6 +190,11 @@ def plot_workspace(plan: Plan, ax=None, snapshots: int = 6) -> Figure:
         plotgeometry.draw_capsules(ax, problem, traj.state([ti])[0, :2], colour=str(shade))
         ax.plot(points[:, 0], points[:, 1], "-o", color=str(shade), lw=2.5, ms=4, zorder=2)
         tips.append(points[-1])
+    mass, inertia = problem.arm.payload
+    if mass > 0 or inertia > 0:  # the load held at the tip, at each instant drawn
+        tips_array = np.array(tips)
+        label = f"payload {mass:g} kg" + (f", {inertia:g} kg m^2" if inertia > 0 else "")
+        ax.plot(tips_array[:, 0], tips_array[:, 1], "o", ms=9, mfc="0.45", mec="k", zorder=3.5, label=label)
     _time_labels(ax, tips, times, spacing=0.12 * sum(problem.arm.lengths))
     ax.plot(tip[:, 0], tip[:, 1], color="tab:blue", lw=1.8, label="end-effector path", zorder=3)
     start, goal = requested_point(problem, "start"), requested_point(problem, "goal")

@@ -40,6 +40,7 @@ MAX_NAME_BYTES = 200  # a problem's name is a folder name (255 bytes) with room 
 LENGTH_RANGE = (1e-3, 1e3)  # [m] link lengths (and plant lengths)
 MASS_RANGE = (1e-3, 1e6)  # [kg] link masses (and plant masses)
 MAX_GRAVITY = 100.0  # [m/s^2]
+MAX_PAYLOAD_INERTIA = 1e9  # [kg m^2] a payload's inertia about its centre (and plant's)
 MAX_DURATION = 600.0  # [s] a fixed duration, or a free one's min, max and guess
 MAX_OBSTACLES = 100
 MAX_CONTROLLERS = 16
@@ -206,6 +207,9 @@ class Limits:
     torque: tuple[float, float] | None = None  # |tau_i| <= [N m]
     velocity: tuple[float, float] | None = None  # |qd_i| <= [rad/s]
     elbow: tuple[float, float] | None = None  # bounds on q2 - q1 [rad]
+    #: joint ranges ((q1min, q1max), (q2min, q2max)) on the absolute angles [rad]
+    angles: tuple[tuple[float, float], tuple[float, float]] | None = None
+    torque_rate: tuple[float, float] | None = None  # |d tau_i / dt| <= [N m/s]
 
 
 SHAPES = ("circle", "box", "wall")
@@ -480,7 +484,44 @@ def _arm(r: _Reader) -> Arm:
         gravity=r.number("gravity", default=9.81, minimum=0.0, maximum=MAX_GRAVITY),
         actuation=r.choice("actuation", ACTUATIONS, default="absolute"),
         link_radius=r.pair("link_radius", minimum=0.0, maximum=MAX_DISTANCE) or (0.0, 0.0),
+        payload=_payload(r) or (0.0, 0.0),
     )
+
+
+def _payload(r: _Reader) -> tuple[float, float] | None:
+    """``payload: {mass, inertia}`` of ``r``'s mapping (an arm or a plant), both
+    optional and 0 by default; None when there is no payload key."""
+    sub = r.sub("payload")
+    if sub is None:
+        return None
+    sub.known = ("mass", "inertia")
+    payload = (
+        sub.number("mass", default=0.0, minimum=0.0, maximum=MASS_RANGE[1]),
+        sub.number("inertia", default=0.0, minimum=0.0, maximum=MAX_PAYLOAD_INERTIA),
+    )
+    sub.done()
+    return payload
+
+
+def _angle_ranges(r: _Reader):
+    """``limits.angles``: two ranges ``[low, high]`` [rad], one per absolute angle,
+    each bound within MAX_ANGLE and low < high; None when absent."""
+    value = r.raw("angles")
+    key = r.key("angles")
+    if value is None:
+        if r.has("angles"):
+            r.fail("expected a list of 2 ranges [low, high], got null", key)
+        return None
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        what = f"{len(value)} entries" if isinstance(value, (list, tuple)) else _kind(value)
+        r.fail(f"expected a list of 2 ranges [[q1min, q1max], [q2min, q2max]], got {what}", key)
+    ranges = []
+    for i, item in enumerate(value):
+        low, high = _pair(r, f"{key}[{i}]", item, minimum=-MAX_ANGLE, maximum=MAX_ANGLE)
+        if not low < high:
+            r.fail(f"lower bound {low:g} must be below upper bound {high:g}", f"{key}[{i}]")
+        ranges.append((low, high))
+    return tuple(ranges)
 
 
 def _endpoint(r: _Reader, arm: Arm) -> Endpoint:
@@ -596,7 +637,7 @@ def _tracking(source, data) -> Tracking:
     plant = ()
     sub = r.sub("plant")
     if sub is not None:
-        sub.known = ("lengths", "masses", "gravity")
+        sub.known = ("lengths", "masses", "gravity", "payload")
         changes = {}
         for name, physical in (("lengths", LENGTHS), ("masses", MASSES)):
             value = sub.pair(name, positive=True, physical=physical)
@@ -604,6 +645,9 @@ def _tracking(source, data) -> Tracking:
                 changes[name] = value
         if sub.has("gravity"):
             changes["gravity"] = sub.number("gravity", minimum=0.0, maximum=MAX_GRAVITY)
+        payload = _payload(sub)
+        if payload is not None:  # the plant's whole payload: what it omits is 0, not the planned one's
+            changes["payload"] = payload
         sub.done()
         plant = tuple(sorted(changes.items()))
     disturbance = None
@@ -646,7 +690,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
         what = "name" if top.has("name") else "name (from the file's name)"
         top.fail(f"{what} is {size} bytes, over the limit of {MAX_NAME_BYTES} (a folder name); give a shorter name", "name")
     arm_reader = top.sub("arm", required=True)
-    arm_reader.known = ("lengths", "masses", "gravity", "actuation", "link_radius")
+    arm_reader.known = ("lengths", "masses", "gravity", "actuation", "link_radius", "payload")
     arm = _arm(arm_reader)
     arm_reader.done()
 
@@ -676,11 +720,14 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     limits = Limits()
     r = top.sub("limits")
     if r is not None:
-        r.known = ("torque", "velocity", "elbow")
+        r.known = ("torque", "velocity", "elbow", "angles", "torque_rate")
         elbow = r.pair("elbow")
         if elbow is not None and elbow[0] > elbow[1]:
             r.fail(f"lower bound {elbow[0]:g} is above upper bound {elbow[1]:g}", "limits.elbow")
-        limits = Limits(torque=r.pair("torque", positive=True), velocity=r.pair("velocity", positive=True), elbow=elbow)
+        limits = Limits(
+            torque=r.pair("torque", positive=True), velocity=r.pair("velocity", positive=True), elbow=elbow,
+            angles=_angle_ranges(r), torque_rate=r.pair("torque_rate", positive=True),
+        )
         r.done()
 
     obstacles = []
@@ -802,6 +849,52 @@ def as_problem(problem) -> Problem:
     raise ProblemError(f"<problem>: expected a Problem, a mapping or a path to a problem file, got {type(problem).__name__}")
 
 
+#: slack [rad] within which an end angle on a joint range's bound counts as inside it
+ANGLE_SLACK = 1e-9
+
+
+def turns_within(ranges, q) -> list[tuple[int, int]]:
+    """For each joint i, the whole turns ``k`` (from ``k_lo`` to ``k_hi``, empty when
+    ``k_lo > k_hi``) that put ``q_i + 2 pi k`` inside ``ranges[i]`` [rad]: the
+    representatives of an angle known modulo 2 pi that a joint range allows."""
+    out = []
+    for (low, high), angle in zip(ranges, q):
+        out.append((math.ceil((low - ANGLE_SLACK - angle) / (2 * math.pi)), math.floor((high + ANGLE_SLACK - angle) / (2 * math.pi))))
+    return out
+
+
+def _check_angle_ranges(problem: Problem):
+    """The start inside ``limits.angles``; the goal, known modulo 2 pi per joint,
+    with some representative inside them (and inside ``limits.elbow`` with it)."""
+    ranges, source = problem.limits.angles, problem.source
+    for which in ("start", "goal"):
+        endpoint = getattr(problem, which)
+        key = f"{which}.xy" if endpoint.xy is not None else f"{which}.q"
+        if which == "start":
+            for i, ((low, high), angle) in enumerate(zip(ranges, endpoint.q)):
+                if not low - ANGLE_SLACK <= angle <= high + ANGLE_SLACK:
+                    raise ProblemError(f"{source}: {key}: q{i + 1} = {angle:.4g} rad is outside limits.angles[{i}] [{low:g}, {high:g}]")
+            continue
+        turns = turns_within(ranges, endpoint.q)
+        for i, ((low, high), (k_lo, k_hi)) in enumerate(zip(ranges, turns)):
+            if k_lo > k_hi:
+                raise ProblemError(
+                    f"{source}: {key}: q{i + 1} = {endpoint.q[i]:.4g} rad plus any whole turns lies outside limits.angles[{i}] "
+                    f"[{low:g}, {high:g}]"
+                )
+        if problem.limits.elbow is not None:
+            low, high = problem.limits.elbow
+            theta = endpoint.q[1] - endpoint.q[0]
+            (a_lo, a_hi), (b_lo, b_hi) = turns
+            # the elbow angle is theta + 2 pi (b - a): some b - a in [b_lo - a_hi, b_hi - a_lo] must fit
+            fits = [d for d in range(b_lo - a_hi, b_hi - a_lo + 1)[:10_000] if low - ANGLE_SLACK <= theta + 2 * math.pi * d <= high + ANGLE_SLACK]
+            if not fits:
+                raise ProblemError(
+                    f"{source}: {key}: no whole turns of the goal's angles lie in both limits.angles and limits.elbow "
+                    f"[{low:g}, {high:g}]"
+                )
+
+
 def _check_consistency(problem: Problem):
     """Input errors that need more than one key: endpoints inside obstacles or outside limits."""
     source = problem.source
@@ -846,6 +939,13 @@ def _check_consistency(problem: Problem):
         if problem.limits.velocity is not None:
             if np.any(np.abs(endpoint.velocity) > np.array(problem.limits.velocity)):
                 raise ProblemError(f"{source}: {which}.velocity: exceeds limits.velocity {list(problem.limits.velocity)}")
+    if problem.limits.angles is not None:
+        _check_angle_ranges(problem)
+    if problem.limits.torque_rate is not None and problem.transcription.method == "radau":
+        raise ProblemError(
+            f"{source}: limits.torque_rate: radau's torque polynomials jump at the nodes (their rate is unbounded there); "
+            "use hermite-simpson or trapezoidal"
+        )
 
 
 def load_problem(path) -> Problem:

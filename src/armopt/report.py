@@ -17,7 +17,8 @@ def describe_model(arm: Arm, point, elbow: str = "positive") -> str:
     other = arm.ik(point, "negative" if elbow == "positive" else "positive")
     qd = np.array([0.5, -0.3])
     lines = [
-        f"arm: lengths {arm.lengths} m, masses {arm.masses} kg, gravity {arm.gravity} m/s^2, {arm.actuation} actuation",
+        f"arm: lengths {arm.lengths} m, masses {arm.masses} kg, gravity {arm.gravity} m/s^2, {arm.actuation} actuation"
+        + (f", payload {arm.payload[0]:g} kg, {arm.payload[1]:g} kg m^2" if any(arm.payload) else ""),
         f"reachable annulus: {arm.reach[0]:g} <= r <= {arm.reach[1]:g} m",
         f"ik{tuple(float(v) for v in point)} {elbow} elbow: q = {_fmt(q, 'rad')}  (other branch {_fmt(other, 'rad')})",
         f"fk(q) = {_fmt(arm.fk(q), 'm')}",

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .audit import UNITS, torque_rates
 from .planner import Plan
 
 
@@ -80,6 +81,12 @@ def csv_text(header: list[str], rows) -> str:
     return buffer.getvalue()
 
 
+def _angle_extent(plan: Plan) -> list:
+    """``[[q1 lowest, q1 highest], [q2 lowest, q2 highest]]`` [rad] along the state polynomial."""
+    q = plan.trajectory.state(plan.trajectory.sample(10))[:, :2]
+    return [[float(q[:, i].min()), float(q[:, i].max())] for i in range(2)]
+
+
 def summary(plan: Plan) -> dict:
     """The fields of ``summary.json`` (docs/interface: name, status, success, cost, ...)."""
     problem = plan.problem
@@ -103,7 +110,8 @@ def summary(plan: Plan) -> dict:
         "intervals": plan.intervals,
         "degree": plan.degree,
         "actuation": problem.arm.actuation,
-        "arm": {"lengths": list(problem.arm.lengths), "masses": list(problem.arm.masses), "gravity": problem.arm.gravity, "link_radius": list(problem.arm.link_radius)},
+        "arm": {"lengths": list(problem.arm.lengths), "masses": list(problem.arm.masses), "gravity": problem.arm.gravity, "link_radius": list(problem.arm.link_radius),
+                "payload": {"mass": problem.arm.payload[0], "inertia": problem.arm.payload[1]}},
         "start_xy": problem.arm.fk(plan.q[0]).tolist(),
         "goal_xy": problem.arm.fk(plan.q[-1]).tolist(),
         "max_defect": audit.max_defect if audit else None,
@@ -125,9 +133,12 @@ def summary(plan: Plan) -> dict:
         "local_error": audit.local_error if audit else None,
         "violation_thresholds": audit.thresholds if audit else {},
         "units": {"local_error": "rad", "replay_error": "rad", "replay_velocity_error": "rad/s", "tolerance": "rad",
-                  "violations": {"torque": "N m", "velocity": "rad/s", "elbow": "rad", "obstacle": "m"}},
+                  "violations": dict(UNITS), "peak_torque_rate": "N m/s", "angle_extent": "rad"},
         "refinement": plan.refinement,
         "peak_torque": np.abs(plan.trajectory.torque(plan.trajectory.sample(10))).max(axis=0).tolist(),
+        # the largest |d tau_i / dt| of the torque polynomials [N m/s], and each angle's extent [rad] along the plan
+        "peak_torque_rate": np.abs(torque_rates(plan.trajectory)).max(axis=0).tolist(),
+        "angle_extent": _angle_extent(plan),
         "start_q": plan.q[0].tolist(),
         "goal_q": plan.q[-1].tolist(),
         "turn": list(plan.winding),

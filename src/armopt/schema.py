@@ -34,6 +34,7 @@ TYPES = {
     "string": "string",
     "choice": "one of",
     "pair": "list of 2 numbers",
+    "pair-of-pairs": "list of 2 pairs [low, high]",
     "number-or-pair": "number, or list of 2 numbers",
     "number-or-mapping": "number, or mapping",
 }
@@ -99,6 +100,11 @@ KEYS: tuple[Key, ...] = (
         choices=("absolute", "relative")),
     Key("arm.link_radius", "pair", "m", "[0, 0]", "Half-thickness r1, r2 of each link: the radius of its collision "
         "capsule (docs/collision.md).", [0.05, 0.04], minimum=0),
+    Key("arm.payload", "mapping", description="A load held at the tip, centred on it and turning with link 2; it "
+        "enters the dynamics (docs/model.md, Payload)."),
+    Key("arm.payload.mass", "number", "kg", "0", "The payload's mass.", 0.5, minimum=0, maximum=1e6),
+    Key("arm.payload.inertia", "number", "kg m^2", "0", "The payload's moment of inertia about its own centre.",
+        0.002, minimum=0, maximum=1e9),
     # ------------------------------------------------------------------ start and goal
     *(
         key
@@ -142,6 +148,13 @@ KEYS: tuple[Key, ...] = (
     Key("limits.velocity", "pair", "rad/s", "-", "|qd_i| <= limit, absolute angular velocities.", [8.0, 8.0],
         minimum=0, exclusive=True),
     Key("limits.elbow", "pair", "rad", "-", "Lower and upper bound on the elbow angle q2 - q1.", [0.1, 3.0]),
+    Key("limits.angles", "pair-of-pairs", "rad", "-", "Joint ranges `[[q1min, q1max], [q2min, q2max]]` on the "
+        "absolute angles, held densely; the start must lie inside, and the global search keeps only the winding "
+        "classes whose goal angles do (docs/limits.md, Joint ranges).", [[-3.2, 3.2], [-3.2, 3.2]],
+        minimum=-1000, maximum=1000),
+    Key("limits.torque_rate", "pair", "N m/s", "-", "|d tau_i / dt| <= limit, motor torques, held densely; "
+        "hermite-simpson or trapezoidal only (docs/limits.md, Torque rate).", [200.0, 200.0], minimum=0,
+        exclusive=True),
     # ------------------------------------------------------------------ obstacles
     Key("obstacles", "list", default="[]", description="Convex keep-out shapes for the links (or the tip, "
         "see `collision`); docs/collision.md.", example=[{"center": [0.1, 0.5], "radius": 0.1}]),
@@ -211,6 +224,12 @@ KEYS: tuple[Key, ...] = (
     Key("tracking.plant.masses", "pair", "kg", "arm.masses", "The plant's masses.", [1.3, 1.3], minimum=0,
         exclusive=True),
     Key("tracking.plant.gravity", "number", "m/s^2", "arm.gravity", "The plant's gravity.", 9.5, minimum=0),
+    Key("tracking.plant.payload", "mapping", default="arm.payload", description="The plant's payload, whole: an "
+        "unplanned or wrong load (what it omits is 0)."),
+    Key("tracking.plant.payload.mass", "number", "kg", "0", "The plant's payload mass.", 0.5, minimum=0,
+        maximum=1e6),
+    Key("tracking.plant.payload.inertia", "number", "kg m^2", "0", "The plant's payload inertia about its centre.",
+        0.002, minimum=0, maximum=1e9),
     Key("tracking.disturbance", "mapping", description="An end-effector force pulse."),
     Key("tracking.disturbance.force", "pair", "N", None, "Force (Fx, Fy) during the pulse.", [5.0, 0.0]),
     Key("tracking.disturbance.start", "number", "s", None, "When the pulse starts.", 0.4, minimum=0),
@@ -348,6 +367,7 @@ def _leaf(key: Key) -> dict:
         "string": {"type": "string", "minLength": 1},
         "choice": {"enum": list(key.choices)},
         "pair": pair,
+        "pair-of-pairs": {"type": "array", "items": pair, "minItems": 2, "maxItems": 2},
         "number-or-pair": {"oneOf": [number, pair]},
     }[key.type]
     return {"description": _plain(key), **schema}
@@ -439,6 +459,7 @@ arm:
   gravity: 9.81            # [m/s^2] along -y; 0 for a horizontal arm
   actuation: absolute      # absolute (motors at the base) | relative (shoulder and elbow motors)
   # link_radius: [0.0, 0.0]  # half-thickness of each link [m]: its collision capsule
+  # payload: {{mass: 0.5, inertia: 0.0}}  # a load at the tip [kg], [kg m^2 about its centre]
 start:
   xy: [1.2, -0.6]          # end-effector point [m], solved by inverse kinematics ...
   elbow: positive          # positive | negative: the sign of q2 - q1
@@ -455,6 +476,8 @@ limits:                    # each optional; held at the nodes, checked between t
   torque: [40.0, 40.0]     # |tau_i| <= [N m]
   # velocity: [8.0, 8.0]   # |qd_i| <= [rad/s]
   # elbow: [0.1, 3.0]      # bounds on q2 - q1 [rad]
+  # angles: [[-3.2, 3.2], [-3.2, 3.2]]   # joint ranges [[q1min, q1max], [q2min, q2max]] [rad]
+  # torque_rate: [200, 200]   # |d tau_i / dt| <= [N m/s]
 # obstacles:               # convex keep-out shapes for both links (docs/collision.md)
 #   - {{center: [0.1, 0.5], radius: 0.1}}                      # circle [m]
 #   - {{shape: box, center: [1.6, 0.6], size: [0.3, 0.2], angle: 0.0}}   # rectangle [m], [rad]
@@ -473,7 +496,7 @@ tracking:                  # used by `armopt track`
     - {{kind: virtual-spring, stiffness: 400, damping: 40, feedforward: true, gravity_compensation: true}}
     - {{kind: joint-pd, kp: [200, 200], kd: [20, 20], feedforward: true}}
     - {{kind: computed-torque, kp: 100, kd: 20}}
-  # plant: {{masses: [1.3, 1.3]}}                               # model mismatch [kg]
+  # plant: {{masses: [1.3, 1.3], payload: {{mass: 0.5}}}}        # model mismatch [kg]: heavier, an unplanned load
   # disturbance: {{force: [5.0, 0.0], start: 0.4, duration: 0.05}}   # [N], [s], [s]
 """
 

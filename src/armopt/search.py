@@ -29,7 +29,7 @@ from typing import Protocol
 import numpy as np
 
 from . import dynamics, geometry
-from .problem import Problem
+from .problem import Problem, turns_within
 
 TWO_PI = 2 * math.pi
 SUCCESS = ("optimal", "acceptable")
@@ -119,10 +119,34 @@ def base_winding(problem: Problem) -> tuple[int, int]:
     and cost 3x more on 50 of its 634 goals. For a goal given as angles, those
     angles exactly: (0, 0)."""
     if problem.goal.xy is None:
-        return (0, 0)
+        return _within_ranges(problem, (0, 0))
     delta = np.array(problem.goal.q) - np.array(problem.start.q)
     k = int(-np.round(np.mean(delta) / TWO_PI))
-    return (k, k)
+    return _within_ranges(problem, (k, k))
+
+
+def _angles_allow(problem: Problem, winding) -> bool:
+    """Whether the goal's angles in class ``winding`` lie in ``limits.angles``."""
+    if problem.limits.angles is None:
+        return True
+    turns = turns_within(problem.limits.angles, problem.goal.q)
+    return all(lo <= k <= hi for k, (lo, hi) in zip(_winding(winding), turns))
+
+
+def _within_ranges(problem: Problem, winding) -> tuple[int, int]:
+    """``winding`` if ``limits.angles`` allow its goal angles, else the allowed
+    class nearest to it (fewest extra turns, then least rotation; the elbow range
+    too). The loader has checked that there is one."""
+    if problem.limits.angles is None or (_angles_allow(problem, winding) and _elbow_allows(problem, winding)):
+        return tuple(winding)
+    (a_lo, a_hi), (b_lo, b_hi) = turns_within(problem.limits.angles, problem.goal.q)
+    a0, b0 = winding
+    # the nearest few representatives of each joint: enough to meet an elbow range
+    a_range = sorted(range(a_lo, a_hi + 1), key=lambda a: abs(a - a0))[:8]
+    b_range = sorted(range(b_lo, b_hi + 1), key=lambda b: abs(b - b0))[:8]
+    allowed = [(a, b) for a in a_range for b in b_range if _elbow_allows(problem, (a, b))]
+    start = problem.start.state[:2]
+    return min(allowed, key=lambda c: (abs(c[0] - a0) + abs(c[1] - b0), float(np.abs(goal_state(problem, c)[:2] - start).sum()), c))
 
 
 def _elbow_allows(problem: Problem, winding) -> bool:
@@ -160,11 +184,15 @@ def winding_classes(problem: Problem, turns: int = DEFAULTS.turns) -> list[tuple
 
 def passable(problem: Problem, items: list, winding=lambda item: item) -> list:
     """The ``items`` (classes, or guesses with ``winding=lambda g: g.winding``)
-    whose turn of link 1 does not sweep it through an obstacle
-    (:func:`armopt.geometry.link1_sweep_clear`): link 1 pivots at the base, so
-    such a class has no collision-free plan, and a solve from it only finds
-    that out slowly (measured on obstacle.yaml: about 3 s a start). All of
-    them if none passes, for the planner to report the collision."""
+    whose goal angles lie in the joint ranges (``limits.angles``: the others
+    have no plan at all), and whose turn of link 1 does not sweep it through an
+    obstacle (:func:`armopt.geometry.link1_sweep_clear`): link 1 pivots at the
+    base, so such a class has no collision-free plan, and a solve from it only
+    finds that out slowly (measured on obstacle.yaml: about 3 s a start). All
+    of the in-range ones if none passes the sweep, for the planner to report
+    the collision."""
+    if problem.limits.angles is not None:
+        items = [item for item in items if _angles_allow(problem, winding(item))]
     if not problem.obstacles:
         return items
     q1 = problem.start.state[0]
@@ -365,7 +393,7 @@ def candidate_guesses(problem: Problem, starts: int | None = None) -> list[Guess
                 family = [Guess(f"{label}, {g.label}", duration, winding, g.bump) for g in _obstacle_guesses(problem, duration, winding)]
             else:
                 family = [Guess(label, duration, winding)]
-            guesses += [g for g in family if g not in guesses]
+            guesses += [g for g in family if g not in guesses and _angles_allow(problem, g.winding)]
     return guesses[:count]
 
 
