@@ -45,10 +45,12 @@ def _full_mass_matrix(model, data) -> np.ndarray:
 def test_mass_matrix_bias_gravity_and_motors_agree_with_armopt_at_random_states(actuation):
     rng = np.random.default_rng(16)
     T_inv = mjcf.T_INV
-    for _ in range(20):
+    for i in range(20):
+        # every other arm carries a payload, folded into link 2's inertial in the MJCF
+        payload = (float(rng.uniform(0.1, 3.0)), float(rng.uniform(0.0, 0.2))) if i % 2 else (0.0, 0.0)
         arm = armopt.Arm(
             lengths=tuple(rng.uniform(0.3, 2.0, 2)), masses=tuple(rng.uniform(0.2, 5.0, 2)),
-            gravity=float(rng.uniform(0.0, 12.0)), actuation=actuation,
+            gravity=float(rng.uniform(0.0, 12.0)), actuation=actuation, payload=payload,
         )
         model, data = _model(arm)
         q, qd, tau = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-6.0, 6.0, 2), rng.uniform(-30.0, 30.0, 2)
