@@ -57,27 +57,28 @@ def _energies(q, qd, p):
     held rigidly by link 2, so it turns at ``qd2`` (inertia ``Ip`` about its centre).
 
     Link 2's speed is written with eq. (K)'s ``|vc2|^2`` in terms of
-    ``cos(q2 - q1)``: the same energy as differentiating its centre's position,
-    but the derivatives below come out in a third of the operations (169 -> 65
-    for ``M qdd + c + G``), which is what every NLP evaluation pays for.
+    ``cos(q2 - q1)``, and the tip's likewise, with the terms gathered by the
+    velocity products they multiply: the same energy as differentiating the
+    centres' positions, but the derivatives below come out in a third of the
+    operations, which is what every NLP evaluation pays for.
     ``tests/test_dynamics.py`` checks them against the position-based derivation.
     """
     l1, l2, m1, m2, g, mp, Ip = ca.vertsplit(p)
     q1, q2 = q[0], q[1]
     qd1, qd2 = qd[0], qd[1]
-    vc2_squared = l1**2 * qd1**2 + (l2 / 2) ** 2 * qd2**2 + l1 * l2 * qd1 * qd2 * ca.cos(q2 - q1)
-    tip_squared = l1**2 * qd1**2 + l2**2 * qd2**2 + 2 * l1 * l2 * qd1 * qd2 * ca.cos(q2 - q1)
-    kinetic = (
-        0.5 * (m1 * l1**2 / 3) * qd1**2  # link 1: rotation about the pivot
-        + 0.5 * (m2 * l2**2 / 12) * qd2**2  # link 2: rotation about its centre
-        + 0.5 * m2 * vc2_squared  # link 2: translation of its centre
-        + 0.5 * mp * tip_squared + 0.5 * Ip * qd2**2  # the payload: translation of the tip, rotation with link 2
-    )
-    potential = (
-        m1 * g * (l1 / 2) * ca.sin(q1)
-        + m2 * g * (l1 * ca.sin(q1) + l2 / 2 * ca.sin(q2))
-        + mp * g * (l1 * ca.sin(q1) + l2 * ca.sin(q2))
-    )
+    # Each body's terms, gathered by the velocity products they multiply (the
+    # coefficients depend on p alone, so every state-dependent term is computed
+    # once): link 1 turns about the pivot, m1 l1^2 / 3; link 2 turns about its
+    # centre, m2 l2^2 / 12, and its centre moves, m2 |vc2|^2 with
+    # |vc2|^2 = l1^2 qd1^2 + (l2/2)^2 qd2^2 + l1 l2 qd1 qd2 cos(q2 - q1); the
+    # payload moves with the tip, mp |v_tip|^2 with |v_tip|^2 = l1^2 qd1^2 +
+    # l2^2 qd2^2 + 2 l1 l2 qd1 qd2 cos(q2 - q1), and turns with link 2, Ip.
+    inertia1 = (m1 / 3 + m2 + mp) * l1**2
+    inertia2 = (m2 / 12 + m2 / 4 + mp) * l2**2 + Ip
+    coupling = (m2 / 2 + mp) * l1 * l2
+    kinetic = 0.5 * inertia1 * qd1**2 + 0.5 * inertia2 * qd2**2 + coupling * qd1 * qd2 * ca.cos(q2 - q1)
+    # The heights of link 1's centre, link 2's centre and the tip (the payload).
+    potential = g * ((m1 / 2 + m2 + mp) * l1 * ca.sin(q1) + (m2 / 2 + mp) * l2 * ca.sin(q2))
     return kinetic, potential
 
 
