@@ -192,11 +192,12 @@ def test_a_range_that_excludes_the_nearest_class_moves_the_local_solve_to_an_all
 
 
 # ---------------------------------------------------------------------- torque rate
-@pytest.mark.parametrize("method", ["trapezoidal", "hermite-simpson"])
-def test_the_torque_rate_holds_densely_and_binds(method):
+@pytest.mark.parametrize("method, degree", [("trapezoidal", None), ("hermite-simpson", None), ("radau", 3), ("radau", 2)])
+def test_the_torque_rate_holds_densely_and_binds(method, degree):
     rate = 30.0
-    free = armopt.solve(make_problem(transcription={"method": method, "intervals": 40}))
-    plan = armopt.solve(make_problem(limits={"torque_rate": [rate, rate]}, transcription={"method": method, "intervals": 40}))
+    transcription = {"method": method, "intervals": 40, **({"degree": degree} if degree else {})}
+    free = armopt.solve(make_problem(transcription=transcription))
+    plan = armopt.solve(make_problem(limits={"torque_rate": [rate, rate]}, transcription=transcription))
     assert plan.success
     # Central differences of the torque polynomial inside every interval, at 50
     # points each (an independent look at the slope of what the plan returns).
@@ -208,7 +209,8 @@ def test_the_torque_rate_holds_densely_and_binds(method):
     slope = (plan.trajectory.torque(t + step) - plan.trajectory.torque(t - step)) / (2 * step)
     assert np.abs(slope).max() <= rate * (1 + 1e-5)
     assert np.abs(slope).max() >= rate * (1 - 1e-2)  # active
-    # The torque is continuous at the nodes (else its rate would be unbounded there).
+    # The torque is continuous at the nodes (else its rate would be unbounded there;
+    # Radau's is only with the limit, through its node torque u0).
     ends = np.array([plan.trajectory.torque_poly(np.array([b - 1e-12 * breaks[-1], b]))[0] for b in breaks[1:-1]])
     starts = plan.trajectory.torque(breaks[1:-1])
     np.testing.assert_allclose(ends, starts, atol=1e-6)
@@ -216,6 +218,17 @@ def test_the_torque_rate_holds_densely_and_binds(method):
     assert plan.cost > free.cost * 1.01
     free_rate = np.abs(np.diff(free.tau, axis=0) / np.diff(free.t)[:, None]).max()
     assert free_rate > 1.2 * rate  # the unlimited plan breaks it
+
+
+def test_hermite_simpson_and_radau_find_the_same_rate_limited_optimum():
+    # Two transcriptions of one continuous problem (Radau's torque made continuous
+    # for the limit): their optima differ by their discretisation errors only
+    # (orders 4 and 5; at N = 40 a few parts in a million).
+    costs = {}
+    for method, degree in (("hermite-simpson", None), ("radau", 3)):
+        transcription = {"method": method, "intervals": 40, "refine": False, **({"degree": degree} if degree else {})}
+        costs[method] = armopt.solve(make_problem(limits={"torque_rate": [30.0, 30.0]}, transcription=transcription)).cost
+    assert costs["radau"] == pytest.approx(costs["hermite-simpson"], rel=1e-5)
 
 
 def test_the_torque_rate_optimum_agrees_with_an_independent_solve():
@@ -243,7 +256,7 @@ def test_the_torque_rate_optimum_agrees_with_an_independent_solve():
         ({"limits": {"torque_rate": [0, 100]}}, "limits.torque_rate[0]"),
         ({"limits": {"torque_rate": [100]}}, "limits.torque_rate"),
         ({"limits": {"torque_rate": [100, float("nan")]}}, "limits.torque_rate[1]"),
-        ({"limits": {"torque_rate": [100, 100]}, "transcription": {"method": "radau"}}, "limits.torque_rate"),
+        ({"limits": {"torque_rate": [100, 100]}, "transcription": {"method": "radau", "degree": 1}}, "limits.torque_rate"),
         ({"arm": {"payload": {"mass": -0.5}}}, "arm.payload.mass"),
         ({"arm": {"payload": {"mass": float("inf")}}}, "arm.payload.mass"),
         ({"arm": {"payload": {"weight": 0.5}}}, "arm.payload.weight"),

@@ -406,7 +406,8 @@ def build(structure: Structure) -> Built:
 
 def _build(structure: Structure, function_options: dict) -> Built:
     started = time.perf_counter()
-    scheme = transcription.get(structure.method, structure.degree)
+    # A torque-rate limit needs a torque continuous at the nodes (Radau's are not, by default).
+    scheme = transcription.get(structure.method, structure.degree, continuous_torque=structure.torque_rate_limits)
     N = structure.intervals
     free = structure.free_duration
     layout = Parameters(structure.obstacles, N, bodies(structure))

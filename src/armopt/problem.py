@@ -941,10 +941,10 @@ def _check_consistency(problem: Problem):
                 raise ProblemError(f"{source}: {which}.velocity: exceeds limits.velocity {list(problem.limits.velocity)}")
     if problem.limits.angles is not None:
         _check_angle_ranges(problem)
-    if problem.limits.torque_rate is not None and problem.transcription.method == "radau":
+    if problem.limits.torque_rate is not None and problem.transcription.method == "radau" and problem.transcription.degree == 1:
         raise ProblemError(
-            f"{source}: limits.torque_rate: radau's torque polynomials jump at the nodes (their rate is unbounded there); "
-            "use hermite-simpson or trapezoidal"
+            f"{source}: limits.torque_rate: radau of degree 1 holds each interval's torque constant, so a continuous "
+            "torque could never change; use degree >= 2"
         )
 
 

@@ -152,8 +152,8 @@ KEYS: tuple[Key, ...] = (
         "absolute angles, held densely; the start must lie inside, and the global search keeps only the winding "
         "classes whose goal angles do (docs/limits.md, Joint ranges).", [[-3.2, 3.2], [-3.2, 3.2]],
         minimum=-1000, maximum=1000),
-    Key("limits.torque_rate", "pair", "N m/s", "-", "|d tau_i / dt| <= limit, motor torques, held densely; "
-        "hermite-simpson or trapezoidal only (docs/limits.md, Torque rate).", [200.0, 200.0], minimum=0,
+    Key("limits.torque_rate", "pair", "N m/s", "-", "|d tau_i / dt| <= limit, motor torques, held densely (with radau, degree >= 2: "
+        "its torque is then made continuous at the nodes); docs/limits.md, Joint ranges and torque rates.", [200.0, 200.0], minimum=0,
         exclusive=True),
     # ------------------------------------------------------------------ obstacles
     Key("obstacles", "list", default="[]", description="Convex keep-out shapes for the links (or the tip, "

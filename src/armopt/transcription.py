@@ -257,12 +257,19 @@ class Radau(Scheme):
     the polynomial of degree ``d`` through the node and ``d`` Radau points (the
     last one is the next node), the dynamics hold at the Radau points, the
     torques are the polynomial of degree ``d - 1`` through them, and the effort
-    is Radau quadrature (exact for that polynomial). Order ``2d - 1``."""
+    is Radau quadrature (exact for that polynomial). Order ``2d - 1``.
+
+    Each interval's torque polynomial is its own, so the torque jumps at the
+    nodes. With ``continuous_torque`` (for ``limits.torque_rate``) the stage state
+    also holds ``u0``, the torque at the interval's start, which is the previous
+    interval's torque at its end (its last Radau point, the node), and a row ties
+    the interval's polynomial at ``s = 0`` to it: a continuous torque."""
 
     name = "radau"
 
-    def __init__(self, degree: int | None = 3):
+    def __init__(self, degree: int | None = 3, continuous_torque: bool = False):
         super().__init__(3 if degree is None else int(degree))
+        self.continuous_torque = continuous_torque
         d = self.degree
         self.order = 2 * d - 1
         self.points_s = np.asarray(ca.collocation_points(d, "radau"))
@@ -277,7 +284,7 @@ class Radau(Scheme):
         self.weights = (1.0 / np.arange(1, d + 1)) @ self.control_basis
 
     def stage_state(self):
-        return [Component("x", "state", NX)]
+        return [Component("x", "state", NX)] + ([Component("u0", "torque", NU)] if self.continuous_torque else [])
 
     def stage_controls(self):
         d = range(1, self.degree + 1)
@@ -291,16 +298,19 @@ class Radau(Scheme):
     def collocation(self, v, h, next_given=False):
         d = self.degree
         states = [v["x"]] + [v[f"X{j}"] for j in range(1, d + 1)]
-        return [
+        rows = [
             sum(self.derivative[j, r] * states[r] for r in range(d + 1)) - h * _rate(states[j + 1], v[f"A{j + 1}"])
             for j in range(d)
         ]
+        if self.continuous_torque:  # tau(0) = u0, the previous interval's torque at the node
+            rows.append(sum(self.control_basis[0, r] * v[f"U{r + 1}"] for r in range(d)) - v["u0"])
+        return rows
 
     def effort(self, v, h):
         return h * sum(w * ca.sumsqr(v[f"U{j + 1}"]) for j, w in enumerate(self.weights))
 
     def next_state_names(self):
-        return [f"X{self.degree}"]
+        return [f"X{self.degree}"] + ([f"U{self.degree}"] if self.continuous_torque else [])
 
     def triples(self):
         return [(f"X{j}", f"U{j}", f"A{j}") for j in range(1, self.degree + 1)]
@@ -322,10 +332,11 @@ SCHEMES = {cls.name: cls for cls in (Trapezoidal, HermiteSimpson, Radau)}
 METHODS = tuple(SCHEMES)
 
 
-def get(method: str, degree: int | None = None) -> Scheme:
-    """The transcription strategy called ``method``."""
+def get(method: str, degree: int | None = None, continuous_torque: bool = False) -> Scheme:
+    """The transcription strategy called ``method``. ``continuous_torque`` makes
+    Radau's torque continuous at the nodes (the other schemes' torques are)."""
     try:
         cls = SCHEMES[method]
     except KeyError:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}") from None
-    return cls(degree) if cls is Radau else cls()
+    return cls(degree, continuous_torque) if cls is Radau else cls()
