@@ -92,7 +92,8 @@ def _cmd_model(args) -> int:
     from .arm import Arm
     from .report import describe_model
 
-    arm = Arm(lengths=tuple(args.lengths), masses=tuple(args.masses), gravity=args.gravity, actuation=args.actuation)
+    arm = Arm(lengths=tuple(args.lengths), masses=tuple(args.masses), gravity=args.gravity, actuation=args.actuation,
+              payload=tuple(args.payload))
     print(describe_model(arm, args.point, args.elbow))
     return EXIT_OK
 
@@ -479,6 +480,8 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--masses", type=_within(*MASS_RANGE, " kg"), nargs=2, default=[1.0, 1.0], metavar=("M1", "M2"), help="[kg]")
     model.add_argument("--gravity", type=_within(0.0, MAX_GRAVITY, " m/s^2"), default=9.81, help="[m/s^2] along -y (default 9.81)")
     model.add_argument("--actuation", choices=["absolute", "relative"], default="absolute")
+    model.add_argument("--payload", type=_within(0.0, MASS_RANGE[1]), nargs=2, default=[0.0, 0.0], metavar=("MASS", "INERTIA"),
+                       help="a load at the tip: [kg], [kg m^2 about its centre] (default none)")
     model.add_argument("--point", type=_within(-1e4, 1e4, " m"), nargs=2, default=[1.2, -0.6], metavar=("X", "Y"), help="[m]")
     model.add_argument("--elbow", choices=["positive", "negative"], default="positive")
     model.set_defaults(func=_cmd_model)

@@ -195,7 +195,10 @@ def _rows(pairs) -> str:
 def audit_verdict(summary: dict) -> tuple[bool, str]:
     """Whether every limit and obstacle held between the nodes, and a sentence saying so."""
     violations = summary.get("violations") or {}
-    broken = {k: v for k, v in violations.items() if v is not None and v > HELD}
+    # the audit's own threshold of each kind where the summary has it (a dense limit's
+    # solver tolerance scales with the limit), else HELD
+    thresholds = summary.get("violation_thresholds") or {}
+    broken = {k: v for k, v in violations.items() if v is not None and v > max(HELD, thresholds.get(k, HELD))}
     if summary.get("max_defect") is None:
         return False, "no audit (the solve did not produce a trajectory)"
     if broken:
@@ -205,7 +208,7 @@ def audit_verdict(summary: dict) -> tuple[bool, str]:
     return True, f"every constraint held between the nodes ({checked})"
 
 
-UNITS = {"torque": "N m", "velocity": "rad/s", "elbow": "rad", "obstacle": "m"}
+from .audit import UNITS  # noqa: E402  (each violation's unit, one list)
 
 
 def _tracking_table(entries) -> str:
