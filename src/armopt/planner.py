@@ -348,14 +348,14 @@ def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]
         if component.kind == "state" and limits.velocity is not None:
             v = np.array(limits.velocity)
             lbx[idx[:, 2:]], ubx[idx[:, 2:]] = -v, v
-        if component.kind == "state" and limits.angles is not None:
-            ranges = np.array(limits.angles)
-            lbx[idx[:, :2]], ubx[idx[:, :2]] = ranges[:, 0], ranges[:, 1]
         elif component.kind == "torque" and limits.torque is not None:
             tau = np.array(limits.torque)
             lbx[idx], ubx[idx] = -tau, tau
         elif component.kind == "duration":
             lbx[idx], ubx[idx] = problem.duration.min, problem.duration.max
+        if component.kind == "state" and limits.angles is not None:
+            ranges = np.array(limits.angles)
+            lbx[idx[:, :2]], ubx[idx[:, :2]] = ranges[:, 0], ranges[:, 1]
     for endpoint, at_start in ((problem.start, True), (problem.goal, False)):
         if endpoint.hold:
             idx, value = _hold(built, problem, endpoint, at_start)
