@@ -38,12 +38,14 @@ def _closed_form_ode(arm_values, x, tau):
     return ca.vertcat(qd1, qd2, (m22 * rhs1 - m12 * rhs2) / det, (m11 * rhs2 - m12 * rhs1) / det)
 
 
-def _independent_hermite_simpson(problem, payload_mass=0.0, rate=None, intervals=50):
+def _independent_hermite_simpson(problem, payload_mass=0.0, rate=None, q2_max=None, intervals=50):
     """The minimum of the integral of tau^T tau by Hermite-Simpson (separated form:
     node and midpoint states and torques, torques quadratic per interval, Simpson's
     rule), from rest to rest in the problem's fixed duration, optionally with
     ``|d tau/dt| <= rate`` at both ends of every interval (the rate of a quadratic
-    is linear, so its ends bound it). Returns (effort, node torques)."""
+    is linear, so its ends bound it) and ``q2 <= q2_max`` on the cubic Hermite
+    through the nodes, by its Bezier control points ``x_k + h f_k / 3`` and
+    ``x_k+1 - h f_k+1 / 3`` (the curve lies in their hull). Returns (effort, node torques)."""
     arm = problem.arm
     values = [*arm.lengths, *arm.masses, arm.gravity, payload_mass, 0.0]
     N, T = intervals, problem.duration.value
@@ -58,6 +60,10 @@ def _independent_hermite_simpson(problem, payload_mass=0.0, rate=None, intervals
         opti.subject_to(Xm[:, k] == (X[:, k] + X[:, k + 1]) / 2 + h / 8 * (fk - fn))
         opti.subject_to(X[:, k + 1] == X[:, k] + h / 6 * (fk + 4 * fm + fn))
         effort += h / 6 * (ca.sumsqr(U[:, k]) + 4 * ca.sumsqr(Um[:, k]) + ca.sumsqr(U[:, k + 1]))
+        if q2_max is not None:
+            opti.subject_to(X[1, k + 1] <= q2_max)
+            opti.subject_to(X[1, k] + h * fk[1] / 3 <= q2_max)
+            opti.subject_to(X[1, k + 1] - h * fn[1] / 3 <= q2_max)
         if rate is not None:
             for slope in (-3 * U[:, k] + 4 * Um[:, k] - U[:, k + 1], U[:, k] - 4 * Um[:, k] + 3 * U[:, k + 1]):
                 opti.subject_to(opti.bounded(-np.array(rate) * h, slope, np.array(rate) * h))
@@ -153,6 +159,16 @@ def test_joint_ranges_hold_between_the_nodes_and_bind(method):
     assert q[:, 1].max() == pytest.approx(high, abs=5e-3)
     assert plan.cost > free.cost * (1 + 1e-4)
     assert plan.audit.violations["angles"] <= plan.audit.thresholds["angles"]
+
+
+def test_a_binding_joint_range_agrees_with_an_independent_solve():
+    problem = make_problem(limits={"angles": [[-3.0, 3.0], [-1.0, 3.0]]}, **UNIFORM)
+    plan = armopt.solve(problem)
+    free_effort, _ = _independent_hermite_simpson(problem, 0.0)
+    effort, torques = _independent_hermite_simpson(problem, 0.0, q2_max=3.0)
+    assert effort > free_effort * (1 + 1e-4)  # it binds (q2 peaks at 3.15 rad without it)
+    assert plan.effort == pytest.approx(effort, rel=1e-6)
+    np.testing.assert_allclose(plan.tau, torques, rtol=0, atol=1e-4 * np.abs(torques).max())
 
 
 def test_no_class_crossing_a_joint_range_is_returned():
