@@ -150,6 +150,16 @@ def test_mismatch_disturbance_and_noise_act_alike_in_both_engines(plan):
     assert in_mujoco.max_error_m == pytest.approx(builtin.max_error_m, rel=0.1)
 
 
+def test_an_unplanned_payload_acts_alike_in_both_engines(plan):
+    # MuJoCo carries the load in link 2's inertial (mjcf folds it in), armopt in its energies.
+    loaded = plan.problem.arm.replace(payload=(0.5, 0.01))
+    builtin, in_mujoco = track(plan, [SPRING], engine="both", plant=loaded)
+    exact = track(plan, [SPRING], engine="mujoco")[0]
+    assert in_mujoco.rms_error_m > 20 * exact.rms_error_m
+    assert in_mujoco.rms_error_m == pytest.approx(builtin.rms_error_m, rel=1e-6)
+    np.testing.assert_allclose(in_mujoco.run.x, builtin.run.x, rtol=0, atol=1e-7)
+
+
 def test_basic_reach_in_mujoco_tracks_below_a_millimetre_faster_than_real_time():
     reach = armopt.solve(armopt.load_problem(ROOT / "problems" / "reach.yaml"))
     track(reach, [SPRING], engine="mujoco", settle=0.0)  # builds the controller and the model once
