@@ -173,6 +173,7 @@ def test_a_binding_joint_range_agrees_with_an_independent_solve():
 
 def test_no_class_crossing_a_joint_range_is_returned():
     data = yaml.safe_load((ROOT / "problems" / "horizontal.yaml").read_text())
+    data["search"] = {"starts": 12}  # the structured starts: every allowed class's straight guess first
     unlimited = parse_problem(data)
     best = armopt.solve(unlimited)
     # The best class winds link 2 a full turn beyond its nearest goal angle ...
@@ -188,6 +189,9 @@ def test_no_class_crossing_a_joint_range_is_returned():
     q = _dense_states(plan)[:, :2]
     assert q[:, 0].min() >= -4.0 - 1e-9 and q[:, 0].max() <= 4.0 + 1e-9
     assert q[:, 1].min() >= -3.2 - 1e-9 and q[:, 1].max() <= 4.0 + 1e-9
+    # Not one start was screened in a class outside the ranges.
+    assert plan.starts and all("class +0,+1," not in start.label for start in plan.starts)
+    assert any("class +0,+1," in start.label for start in best.starts)
     for optimum in plan.search.optima:
         goal = search.goal_state(limited, np.array(optimum.winding) + np.array(search.base_winding(limited)))
         assert -3.2 <= goal[1] <= 4.0 and -4.0 <= goal[0] <= 4.0
