@@ -45,10 +45,12 @@ def _full_mass_matrix(model, data) -> np.ndarray:
 def test_mass_matrix_bias_gravity_and_motors_agree_with_armopt_at_random_states(actuation):
     rng = np.random.default_rng(16)
     T_inv = mjcf.T_INV
-    for _ in range(20):
+    for i in range(20):
+        # every other arm carries a payload, folded into link 2's inertial in the MJCF
+        payload = (float(rng.uniform(0.1, 3.0)), float(rng.uniform(0.0, 0.2))) if i % 2 else (0.0, 0.0)
         arm = armopt.Arm(
             lengths=tuple(rng.uniform(0.3, 2.0, 2)), masses=tuple(rng.uniform(0.2, 5.0, 2)),
-            gravity=float(rng.uniform(0.0, 12.0)), actuation=actuation,
+            gravity=float(rng.uniform(0.0, 12.0)), actuation=actuation, payload=payload,
         )
         model, data = _model(arm)
         q, qd, tau = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-6.0, 6.0, 2), rng.uniform(-30.0, 30.0, 2)
@@ -146,6 +148,16 @@ def test_mismatch_disturbance_and_noise_act_alike_in_both_engines(plan):
     assert in_mujoco.rms_error_m > 5 * exact.rms_error_m  # the perturbations do act in MuJoCo
     assert in_mujoco.rms_error_m == pytest.approx(builtin.rms_error_m, rel=0.1)
     assert in_mujoco.max_error_m == pytest.approx(builtin.max_error_m, rel=0.1)
+
+
+def test_an_unplanned_payload_acts_alike_in_both_engines(plan):
+    # MuJoCo carries the load in link 2's inertial (mjcf folds it in), armopt in its energies.
+    loaded = plan.problem.arm.replace(payload=(0.5, 0.01))
+    builtin, in_mujoco = track(plan, [SPRING], engine="both", plant=loaded)
+    exact = track(plan, [SPRING], engine="mujoco")[0]
+    assert in_mujoco.rms_error_m > 20 * exact.rms_error_m
+    assert in_mujoco.rms_error_m == pytest.approx(builtin.rms_error_m, rel=1e-6)
+    np.testing.assert_allclose(in_mujoco.run.x, builtin.run.x, rtol=0, atol=1e-7)
 
 
 def test_basic_reach_in_mujoco_tracks_below_a_millimetre_faster_than_real_time():
