@@ -282,3 +282,15 @@ def test_a_bad_key_is_one_line_and_exit_2(tmp_path):
     result = armopt_cli("solve", write(tmp_path, merge(BASIC, {"transcription": {"tolerance": 0}})), "--out", tmp_path)
     assert result.returncode == 2
     assert result.stderr.strip().count("\n") == 0 and "transcription.tolerance" in result.stderr
+
+
+def test_refinement_grows_the_mesh_when_moving_its_points_does_not_suffice():
+    """velocity_free_window's best optimum misses the tolerance by 1.5x on a
+    few of 93 intervals: moving the points alone went round six times and gave
+    up inaccurate. After a moved-only round the count must grow."""
+    plan = solve(load_problem(ROOT / "bench" / "global" / "velocity_free_window.yaml"))
+    assert plan.success and plan.audit.accurate, plan.warnings
+    meshes = plan.refinement["meshes"]
+    for a, b, c in zip(meshes, meshes[1:], meshes[2:]):
+        # never two moved-only rounds in a row on an inaccurate plan
+        assert not (a["intervals"] == b["intervals"] == c["intervals"] and b["status"] == "inaccurate"), meshes

@@ -185,6 +185,12 @@ def refine(
         mesh = current.mesh
         if not current.audit.accurate:
             floor = current.intervals  # never fewer intervals: no rebuild for a smaller count
+            if moved_only:
+                # Moving the points did not suffice: more intervals, at least one
+                # per failing interval (else the count predicted from errors just
+                # above the tolerance can stay put, and the points move round and
+                # round: velocity_free_window, 6 rounds at 93 intervals).
+                floor = min(cap, floor + max(1, int(np.sum(current.audit.local_errors > tr.tolerance))))
             mesh = next_mesh(current.mesh, current.audit.local_errors, tr.tolerance, order, cap, floor)
             if len(mesh) <= GROWTH * current.intervals and not moved_only:
                 # A few more intervals are predicted: moving the points first
