@@ -62,6 +62,11 @@ class Structure:
     #: each separating line also separates the obstacle from the bodies at the
     #: neighbouring point in time (docs/collision.md, "Between the points")
     swept: bool = True
+    #: via points or the goals of a sequence: one :class:`armopt.phases.Junction`
+    #: per phase boundary (docs/phases.md); empty for a plain reach
+    junctions: tuple = ()
+    #: how the phases' durations add up: ``fixed`` or ``free`` (rows hold the sum), or ``""``
+    phase_total: str = ""
 
     def __post_init__(self):
         if isinstance(self.obstacles, int):
@@ -130,7 +135,7 @@ class Parameters:
     non-uniform mesh, and moving its points, needs no rebuild.
     """
 
-    def __init__(self, obstacles, intervals: int = 1, bodies: int = 2):
+    def __init__(self, obstacles, intervals: int = 1, bodies: int = 2, junctions: int = 0):
         if isinstance(obstacles, int):
             obstacles = ("circle",) * obstacles
         self.intervals = intervals
@@ -152,6 +157,11 @@ class Parameters:
             # inflation [m] of each (body, obstacle) clearance, body-major
             ("margins", bodies * len(obstacles)),
             ("link_radius", 2),
+            # phases (armopt.phases): each junction's point, velocity and time; the
+            # moving time's bounds; the dwells. Empty without junctions.
+            ("junctions", 5 * junctions),
+            ("phase_total", 2 if junctions else 0),
+            ("dwells", junctions + 1 if junctions else 0),
             ("mesh", intervals),
         ):
             self.slices[name] = slice(offset, offset + size)
@@ -206,6 +216,8 @@ class Built:
     n_stage: int
     build_time_s: float
     nx: int
+    #: each interval's effort quadrature of a solution: stage_efforts(x, p) -> (1, N)
+    stage_efforts: ca.Function | None = None
 
 
 def _solver_options(structure: Structure, equality: list[bool]) -> dict:
@@ -403,7 +415,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
     scheme = transcription.get(structure.method, structure.degree)
     N = structure.intervals
     free = structure.free_duration
-    layout = Parameters(structure.obstacles, N, bodies(structure))
+    layout = Parameters(structure.obstacles, N, bodies(structure), len(structure.junctions))
     S = ca.DM(dynamics.actuation_matrix(structure.actuation))
 
     state_parts, control_parts = scheme.stage_state(), scheme.stage_controls()
@@ -646,13 +658,33 @@ def _build(structure: Structure, function_options: dict) -> Built:
         return objective
 
     objective = assemble_f(efforts)
+    if structure.junctions:
+        # Phases (docs/phases.md): node rows at the junctions, each phase's own
+        # duration (its T no longer tied to the next phase's), the time price on their sum.
+        from . import phases
+
+        rows, row_lower, row_upper, total = phases.nlp_rows(
+            structure, layout, V, s_last, P, state_offsets["x"][0], state_offsets["T"][0] if free else None
+        )
+        if free:
+            for junction in structure.junctions:
+                k = junction.node - 1  # the stage whose T-gap row ties it to the next phase
+                row = (0 if k == 0 else n_gap + NX + (n_coll + n_ineq) + (k - 1) * (n_gap + n_coll + n_ineq)) + (
+                    0 if compact else state_offsets["T"][0]
+                )
+                lower[row], upper[row] = -np.inf, np.inf
+            objective = P[layout.slices["effort_weight"]][0] * ca.sum2(efforts) + P[layout.slices["time_weight"]][0] * total
+        g = ca.vertcat(g, rows)
+        lower, upper = np.concatenate([lower, row_lower]), np.concatenate([upper, row_upper])
+        equality = [bool(lo == hi) for lo, hi in zip(lower, upper)]
     x = ca.vertcat(ca.vec(V), s_last)
     effort = ca.Function("effort", [x, P], [ca.sum2(efforts)]).expand()
+    stage_efforts = ca.Function("stage_efforts", [x, P], [efforts]).expand() if structure.junctions else None
     nlp = {"x": x, "p": P, "f": objective, "g": g}
     options = _solver_options(structure, equality)
     for key, value in structure.options:
         options[structure.solver][key] = value
-    if not structure.expand:
+    if not structure.expand and not structure.junctions:  # the junction rows are not stage-wise: CasADi differentiates
         n_rows = n_gap + n_coll + n_ineq
         n_rest = n_rows - n_gap
 
@@ -713,4 +745,5 @@ def _build(structure: Structure, function_options: dict) -> Built:
         nx=int(x.numel()),
         n_state=n_state,
         n_stage=n_stage,
+        stage_efforts=stage_efforts,
     )

@@ -18,7 +18,7 @@ import signal
 
 import numpy as np
 
-from . import dynamics, geometry, nlp
+from . import dynamics, geometry, nlp, phases
 from .audit import CLEARANCE_TOLERANCE, OBSTACLE_SAMPLES, Audit, audit
 from .errors import ArmoptError, ProblemError
 from .problem import Problem, as_problem
@@ -119,6 +119,8 @@ class Plan:
     warnings: list = field(default_factory=list)
     #: how the mesh was refined (see :mod:`armopt.refine`), or None
     refinement: dict | None = None
+    #: with via points or goals: where each was passed, and the segments (armopt.phases.finish)
+    phases: dict | None = None
 
     @property
     def converged(self) -> bool:
@@ -183,6 +185,8 @@ def node_fractions(mesh: np.ndarray) -> np.ndarray:
 def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndarray:
     """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
     guess satisfies the dynamics and only the cost is left to improve."""
+    if built.structure.junctions:
+        return phases.initial_vector(built, problem, guess)
     arm = problem.arm
     S_inv = np.linalg.inv(arm.actuation_matrix)
 
@@ -273,6 +277,8 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
     the better optima less often).
     """
     choice = solver or problem.transcription.solver
+    if phases.active(problem):
+        return "ipopt"  # the junction rows are not stage-wise (docs/phases.md)
     if choice != "auto":
         return choice
     fits = problem.transcription.intervals <= FATROP_MAX_INTERVALS and not problem.duration.free
@@ -281,7 +287,7 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
 
 def structure_of(problem: Problem, solver: str | None = None, options: tuple = (), expand: bool = False) -> nlp.Structure:
     tr = problem.transcription
-    return nlp.Structure(
+    structure = nlp.Structure(
         method=tr.method,
         intervals=tr.intervals,
         degree=tr.degree if tr.method == "radau" else None,
@@ -298,6 +304,7 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         dynamics=tr.dynamics,
         jit=tr.jit,
     )
+    return phases.structure(problem, structure) if phases.active(problem) else structure
 
 
 def obstacle_parameters(obstacle) -> list[float]:
@@ -315,7 +322,7 @@ def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: floa
     bodies = nlp.bodies(built.structure)
     margins = np.zeros((bodies, len(problem.obstacles))) if margins is None else np.asarray(margins, dtype=float)
     obstacles = [v for o in problem.obstacles for v in obstacle_parameters(o)]
-    return built.parameters.pack(
+    p = built.parameters.pack(
         arm=problem.arm.parameters,
         start=problem.start.state,
         goal=_goal_state(problem, winding),
@@ -330,6 +337,7 @@ def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: floa
         link_radius=problem.arm.link_radius,
         mesh=_mesh_for(built, problem),
     )
+    return phases.parameters(built, problem, p) if built.structure.junctions else p
 
 
 def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
@@ -347,12 +355,14 @@ def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]
         elif component.kind == "torque" and limits.torque is not None:
             tau = np.array(limits.torque)
             lbx[idx], ubx[idx] = -tau, tau
-        elif component.kind == "duration":
+        elif component.kind == "duration" and problem.duration.free:
             lbx[idx], ubx[idx] = problem.duration.min, problem.duration.max
     for endpoint, at_start in ((problem.start, True), (problem.goal, False)):
         if endpoint.hold:
             idx, value = _hold(built, problem, endpoint, at_start)
             lbx[idx], ubx[idx] = value, value
+    if built.structure.junctions:
+        phases.bounds(built, problem, lbx, ubx)
     return lbx, ubx
 
 
@@ -480,7 +490,8 @@ def _run_start(built: nlp.Built, p, lbx, ubx, x0, fixed_duration: float | None) 
     T = built.last["T"]
     held_lbx, held_ubx = lbx.copy(), ubx.copy()
     every_T = np.concatenate([built.index["T"].ravel(), T])
-    held_lbx[every_T] = held_ubx[every_T] = fixed_duration
+    # with phases, each phase's duration is held at its own guess
+    held_lbx[every_T] = held_ubx[every_T] = phases.held_durations(built, x0) if built.structure.junctions else fixed_duration
     first = _run(built, p, held_lbx, held_ubx, x0)
     second = _run(built, p, lbx, ubx, first.x if first.status in SUCCESS else x0)
     second.iterations += first.iterations
@@ -528,12 +539,16 @@ def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float)
     x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], S_next, p))
     x_coeffs = x_coeffs.reshape(4, N, -1).transpose(1, 2, 0)
     u_coeffs = u_coeffs.reshape(2, N, -1).transpose(1, 2, 0)
+    if built.structure.junctions:
+        return phases.trajectory(built, x, p, x_coeffs, u_coeffs)
     breaks = duration * node_fractions(built.parameters.mesh(p))
     return Trajectory(PiecewisePolynomial(breaks, x_coeffs), PiecewisePolynomial(breaks, u_coeffs))
 
 
 def _duration(built: nlp.Built, problem: Problem, x: np.ndarray) -> float:
     """The plan's duration [s]: the problem's, or the solution's when free."""
+    if built.structure.junctions:
+        return phases.duration(built, problem, x)
     return float(x[built.last["T"]][0]) if problem.duration.free else float(problem.duration.value)
 
 
@@ -577,6 +592,8 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
         structure=built.structure,
         solver_status=outcome.status,
     )
+    if built.structure.junctions:
+        phases.finish(plan, built, x, p)
     if np.all(np.isfinite(x)):
         plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
         plan.warnings = list(plan.audit.warnings)
@@ -783,6 +800,8 @@ def _solve_mesh(
     options = tuple(sorted((solver_options or {}).items()))
     if workers is None:
         workers = os.cpu_count() or 1
+    if phases.active(problem):
+        mode = "local"  # the search's coarse mesh would not keep the phases (docs/phases.md)
     reason = None if (guess is not None or mode == "local") else search.has_alternatives(problem)
     if reason is None:
         plan = _solve_local(problem, solver, starts if mode == "local" else None, workers, guess, options, warm_start, expand, reuse)
@@ -930,4 +949,6 @@ def _refined(problem: Problem, plan: Plan) -> Plan:
     """The plan on a mesh refined to meet ``transcription.tolerance`` (see :mod:`armopt.refine`)."""
     from .refine import refine
 
-    return refine(problem, plan) if problem.transcription.refine else plan
+    if not problem.transcription.refine:
+        return plan
+    return phases.refine(problem, plan) if phases.active(problem) else refine(problem, plan)

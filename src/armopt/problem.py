@@ -185,6 +185,18 @@ class Endpoint:
 
 
 @dataclass(frozen=True)
+class Via:
+    """A point the end effector passes on the way (docs/phases.md): ``xy`` [m], at
+    ``time`` [s] from the start (None: the planner chooses), on the ``elbow``
+    branch (None: either), with end-effector ``velocity`` [m/s] (None: any)."""
+
+    xy: tuple[float, float]
+    time: float | None = None
+    elbow: str | None = None
+    velocity: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
 class Duration:
     """Fixed (``free=False``: ``value``) or free within [``min``, ``max``], guessed at ``guess`` [s]."""
 
@@ -193,6 +205,17 @@ class Duration:
     min: float | None = None
     max: float | None = None
     guess: float | None = None
+
+
+@dataclass(frozen=True)
+class Stop:
+    """One goal of a sequence (``goals:``, docs/phases.md): reached at rest at the end
+    of its segment, whose duration is ``duration``, then held for ``dwell`` [s]. A
+    dwell makes ``endpoint.hold`` true: the arm arrives and leaves with the holding torque."""
+
+    endpoint: Endpoint
+    duration: Duration
+    dwell: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -259,6 +282,9 @@ class Transcription:
     max_intervals: int | None = None  # the cap on refinement; None: max(400, intervals)
     #: each interval's fraction of the duration (set by refinement; None: uniform)
     mesh: tuple | None = None
+    #: with via points or goals, each phase's intervals (set by refinement; then
+    #: ``mesh`` holds each interval's fraction of its phase's duration)
+    phase_intervals: tuple | None = None
 
     @property
     def interval_cap(self) -> int:
@@ -326,6 +352,10 @@ class Problem:
     tracking: Tracking | None = None
     source: str | None = None
     search: Search = field(default_factory=Search)
+    #: points passed on the way, in order (docs/phases.md)
+    via: tuple[Via, ...] = ()
+    #: a sequence of goals (``goals:``); then ``goal`` is the last one and ``duration`` the whole cycle's
+    goals: tuple[Stop, ...] = ()
 
     def with_changes(self, **changes) -> "Problem":
         return replace(self, **changes)
@@ -505,22 +535,22 @@ def _endpoint(r: _Reader, arm: Arm) -> Endpoint:
     return Endpoint(q=(float(q[0]), float(q[1])), velocity=velocity, xy=xy, elbow=elbow, hold=hold)
 
 
-def _duration(source, data) -> Duration:
+def _duration(source, data, key: str = "duration") -> Duration:
     if isinstance(data, dict):
-        r = _reader(source, "duration", data, ("free", "min", "max", "guess"))
+        r = _reader(source, key, data, ("free", "min", "max", "guess"))
         if r.raw("free", required=True) is not True:
-            r.fail("expected true (write a number for a fixed duration)", "duration.free")
+            r.fail("expected true (write a number for a fixed duration)", f"{key}.free")
         low = r.number("min", default=0.2, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
         high = r.number("max", default=5.0, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
         if high < low:
-            r.fail(f"must be >= duration.min ({low:g}), got {high:g}", "duration.max")
+            r.fail(f"must be >= {key}.min ({low:g}), got {high:g}", f"{key}.max")
         guess = r.number("guess", default=math.sqrt(low * high), minimum=0.0, strict_min=True)
         if not low <= guess <= high:
-            r.fail(f"must lie in [duration.min, duration.max] = [{low:g}, {high:g}], got {guess:g}", "duration.guess")
+            r.fail(f"must lie in [{key}.min, {key}.max] = [{low:g}, {high:g}], got {guess:g}", f"{key}.guess")
         r.done()
         return Duration(free=True, min=low, max=high, guess=guess)
-    fake = _Reader(source, "", {"duration": data})
-    value = fake.number("duration", required=True, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
+    fake = _Reader(source, "", {key: data})
+    value = fake.number(key, required=True, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
     return Duration(free=False, value=value)
 
 
@@ -627,7 +657,10 @@ def _tracking(source, data) -> Tracking:
     )
 
 
-TOP_KEYS = ("name", "arm", "start", "goal", "duration", "cost", "limits", "obstacles", "collision", "transcription", "tracking", "search")
+TOP_KEYS = (
+    "name", "arm", "start", "goal", "duration", "cost", "limits", "obstacles", "collision", "transcription", "tracking", "search",
+    "via", "goals",
+)
 SEARCH_MODES = ("global", "local")
 
 
@@ -650,16 +683,32 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     arm = _arm(arm_reader)
     arm_reader.done()
 
+    sequence = top.has("goals")
+    if sequence and top.has("goal"):
+        top.fail("give goal (one reach) or goals (a sequence), not both", "goals")
     endpoints = {}
-    for which in ("start", "goal"):
+    for which in ("start",) if sequence else ("start", "goal"):
         r = top.sub(which, required=True)
         r.known = ("xy", "q", "elbow", "velocity", "hold")
         endpoints[which] = _endpoint(r, arm)
         r.done()
 
-    if not top.has("duration"):
-        top.fail("missing required key", "duration")
-    duration = _duration(source, top.raw("duration"))
+    stops = ()
+    if sequence:
+        if top.has("duration"):
+            top.fail("with goals, each goal gives its own segment's duration (goals[i].duration)", "duration")
+        stops = _goals(source, top.raw("goals"), arm)
+        endpoints["goal"] = stops[-1].endpoint
+        duration = sequence_duration(stops)
+    else:
+        if not top.has("duration"):
+            top.fail("missing required key", "duration")
+        duration = _duration(source, top.raw("duration"))
+    via = ()
+    if top.has("via"):
+        if sequence:
+            top.fail("via points go with goal, not with goals (make a point a goal of the sequence instead)", "via")
+        via = _via(source, top.raw("via"), arm, duration)
 
     cost = Cost()
     r = top.sub("cost")
@@ -756,8 +805,11 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
         tracking=tracking,
         source=source,
         search=search,
+        via=via,
+        goals=stops,
     )
     _check_consistency(problem)
+    _check_phases(problem)
     if tracking is not None:
         check_tracking_size(problem)
     return problem
@@ -846,6 +898,112 @@ def _check_consistency(problem: Problem):
         if problem.limits.velocity is not None:
             if np.any(np.abs(endpoint.velocity) > np.array(problem.limits.velocity)):
                 raise ProblemError(f"{source}: {which}.velocity: exceeds limits.velocity {list(problem.limits.velocity)}")
+
+
+# ---------------------------------------------------------------------- phases: via points and goal sequences
+MAX_VIA = 20  # via points of one problem
+MAX_GOALS = 20  # goals of one sequence
+
+
+def _via(source, data, arm: Arm, duration: Duration) -> tuple[Via, ...]:
+    """``via:``, a list of points passed in order (docs/phases.md)."""
+    if not isinstance(data, (list, tuple)):
+        raise ProblemError(f"{source}: via: expected a list of points ({{xy: [x, y], time: t}}), got {_kind(data)}")
+    if len(data) > MAX_VIA:
+        raise ProblemError(f"{source}: via: {len(data)} points is over the limit of {MAX_VIA}")
+    horizon = duration.max if duration.free else duration.value
+    points, previous = [], None
+    for i, item in enumerate(data):
+        key = f"via[{i}]"
+        r = _reader(source, key, item, ("xy", "time", "elbow", "velocity"))
+        xy = r.pair("xy", required=True)
+        elbow = r.choice("elbow", ELBOWS)
+        try:
+            arm.ik(xy, elbow or "positive")
+        except UnreachableError as error:
+            r.fail(str(error), r.key("xy"))
+        time = r.number("time", minimum=0.0, strict_min=True)
+        if time is not None and not time < horizon:
+            what = "the longest duration (duration.max)" if duration.free else "the duration"
+            r.fail(f"{time:g} s is not inside {what} (0, {horizon:g}) s", r.key("time"))
+        if time is not None and previous is not None and not time > previous[1]:
+            r.fail(f"{time:g} s is not after via[{previous[0]}].time = {previous[1]:g} s: via points are passed in order", r.key("time"))
+        if time is not None:
+            previous = (i, time)
+        velocity = r.pair("velocity", minimum=-MAX_SPEED, maximum=MAX_SPEED)
+        r.done()
+        points.append(Via(xy=xy, time=time, elbow=elbow, velocity=velocity))
+    return tuple(points)
+
+
+def _goals(source, data, arm: Arm) -> tuple[Stop, ...]:
+    """``goals:``, a sequence of goals each reached at rest (docs/phases.md)."""
+    if not isinstance(data, (list, tuple)) or not data:
+        raise ProblemError(f"{source}: goals: expected a non-empty list of goals ({{xy: [x, y], duration: d}}), got {_kind(data)}")
+    if len(data) > MAX_GOALS:
+        raise ProblemError(f"{source}: goals: {len(data)} goals is over the limit of {MAX_GOALS}")
+    stops = []
+    for i, item in enumerate(data):
+        key = f"goals[{i}]"
+        r = _reader(source, key, item, ("xy", "elbow", "hold", "dwell", "duration"))
+        xy = r.pair("xy", required=True)
+        elbow = r.choice("elbow", ELBOWS, default="positive")
+        try:
+            q = arm.ik(xy, elbow)
+        except UnreachableError as error:
+            r.fail(str(error), r.key("xy"))
+        dwell = r.number("dwell", default=0.0, minimum=0.0, maximum=MAX_DURATION)
+        hold = r.boolean("hold", False) or dwell > 0
+        if not r.has("duration"):
+            r.fail("missing required key (the duration of the segment that ends at this goal)", r.key("duration"))
+        segment = _duration(source, r.raw("duration"), r.key("duration"))
+        r.done()
+        endpoint = Endpoint(q=(float(q[0]), float(q[1])), xy=xy, elbow=elbow, hold=hold)
+        stops.append(Stop(endpoint=endpoint, duration=segment, dwell=dwell))
+    return tuple(stops)
+
+
+def sequence_duration(stops) -> Duration:
+    """The whole cycle's duration [s]: the segments' and the dwells', fixed if every segment's is."""
+    dwell = sum(s.dwell for s in stops)
+    if all(not s.duration.free for s in stops):
+        return Duration(free=False, value=sum(s.duration.value for s in stops) + dwell)
+
+    def total(field):
+        return sum(getattr(s.duration, field) if s.duration.free else s.duration.value for s in stops) + dwell
+
+    return Duration(free=True, min=total("min"), max=total("max"), guess=total("guess"))
+
+
+def _check_phases(problem: Problem) -> None:
+    """Input errors of via points and goal sequences that need more than one key."""
+    source = problem.source
+    points = [(f"via[{i}].xy", v.xy) for i, v in enumerate(problem.via)]
+    points += [(f"goals[{i}].xy", s.endpoint.xy) for i, s in enumerate(problem.goals[:-1])]
+    for key, xy in points:
+        for j, obstacle in enumerate(problem.obstacles):
+            if geometry.point_distance(np.array([xy], dtype=float), obstacle)[0] < 0:
+                raise ProblemError(f"{source}: {key}: the point ({xy[0]:.3g}, {xy[1]:.3g}) lies inside obstacles[{j}]")
+    if problem.limits.elbow is not None:
+        low, high = problem.limits.elbow
+        for i, stop in enumerate(problem.goals[:-1]):
+            theta = stop.endpoint.q[1] - stop.endpoint.q[0]
+            if not low <= theta <= high:
+                raise ProblemError(
+                    f"{source}: goals[{i}].xy: elbow angle q2 - q1 = {theta:.4g} rad is outside limits.elbow [{low:g}, {high:g}]"
+                )
+    phases = len(problem.via) + max(1, len(problem.goals))
+    if phases > 1:
+        if problem.transcription.intervals < 2 * phases:
+            raise ProblemError(
+                f"{source}: transcription.intervals: {problem.transcription.intervals} intervals for {phases} phases "
+                "(via points or goals): give at least 2 per phase"
+            )
+        if problem.transcription.solver == "fatrop":
+            raise ProblemError(
+                f"{source}: transcription.solver: fatrop needs one stage structure; via points and goal sequences are "
+                "solved with ipopt (give ipopt or auto)"
+            )
 
 
 def load_problem(path) -> Problem:

@@ -85,6 +85,7 @@ def summary(plan: Plan) -> dict:
     problem = plan.problem
     audit = plan.audit
     return {
+        **_phases_summary(plan),
         "name": problem.name,
         "source": problem.source,
         "status": plan.status,
@@ -137,6 +138,14 @@ def summary(plan: Plan) -> dict:
         "distinct_optima": plan.search.distinct if plan.search is not None and plan.search.optima else len(plan.distinct_optima()),
         "search": plan.search.to_dict() if plan.search is not None else None,
     }
+
+
+def _phases_summary(plan: Plan) -> dict:
+    """With via points or goals: ``via`` (each point's time passed [s] and miss [m]),
+    or ``goals`` and ``segments`` (start, arrival and end [s], effort, cost, cost share)."""
+    from .phases import summary as phases_summary
+
+    return phases_summary(plan)
 
 
 def trajectory_table(plan: Plan) -> np.ndarray:
