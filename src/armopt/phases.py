@@ -455,7 +455,8 @@ def refine(problem: Problem, plan, rounds: int = 4):
         if problem.obstacles and outcome.status in planner.SUCCESS:
             outcome, margins, extra = planner._clear_obstacles_densely(built, meshed, guess, outcome, lbx, ubx)
             solve_time += extra
-        candidate = planner._plan(built, meshed, outcome, guess, build_time, solve_time, current.starts, current.fallback)
+        raw_starts = [replace(s, cost=s.cost - rest_cost(problem)) for s in current.starts]  # finish adds it again
+        candidate = planner._plan(built, meshed, outcome, guess, build_time, solve_time, raw_starts, current.fallback)
         candidate.obstacle_margins = None if margins is None else np.asarray(margins).tolist()
         candidate.search = current.search
         history.append({"intervals": candidate.intervals, "local_error": candidate.audit.local_error if candidate.audit else None,
@@ -551,6 +552,18 @@ def junction_breaks(plan) -> tuple[list[int], list[tuple[int, int]]]:
     return arrivals[:-1], spans
 
 
+def rest_cost(problem: Problem) -> float:
+    """What the rests add to the objective: ``effort * sum dwell |S^-1 G(q)|^2 + time * sum dwell``,
+    at each goal's configuration (the holding torque there)."""
+    arm = problem.arm
+    total = 0.0
+    for stop in problem.goals:
+        if stop.dwell > 0:
+            tau = arm.gravity_torques(stop.endpoint.q)
+            total += problem.cost.effort * stop.dwell * float(tau @ tau) + problem.cost.time * stop.dwell
+    return total
+
+
 def finish(plan, built, x: np.ndarray, p: np.ndarray) -> None:
     """Add the dwells' effort to the plan's effort and cost, and record where each
     junction was passed and each segment ran (``plan.phases``, for summary.json)."""
@@ -564,6 +577,8 @@ def finish(plan, built, x: np.ndarray, p: np.ndarray) -> None:
                      for (_, end), dwell in zip(spans, rest)])
     plan.effort += float(held.sum())
     plan.cost += problem.cost.effort * float(held.sum()) + problem.cost.time * float(rest.sum())
+    # the starts' costs are the NLP's objective: the rests add the same to each
+    plan.starts = [replace(s, cost=s.cost + rest_cost(problem)) for s in plan.starts]
     passed = []
     for target, arrival in zip(targets(problem), arrivals):
         t = float(breaks[arrival])

@@ -71,6 +71,15 @@ def plot_joints(plan: Plan, axes=None) -> Figure:
         axes[2].plot(t, tau[:, i], color=COLOURS[i], label=f"tau{i + 1}")
         axes[2].plot(plan.t, plan.tau[:, i], ".", color=COLOURS[i], ms=3)
     _holding_steps(axes[2], plan)
+    for mark in phase_marks(plan):  # when each via point or goal was reached, and the rests
+        if mark["time_s"] is None:
+            continue
+        for ax in axes:
+            ax.axvline(mark["time_s"], color="tab:purple" if mark["kind"] == "via" else "tab:red", lw=0.8, ls="-.")
+            if mark["dwell_s"]:
+                ax.axvspan(mark["time_s"], mark["time_s"] + mark["dwell_s"], color="0.85", zorder=0)
+        axes[0].annotate(mark["label"], (mark["time_s"], 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10),
+                         textcoords="offset points", fontsize=7, color="0.3")
     limits = plan.problem.limits
     _limit_lines(axes[1], limits.velocity, "rad/s", "velocity")
     _limit_lines(axes[2], limits.torque, "N m", "torque")
@@ -110,6 +119,43 @@ def _holding_steps(ax, plan: Plan):
             ax.plot([t_end, t_end, t_end + side * span], [plan.tau[index, i], held[i], held[i]], ":", color=COLOURS[i], lw=1.2,
                     label=label)
             label = None
+
+
+def phase_marks(plan: Plan) -> list[dict]:
+    """The via points, or the goals of a sequence before the last, to mark: each
+    with ``label``, ``xy`` [m], ``kind`` (``via`` or ``goal``), and where the plan
+    says so, ``time_s`` (when it was passed) and ``dwell_s``."""
+    problem = plan.problem
+    passed = (plan.phases or {}).get("via") or (plan.phases or {}).get("goals") or []
+    segments = (plan.phases or {}).get("segments") or []
+    marks = []
+    if problem.via:
+        for i, via in enumerate(problem.via):
+            marks.append({"label": f"via {i + 1}", "xy": via.xy, "kind": "via",
+                          "time_s": passed[i]["time_s"] if i < len(passed) else None, "dwell_s": 0.0})
+    else:
+        for i, stop in enumerate(problem.goals):
+            marks.append({"label": f"goal {i + 1}", "xy": stop.endpoint.xy, "kind": "goal",
+                          "time_s": segments[i]["arrive_s"] if i < len(segments) else None, "dwell_s": stop.dwell})
+    return marks
+
+
+def draw_phase_marks(ax, plan: Plan, labels: bool = True):
+    """Mark the via points (diamonds) and the goals of a sequence (numbered), with the time each was reached."""
+    marks = phase_marks(plan)
+    for i, mark in enumerate(marks):
+        colour = "tab:purple" if mark["kind"] == "via" else "tab:red"
+        symbol = "D" if mark["kind"] == "via" else "*"
+        legend = ("via point" if mark["kind"] == "via" else "goals of the sequence") if i == 0 else None
+        ax.plot(*mark["xy"], symbol, color=colour, mfc="none" if mark["kind"] == "via" else colour, mew=2,
+                ms=10 if mark["kind"] == "via" else 13, label=legend, zorder=6)
+        if labels:
+            text = mark["label"]
+            if mark["time_s"] is not None:
+                text += f" at {mark['time_s']:.2f} s"
+            if mark["dwell_s"]:
+                text += f", rests {mark['dwell_s']:g} s"
+            ax.annotate(text, mark["xy"], textcoords="offset points", xytext=(8, -12), fontsize=7.5, color=colour, zorder=7)
 
 
 def draw_workspace(ax, problem, extra_margin: float = 0.1):
@@ -175,7 +221,9 @@ def plot_workspace(plan: Plan, ax=None, snapshots: int = 6) -> Figure:
     ax.plot(tip[:, 0], tip[:, 1], color="tab:blue", lw=1.8, label="end-effector path", zorder=3)
     start, goal = requested_point(problem, "start"), requested_point(problem, "goal")
     ax.plot(*start, "o", color="tab:green", ms=8, label="start", zorder=4)
-    ax.plot(*goal, "*", color="tab:red", ms=14, label="goal (requested)", zorder=5)
+    if not problem.goals:
+        ax.plot(*goal, "*", color="tab:red", ms=14, label="goal (requested)", zorder=5)
+    draw_phase_marks(ax, plan)
     miss = np.hypot(*(tip[-1] - goal))
     if miss > 1e-3 * sum(problem.arm.lengths):
         ax.plot(*tip[-1], "x", color="k", ms=9, mew=2, label=f"plan's end, {miss:.3g} m from the goal", zorder=6)
@@ -361,7 +409,9 @@ def animate(plan: Plan, path: Path, results=None, fps: int = 20, progress: bool 
     (actual,) = ax.plot([], [], "-o", color="tab:blue", lw=3.5, ms=6, label=results[0].label if results else "plan")
     (planned,) = ax.plot([], [], "o--", color="k", lw=1.2, ms=3, label="plan" if results else None, zorder=5)
     (trace,) = ax.plot([], [], color="tab:blue", lw=0.8)
-    ax.plot(*requested_point(problem, "goal"), "*", color="tab:red", ms=12, label="goal")
+    if not problem.goals:
+        ax.plot(*requested_point(problem, "goal"), "*", color="tab:red", ms=12, label="goal")
+    draw_phase_marks(ax, plan)
     title = ax.set_title("")
     ax.legend(loc="lower left", fontsize=7)
     capsules = plotgeometry.capsule_updater(ax, problem)
