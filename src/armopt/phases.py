@@ -39,6 +39,8 @@ from .problem import Problem
 ELBOW_SIGN = {"positive": 1, "negative": -1, None: 0}
 #: a free phase is at least this fraction of the shortest whole duration, split evenly
 MIN_PHASE_FRACTION = 0.01
+#: the most RK4 steps of one phase's open-loop replay
+MAX_REPLAY_STEPS = 20000
 #: junction data in the NLP parameters: x, y [m], vx, vy [m/s], time [s]
 JUNCTION_PARAMETERS = 5
 
@@ -575,6 +577,7 @@ def finish(plan, built, x: np.ndarray, p: np.ndarray) -> None:
     # each dwell's effort: at rest, the holding torque held for the dwell
     held = np.array([dwell * float(np.sum(trajectory.torque([breaks[end] + dwell / 2])[0] ** 2)) if dwell > 0 else 0.0
                      for (_, end), dwell in zip(spans, rest)])
+    plan.intervals = len(plan.t) - 1  # each rest is an interval of the plan too
     plan.effort += float(held.sum())
     plan.cost += problem.cost.effort * float(held.sum()) + problem.cost.time * float(rest.sum())
     # the starts' costs are the NLP's objective: the rests add the same to each
@@ -606,6 +609,29 @@ def finish(plan, built, x: np.ndarray, p: np.ndarray) -> None:
         for segment in segments:
             segment["cost_share"] = segment["cost"] / total if total > 0 else float("nan")
         plan.phases["segments"] = segments
+
+
+def replay(plan) -> None:
+    """The audit's open-loop replay, phase by phase: each moving phase's torques from
+    the plan's state at its start, its error at its end against the plan's state
+    there (the point, at rest at a goal). Open loop over a whole cycle, through the
+    unstable rests, would only measure how fast errors grow."""
+    from .integrate import integrate_torques
+
+    if plan.audit is None:
+        return
+    _, spans = junction_breaks(plan)
+    angle = velocity = 0.0
+    for first, last in spans:
+        a, b = float(plan.t[first]), float(plan.t[last])
+        # steps well inside the shortest interval: refinement packs a hold's steep torque into a few short ones
+        shortest = float(np.diff(plan.t[first : last + 1]).min())
+        times = np.linspace(a, b, int(min(MAX_REPLAY_STEPS, max(400, 8 * (last - first), np.ceil(4 * (b - a) / shortest)))) + 1)
+        end = integrate_torques(plan.problem.arm, plan.trajectory.state([a])[0], times, plan.trajectory.torque, substeps=1)[-1]
+        target = plan.trajectory.state([b])[0]
+        angle = max(angle, float(np.abs(end[:2] - target[:2]).max()))
+        velocity = max(velocity, float(np.abs(end[2:] - target[2:]).max()))
+    plan.audit.replay_error, plan.audit.replay_velocity_error = angle, velocity
 
 
 def summary(plan) -> dict:

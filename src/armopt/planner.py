@@ -596,6 +596,8 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
         phases.finish(plan, built, x, p)
     if np.all(np.isfinite(x)):
         plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
+        if built.structure.junctions:
+            phases.replay(plan)  # phase by phase
         plan.warnings = list(plan.audit.warnings)
         if success and plan.audit.verdict != "ok":
             plan.status, plan.success = plan.audit.verdict, False
