@@ -81,6 +81,7 @@ CONTROLLER_KINDS = ("virtual-spring", "joint-pd", "computed-torque")
 FEEDBACK = ("virtual-spring", "joint-pd")
 METHODS = ("trapezoidal", "hermite-simpson", "radau")
 FREE = {"free": True, "min": 0.3, "max": 4.0}
+SEQUENCE = (("goal", None), ("duration", None))  # goals replace these
 SHAPES = ("circle", "box", "wall")
 
 KEYS: tuple[Key, ...] = (
@@ -104,8 +105,9 @@ KEYS: tuple[Key, ...] = (
         key
         for which, word in (("start", "Where the motion starts"), ("goal", "Where the motion ends"))
         for key in (
-            Key(which, "mapping", default=None,
-                description=f"{word}: give exactly one of `xy` (a point) or `q` (angles)."),
+            Key(which, "mapping", default=None if which == "start" else "required unless `goals`",
+                description=f"{word}: give exactly one of `xy` (a point) or `q` (angles)."
+                + ("" if which == "start" else " Not with `goals`.")),
             Key(f"{which}.xy", "pair", "m", "-", "End-effector point (x, y), solved by inverse kinematics.", [0.8, 0.9]),
             Key(f"{which}.q", "pair", "rad", "-", "Absolute link angles (q1, q2) from the +x axis, anticlockwise; "
                 "instead of `xy`.", [0.3, 1.2], context=((f"{which}.xy", None), (f"{which}.elbow", None))),
@@ -118,8 +120,9 @@ KEYS: tuple[Key, ...] = (
         )
     ),
     # ------------------------------------------------------------------ duration
-    Key("duration", "number-or-mapping", "s", None,
-        "A fixed duration (a number > 0), or a free one: `{free: true, min, max, guess}`.", 1.5,
+    Key("duration", "number-or-mapping", "s", "required unless `goals`",
+        "A fixed duration (a number > 0), or a free one: `{free: true, min, max, guess}`. Not with `goals` "
+        "(each goal gives its segment's).", 1.5,
         minimum=0, exclusive=True),
     Key("duration.free", "boolean", "", None, "Must be `true`: the planner chooses the duration.", True,
         context=(("duration", FREE),)),
@@ -142,6 +145,38 @@ KEYS: tuple[Key, ...] = (
     Key("limits.velocity", "pair", "rad/s", "-", "|qd_i| <= limit, absolute angular velocities.", [8.0, 8.0],
         minimum=0, exclusive=True),
     Key("limits.elbow", "pair", "rad", "-", "Lower and upper bound on the elbow angle q2 - q1.", [0.1, 3.0]),
+    # ------------------------------------------------------------------ via points and goal sequences
+    Key("via", "list", default="[]", description="Points the end effector passes, in order (docs/phases.md): each "
+        "at a given time or at one the planner chooses. Not with `goals`.", example=[{"xy": [1.0, 0.9], "time": 0.5}]),
+    Key("via[].xy", "pair", "m", None, "The point (x, y); it must be reachable.", [1.0, 0.9]),
+    Key("via[].time", "number", "s", "the planner's choice", "When it is passed, from the start: inside the "
+        "duration (for a free duration, below its max), after the via points before it.", 0.5, minimum=0, exclusive=True),
+    Key("via[].elbow", "choice", "", "either", "The elbow branch there, the sign of sin(q2 - q1).", "negative",
+        choices=ELBOWS),
+    Key("via[].velocity", "pair", "m/s", "any", "The end-effector velocity (vx, vy) there.", [-1.0, 0.0]),
+    Key("goals", "list", default="-", description="Instead of `goal` and `duration`: a sequence of goals planned "
+        "as one motion (a pick-and-place cycle, docs/phases.md). Each is reached at rest at the end of its "
+        "segment; the last one is the plan's goal.", example=[{"xy": [0.8, 0.9], "duration": 1.0}],
+        context=SEQUENCE),
+    Key("goals[].xy", "pair", "m", None, "The goal point (x, y), solved by inverse kinematics.", [0.8, 0.9],
+        context=SEQUENCE),
+    Key("goals[].elbow", "choice", "", "positive", "IK branch, the sign of q2 - q1.", "negative", choices=ELBOWS,
+        context=SEQUENCE),
+    Key("goals[].hold", "boolean", "", "false (true with a dwell)", "Arrive with zero acceleration: the torque is the "
+        "holding torque G(q) on both sides (docs/accuracy.md).", True, context=SEQUENCE),
+    Key("goals[].dwell", "number", "s", "0", "How long the arm rests at the goal before the next segment; a dwell "
+        "implies `hold`.", 0.3, minimum=0, context=SEQUENCE),
+    Key("goals[].duration", "number-or-mapping", "s", None, "The duration of the segment that ends at this goal: "
+        "fixed (a number > 0) or free, `{free: true, min, max, guess}`.", FREE, minimum=0, exclusive=True,
+        context=SEQUENCE),
+    Key("goals[].duration.free", "boolean", "", None, "Must be `true`: the planner chooses the segment's duration.",
+        True, context=SEQUENCE),
+    Key("goals[].duration.min", "number", "s", "0.2", "Shortest segment.", 0.3, minimum=0, exclusive=True,
+        context=SEQUENCE),
+    Key("goals[].duration.max", "number", "s", "5.0", "Longest segment.", 4.0, minimum=0, exclusive=True,
+        context=SEQUENCE),
+    Key("goals[].duration.guess", "number", "s", "sqrt(min * max)", "Where the search for the segment's duration "
+        "starts.", 1.0, minimum=0, exclusive=True, context=SEQUENCE),
     # ------------------------------------------------------------------ obstacles
     Key("obstacles", "list", default="[]", description="Convex keep-out shapes for the links (or the tip, "
         "see `collision`); docs/collision.md.", example=[{"center": [0.1, 0.5], "radius": 0.1}]),
@@ -381,6 +416,8 @@ def _object(parent: str, only: str | None = None) -> dict:
         out["required"] = required
     if {"xy", "q"} <= set(properties):
         out["oneOf"] = [{"required": ["xy"]}, {"required": ["q"]}]
+    if {"goal", "goals"} <= set(properties):
+        out["oneOf"] = [{"required": ["goal", "duration"]}, {"required": ["goals"]}]
     return out
 
 
