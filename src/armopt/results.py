@@ -323,6 +323,8 @@ def read_plan(folder: Path) -> Plan:
         intervals=int(data.get("intervals") or len(arrays["t"]) - 1), degree=data.get("degree"), audit=audit,
         starts=[StartOutcome(**s) for s in data.get("starts") or []], best_start=data.get("best_start") or "",
         fallback=data.get("fallback"), winding=_winding(data.get("turn")),
+        # via points or goals: where each was passed, for the figures
+        phases={k: data[k] for k in ("via", "goals", "segments") if data.get(k) is not None} or None,
     )
 
 
