@@ -439,7 +439,8 @@ def _add_search_options(parser, batch: bool = False):
     )
     mode.add_argument(
         "--global", dest="global_search", action="store_true",
-        help="the global search even where the file says search.mode: local" + (" (batch: every problem)" if batch else ""),
+        help="the global search even where the file says search.mode: local" + (" (batch: every problem)" if batch else "")
+        + "; problems with via points or goals are solved locally all the same (docs/phases.md)",
     )
 
 

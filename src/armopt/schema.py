@@ -263,7 +263,7 @@ KEYS: tuple[Key, ...] = (
     Key("search.mode", "choice", "", "global", "`global`: screen starts across winding classes, swing shapes and "
         "durations on a coarse mesh, hop around the best, refine the best few on the problem's mesh (a plain reach "
         "with nothing to search gets one local solve); `local`: the nearest class's few guesses only. "
-        "Also `--global` / `--local`.", "local",
+        "Also `--global` / `--local`. With `via` or `goals` always local (docs/phases.md).", "local",
         choices=("global", "local")),
     Key("search.starts", "integer", "", "the search's own count", "Starts actually run, hops included (with `mode: "
         "local`, the guesses tried). Also `--starts`.", 8,
@@ -485,6 +485,10 @@ goal:
   xy: [-0.4, 1.3]
   elbow: positive
 duration: 1.0              # [s]; or free: {{free: true, min: 0.3, max: 4.0}} with cost.time > 0
+# via:                     # points passed on the way, in order (docs/phases.md)
+#   - {{xy: [1.3, 0.7], time: 0.4}}            # [m], at a given time [s] ...
+#   - {{xy: [0.5, 1.5]}}                       # ... or at one the planner chooses
+# goals: instead of goal and duration, a sequence: [{{xy: [1.3, 0.6], duration: 0.8, dwell: 0.3}}, ...]
 cost:
   effort: 1.0              # weight of the integral of tau^T tau [N^2 m^2 s]
   # time: 0.0              # weight of the duration [1/s]; needs a free duration
