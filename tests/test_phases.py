@@ -290,13 +290,15 @@ BAD = [
     ({"via": [{"xy": [1.0, 0.9]}], "transcription": {"intervals": 3}}, "<test>: transcription.intervals: 3 intervals for 2 phases"),
     ({"goals": [{"xy": [0.8, 0.9], "duration": 1.0}]}, "<test>: goals: give goal (one reach) or goals (a sequence), not both"),
     ({"goal": None, "goals": [{"xy": [0.8, 0.9], "duration": 1.0}]}, "<test>: duration: with goals, each goal gives its own"),
-    ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9]}]}, "<test>: goals[0].duration: missing required key"),
+    ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9]}, {"xy": [0.8, 0.9], "duration": 1}]},
+     "<test>: goals[0].duration: missing required key"),
     ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": 1}, {"xy": [3, 0], "duration": 1}]},
      "<test>: goals[1].xy: point (3, 0) is outside the reachable annulus"),
-    ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": {"free": True, "min": 2, "max": 1}}]},
+    ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": {"free": True, "min": 2, "max": 1}}, {"xy": [1, 1], "duration": 1}]},
      "<test>: goals[0].duration.max: must be >= goals[0].duration.min (2), got 1"),
-    ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": 1, "dwell": -1}]}, "<test>: goals[0].dwell: must be >= 0"),
-    ({"goal": None, "duration": None, "via": [{"xy": [1.0, 0.9]}], "goals": [{"xy": [0.8, 0.9], "duration": 1}]},
+    ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": 1, "dwell": -1}, {"xy": [1, 1], "duration": 1}]},
+     "<test>: goals[0].dwell: must be >= 0"),
+    ({"goal": None, "duration": None, "via": [{"xy": [1.0, 0.9]}], "goals": [{"xy": [0.8, 0.9], "duration": 1}, {"xy": [1, 1], "duration": 1}]},
      "<test>: via: via points go with goal, not with goals"),
     ({"via": [{"xy": [1.0, 0.9]}], "obstacles": [{"center": [1.0, 0.9], "radius": 0.1}]},
      "<test>: via[0].xy: the point (1, 0.9) lies inside obstacles[0]"),
@@ -325,3 +327,13 @@ def test_armopt_check_names_the_key_and_exits_2(tmp_path):
     assert run.returncode == 2
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "via[1].time: 0.3 s is not after via[0].time = 0.7 s" in lines[0], run.stderr
+
+
+def test_a_single_goal_with_a_rest_is_the_held_reach_and_the_rest():
+    data = {"arm": ARM, "start": {"xy": START}, "goals": [{"xy": PICK, "duration": 1.0, "dwell": 0.5}],
+            "transcription": {"intervals": 30, "refine": False}}
+    plan = armopt.solve(parse_problem(data, source="<test>"))
+    assert plan.converged, plan.message
+    single = reach(START, PICK, 1.0, 30, start_hold=False, goal_hold=True)
+    assert plan.duration == pytest.approx(1.5) and plan.t[-1] == pytest.approx(1.5)
+    assert plan.cost == pytest.approx(single.cost + holding_effort(PICK, 0.5)[0], rel=1e-9)

@@ -62,8 +62,9 @@ class Structure:
     #: each separating line also separates the obstacle from the bodies at the
     #: neighbouring point in time (docs/collision.md, "Between the points")
     swept: bool = True
-    #: via points or the goals of a sequence: one :class:`armopt.phases.Junction`
-    #: per phase boundary (docs/phases.md); empty for a plain reach
+    #: via points or the goals of a sequence (docs/phases.md): ``phases`` on, one
+    #: :class:`armopt.phases.Junction` per phase boundary; off and empty for a plain reach
+    phases: bool = False
     junctions: tuple = ()
     #: how the phases' durations add up: ``fixed`` or ``free`` (rows hold the sum), or ``""``
     phase_total: str = ""
@@ -135,7 +136,7 @@ class Parameters:
     non-uniform mesh, and moving its points, needs no rebuild.
     """
 
-    def __init__(self, obstacles, intervals: int = 1, bodies: int = 2, junctions: int = 0):
+    def __init__(self, obstacles, intervals: int = 1, bodies: int = 2, junctions: int | None = None):
         if isinstance(obstacles, int):
             obstacles = ("circle",) * obstacles
         self.intervals = intervals
@@ -158,10 +159,10 @@ class Parameters:
             ("margins", bodies * len(obstacles)),
             ("link_radius", 2),
             # phases (armopt.phases): each junction's point, velocity and time; the
-            # moving time's bounds; the dwells. Empty without junctions.
-            ("junctions", 5 * junctions),
-            ("phase_total", 2 if junctions else 0),
-            ("dwells", junctions + 1 if junctions else 0),
+            # moving time's bounds; the dwells. Empty for a plain reach.
+            ("junctions", 5 * (junctions or 0)),
+            ("phase_total", 0 if junctions is None else 2),
+            ("dwells", 0 if junctions is None else junctions + 1),
             ("mesh", intervals),
         ):
             self.slices[name] = slice(offset, offset + size)
@@ -415,7 +416,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
     scheme = transcription.get(structure.method, structure.degree)
     N = structure.intervals
     free = structure.free_duration
-    layout = Parameters(structure.obstacles, N, bodies(structure), len(structure.junctions))
+    layout = Parameters(structure.obstacles, N, bodies(structure), len(structure.junctions) if structure.phases else None)
     S = ca.DM(dynamics.actuation_matrix(structure.actuation))
 
     state_parts, control_parts = scheme.stage_state(), scheme.stage_controls()
@@ -658,7 +659,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
         return objective
 
     objective = assemble_f(efforts)
-    if structure.junctions:
+    if structure.phases:
         # Phases (docs/phases.md): node rows at the junctions, each phase's own
         # duration (its T no longer tied to the next phase's), the time price on their sum.
         from . import phases
@@ -679,12 +680,12 @@ def _build(structure: Structure, function_options: dict) -> Built:
         equality = [bool(lo == hi) for lo, hi in zip(lower, upper)]
     x = ca.vertcat(ca.vec(V), s_last)
     effort = ca.Function("effort", [x, P], [ca.sum2(efforts)]).expand()
-    stage_efforts = ca.Function("stage_efforts", [x, P], [efforts]).expand() if structure.junctions else None
+    stage_efforts = ca.Function("stage_efforts", [x, P], [efforts]).expand() if structure.phases else None
     nlp = {"x": x, "p": P, "f": objective, "g": g}
     options = _solver_options(structure, equality)
     for key, value in structure.options:
         options[structure.solver][key] = value
-    if not structure.expand and not structure.junctions:  # the junction rows are not stage-wise: CasADi differentiates
+    if not structure.expand and not structure.phases:  # the junction rows are not stage-wise: CasADi differentiates
         n_rows = n_gap + n_coll + n_ineq
         n_rest = n_rows - n_gap
 

@@ -74,7 +74,7 @@ class Target:
 
 def active(problem: Problem) -> bool:
     """Whether ``problem`` has phases (via points or a sequence of goals)."""
-    return bool(problem.via) or len(problem.goals) > 1
+    return bool(problem.via) or bool(problem.goals)
 
 
 def targets(problem: Problem) -> list[Target]:
@@ -186,7 +186,7 @@ def structure(problem: Problem, base):
     )
     total = "" if (not free or problem.goals) else ("free" if problem.duration.free else "fixed")
     # ipopt: the junction rows are not stage-wise, which fatrop needs.
-    return replace(base, free_duration=free, junctions=junctions, phase_total=total, solver="ipopt", expand=False)
+    return replace(base, free_duration=free, phases=True, junctions=junctions, phase_total=total, solver="ipopt")
 
 
 def phase_starts(structure) -> list[int]:
@@ -445,7 +445,7 @@ def refine(problem: Problem, plan, rounds: int = 4):
                             phase_intervals=tuple(len(m) for m in meshes))
         meshed = problem.with_changes(transcription=meshed_tr)
         fresh = planner.structure_of(meshed)
-        structure = replace(current.structure, intervals=fresh.intervals, junctions=fresh.junctions)
+        structure = replace(current.structure, intervals=fresh.intervals, junctions=fresh.junctions)  # phases stays on
         built, build_time = planner._built(structure, problem)
         lbx, ubx = planner._bounds(built, meshed)
         winding = _turns(current, problem)

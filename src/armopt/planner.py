@@ -185,7 +185,7 @@ def node_fractions(mesh: np.ndarray) -> np.ndarray:
 def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndarray:
     """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
     guess satisfies the dynamics and only the cost is left to improve."""
-    if built.structure.junctions:
+    if built.structure.phases:
         return phases.initial_vector(built, problem, guess)
     arm = problem.arm
     S_inv = np.linalg.inv(arm.actuation_matrix)
@@ -337,7 +337,7 @@ def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: floa
         link_radius=problem.arm.link_radius,
         mesh=_mesh_for(built, problem),
     )
-    return phases.parameters(built, problem, p) if built.structure.junctions else p
+    return phases.parameters(built, problem, p) if built.structure.phases else p
 
 
 def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
@@ -361,7 +361,7 @@ def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]
         if endpoint.hold:
             idx, value = _hold(built, problem, endpoint, at_start)
             lbx[idx], ubx[idx] = value, value
-    if built.structure.junctions:
+    if built.structure.phases:
         phases.bounds(built, problem, lbx, ubx)
     return lbx, ubx
 
@@ -491,7 +491,7 @@ def _run_start(built: nlp.Built, p, lbx, ubx, x0, fixed_duration: float | None) 
     held_lbx, held_ubx = lbx.copy(), ubx.copy()
     every_T = np.concatenate([built.index["T"].ravel(), T])
     # with phases, each phase's duration is held at its own guess
-    held_lbx[every_T] = held_ubx[every_T] = phases.held_durations(built, x0) if built.structure.junctions else fixed_duration
+    held_lbx[every_T] = held_ubx[every_T] = phases.held_durations(built, x0) if built.structure.phases else fixed_duration
     first = _run(built, p, held_lbx, held_ubx, x0)
     second = _run(built, p, lbx, ubx, first.x if first.status in SUCCESS else x0)
     second.iterations += first.iterations
@@ -539,7 +539,7 @@ def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float)
     x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], S_next, p))
     x_coeffs = x_coeffs.reshape(4, N, -1).transpose(1, 2, 0)
     u_coeffs = u_coeffs.reshape(2, N, -1).transpose(1, 2, 0)
-    if built.structure.junctions:
+    if built.structure.phases:
         return phases.trajectory(built, x, p, x_coeffs, u_coeffs)
     breaks = duration * node_fractions(built.parameters.mesh(p))
     return Trajectory(PiecewisePolynomial(breaks, x_coeffs), PiecewisePolynomial(breaks, u_coeffs))
@@ -547,7 +547,7 @@ def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float)
 
 def _duration(built: nlp.Built, problem: Problem, x: np.ndarray) -> float:
     """The plan's duration [s]: the problem's, or the solution's when free."""
-    if built.structure.junctions:
+    if built.structure.phases:
         return phases.duration(built, problem, x)
     return float(x[built.last["T"]][0]) if problem.duration.free else float(problem.duration.value)
 
@@ -592,11 +592,11 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
         structure=built.structure,
         solver_status=outcome.status,
     )
-    if built.structure.junctions:
+    if built.structure.phases:
         phases.finish(plan, built, x, p)
     if np.all(np.isfinite(x)):
         plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
-        if built.structure.junctions:
+        if built.structure.phases:
             phases.replay(plan)  # phase by phase
         plan.warnings = list(plan.audit.warnings)
         if success and plan.audit.verdict != "ok":

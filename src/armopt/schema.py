@@ -156,7 +156,8 @@ KEYS: tuple[Key, ...] = (
     Key("via[].velocity", "pair", "m/s", "any", "The end-effector velocity (vx, vy) there.", [-1.0, 0.0]),
     Key("goals", "list", default="-", description="Instead of `goal` and `duration`: a sequence of goals planned "
         "as one motion (a pick-and-place cycle, docs/phases.md). Each is reached at rest at the end of its "
-        "segment; the last one is the plan's goal.", example=[{"xy": [0.8, 0.9], "duration": 1.0}],
+        "segment; the last one is the plan's goal.",
+        example=[{"xy": [0.8, 0.9], "duration": 1.0}, {"xy": [1.2, -0.6], "duration": 1.0}],
         context=SEQUENCE),
     Key("goals[].xy", "pair", "m", None, "The goal point (x, y), solved by inverse kinematics.", [0.8, 0.9],
         context=SEQUENCE),
