@@ -569,6 +569,8 @@ def rest_cost(problem: Problem) -> float:
 def finish(plan, built, x: np.ndarray, p: np.ndarray) -> None:
     """Add the dwells' effort to the plan's effort and cost, and record where each
     junction was passed and each segment ran (``plan.phases``, for summary.json)."""
+    if not np.all(np.isfinite(x)):  # a failed solve's iterate: nothing to report
+        return
     problem = plan.problem
     trajectory = plan.trajectory
     rest = dwells(problem)
