@@ -2,7 +2,9 @@
 # the pick point in 0.8 s, rest there 0.3 s, to the place point in a time the planner
 # chooses (at 20 per second of the cycle), rest 0.3 s, and back home in 1 s. Each goal
 # is reached at rest; a rest (dwell) also holds the torque at the holding torque on
-# both sides, so the segments are independent of each other.
+# both sides, so the segments are independent of each other. The local solve also
+# tries each segment swung the other way: the place segment swung clockwise makes the
+# cycle cost 378 where the nearest class's costs 493.
 name: pick_and_place
 arm:
   lengths: [1.0, 1.0]      # [m]

@@ -179,8 +179,9 @@ def holding_effort(xy, dwell):
 
 @pytest.fixture(scope="module")
 def cycle():
+    """The cycle from the nearest class's guess only (``starts=1``): every segment in its nearest class."""
     problem = sequence()
-    return problem, armopt.solve(problem)
+    return problem, armopt.solve(problem, starts=1)
 
 
 def test_each_goal_is_reached_at_rest_at_its_segment_end(cycle):
@@ -227,7 +228,7 @@ def test_without_rests_the_segments_couple_between_the_independent_bounds():
     but free there. So the cycle costs no more than the reaches that must arrive and
     leave with the holding torque, and no less than reaches whose torque may jump."""
     problem = sequence(dwell=0.0, hold=False)
-    plan = armopt.solve(problem)
+    plan = armopt.solve(problem, starts=1)
     assert plan.converged, plan.message
     counts = np.diff([0] + [j.node for j in plan.structure.junctions] + [plan.structure.intervals])
     legs = [(START, PICK), (PICK, PLACE), (PLACE, START)]
@@ -242,7 +243,7 @@ def test_without_rests_the_segments_couple_between_the_independent_bounds():
 
 def test_a_free_segment_with_a_time_price_equals_its_independent_free_reach():
     problem = sequence(free=True)
-    plan = armopt.solve(problem)
+    plan = armopt.solve(problem, starts=1)
     assert plan.converged, plan.message
     segment = plan.phases["segments"][1]
     place = segment["arrive_s"] - segment["start_s"]
@@ -254,6 +255,33 @@ def test_a_free_segment_with_a_time_price_equals_its_independent_free_reach():
                    cost={"time": 20.0}, starts=1)
     assert single.duration == pytest.approx(place, rel=1e-5)
     assert segment["cost"] == pytest.approx(single.cost + holding_effort(PLACE, 0.3)[0] + 20.0 * 0.3, rel=1e-6)
+
+
+def test_the_default_solve_swings_single_segments_and_each_matches_its_own_reach(cycle):
+    """The local solve of a sequence also tries each segment swung one turn either
+    way. It is never dearer than the nearest class alone, and the segment it turned
+    is the independent reach in that turned class (the rests decouple them)."""
+    problem, nearest = cycle
+    plan = armopt.solve(problem)
+    assert plan.converged and plan.cost <= nearest.cost * (1 + 1e-9)
+    labels = [s.label for s in plan.starts]
+    assert any("phase 2 turn -1" in label for label in labels) and any("phase 1 turn +1" in label for label in labels)
+    counts = np.diff([0] + [j.node for j in plan.structure.junctions] + [plan.structure.intervals])
+    legs = [(START, PICK, PICK), (PICK, PLACE, PLACE), (PLACE, START, None)]
+    from armopt.search import Guess, base_winding
+
+    # here the place segment swung the other way is the cheaper cycle (measured 352 against 465)
+    turn = plan.best_start
+    assert "phase" in turn and plan.cost < nearest.cost, (turn, plan.cost, nearest.cost)
+    chosen = int(turn.split("phase ")[1].split()[0]) - 1
+    for i, (segment, (a, b, rest_at), n) in enumerate(zip(plan.phases["segments"], legs, counts)):
+        data = {"arm": ARM, "start": {"xy": a, "hold": True}, "goal": {"xy": b, "hold": True}, "duration": 1.0,
+                "transcription": {"intervals": int(n), "refine": False}}
+        single_problem = parse_problem(data, source="<test>", default_name="leg")
+        k = base_winding(single_problem)[0] + (int(turn.split("turn ")[1]) if i == chosen else 0)  # the leg's class
+        single = armopt.solve(single_problem, guess=Guess("leg", 1.0, (k, k)))
+        rest = holding_effort(rest_at, 0.3)[0] if rest_at else 0.0
+        assert segment["cost"] == pytest.approx(single.cost + rest, rel=1e-6), (i, turn)
 
 
 # ---------------------------------------------------------------------- plumbing

@@ -35,6 +35,7 @@ import numpy as np
 
 from . import dynamics
 from .problem import Problem
+from .search import Guess
 
 ELBOW_SIGN = {"positive": 1, "negative": -1, None: 0}
 #: a free phase is at least this fraction of the shortest whole duration, split evenly
@@ -314,19 +315,59 @@ def bounds(built, problem: Problem, lbx: np.ndarray, ubx: np.ndarray) -> None:
             lbx[idx] = ubx[idx] = value
 
 
-def _junction_configurations(problem: Problem, final_q: np.ndarray) -> list[np.ndarray]:
+@dataclass(frozen=True)
+class PhaseGuess(Guess):
+    """A guess through the junctions whose phase ``segment`` turns both joints one
+    more time round by ``turn`` (+1 anticlockwise, -1 clockwise; 0: none)."""
+
+    segment: int = 0
+    turn: int = 0
+
+
+def candidate_guesses(problem: Problem, starts: int | None = None) -> list:
+    """The local solve's guesses for a sequence, at most ``starts`` (default: the
+    first two and the phases' turns): the nearest class and the whole motion one
+    turn the other way (at the duration guess), then each segment alone swung one
+    turn either way (a segment's own swing may be far cheaper, and a rest decouples
+    the segments), then the plain local solve's other durations. With via points,
+    the plain local solve's guesses."""
+    from .search import base_winding, candidate_guesses as plain, default_starts
+
+    if not problem.goals:
+        # via points: a phase swung a whole turn between two points cost 5x to 9x
+        # more on problems/via_point.yaml, for 35x the solve time: the plain guesses
+        return plain(problem, starts)
+    base = plain(problem, max(2, default_starts(problem)))
+    k0 = base_winding(problem)
+    phases = len(targets(problem)) + 1
+    first = [g for g in base if g.duration == base[0].duration][:2]
+    whole = {g.turns for g in first}  # the last phase turned is the whole motion turned
+    variants = [
+        PhaseGuess(f"{base[0].label}, phase {i + 1} turn {turn:+d}", base[0].duration, (k0[0] + turn, k0[1] + turn), segment=i, turn=turn)
+        for i in range(phases) for turn in (+1, -1)
+        if not (i == phases - 1 and (k0[0] + turn, k0[1] + turn) in whole)
+    ]
+    ordered = first + variants + [g for g in base if g not in first]
+    return ordered[: len(first) + len(variants) if starts is None else max(1, int(starts))]
+
+
+def _junction_configurations(problem: Problem, final_q: np.ndarray, guess=None) -> list[np.ndarray]:
     """Angles at the start, each junction and the end for a guess: each junction's
-    IK branch (either, where the elbow is free: the nearer), turned to lie nearest the previous."""
+    IK branch (either, where the elbow is free: the nearer), turned to lie nearest the
+    previous; after a :class:`PhaseGuess`'s phase, one more turn its way."""
     arm = problem.arm
     chain = [np.array(problem.start.q, dtype=float)]
-    for target in targets(problem):
+    for j, target in enumerate(targets(problem)):
         branches = ["positive", "negative"] if target.elbow == 0 else ["positive" if target.elbow > 0 else "negative"]
         options = []
         for branch in branches:
             q = np.array(arm.ik(target.xy, branch), dtype=float)
             q += 2 * np.pi * np.round((chain[-1] - q) / (2 * np.pi))
             options.append(q)
-        chain.append(min(options, key=lambda q: float(np.abs(q - chain[-1]).sum())))
+        q = min(options, key=lambda q: float(np.abs(q - chain[-1]).sum()))
+        if isinstance(guess, PhaseGuess) and guess.segment == j:
+            q = q + 2 * np.pi * guess.turn
+        chain.append(q)
     chain.append(np.array(final_q, dtype=float))
     return chain
 
@@ -340,7 +381,7 @@ def guess_motion(problem: Problem, guess, durations: np.ndarray):
 
     arm = problem.arm
     goal = goal_state(problem, guess.winding)
-    chain = _junction_configurations(problem, goal[:2])
+    chain = _junction_configurations(problem, goal[:2], guess)
     times = np.concatenate([[0.0], np.cumsum(durations)])
     rates = [np.array(problem.start.velocity, dtype=float)]
     for j, target in enumerate(targets(problem)):

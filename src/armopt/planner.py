@@ -868,7 +868,8 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
 
 def _solve_local(problem, solver, starts, workers, guess, options, warm_start, expand, reuse) -> Plan:
     """The nearest class's few guesses (or one given guess), solved on the problem's mesh."""
-    guesses = [guess] if guess is not None else search.passable(problem, candidate_guesses(problem, starts), winding=lambda g: g.winding)
+    candidates = phases.candidate_guesses if phases.active(problem) else candidate_guesses
+    guesses = [guess] if guess is not None else search.passable(problem, candidates(problem, starts), winding=lambda g: g.winding)
     solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)
     local = LocalSolve(problem, structure_of(problem, solver, options, expand))
     built, lbx, ubx, build_time = local.built, local.lbx, local.ubx, local.build_time_s
