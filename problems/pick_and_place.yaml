@@ -4,7 +4,8 @@
 # is reached at rest; a rest (dwell) also holds the torque at the holding torque on
 # both sides, so the segments are independent of each other. The local solve also
 # tries each segment swung the other way: the place segment swung clockwise makes the
-# cycle cost 378 where the nearest class's costs 493.
+# cycle cost 378 where the nearest class's costs 493, and end at home turned once
+# clockwise (class -1,-1): repeated, the cycle winds the joints one turn each time.
 name: pick_and_place
 arm:
   lengths: [1.0, 1.0]      # [m]
