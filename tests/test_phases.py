@@ -67,7 +67,7 @@ def test_free_via_times_lie_inside_the_duration_in_their_order():
     # A free whole duration with a price on time: the planner's via time still lies inside it.
     timed = via_problem([{"xy": [1.0, 0.9], "time": 0.6}, {"xy": [0.2, 1.6]}], intervals=60,
                         duration={"free": True, "min": 0.8, "max": 3.0, "guess": 1.5}, cost={"time": 20.0})
-    plan = armopt.solve(timed)
+    plan = armopt.solve(timed, starts=2)
     assert plan.success, plan.message
     first, second = (v["time_s"] for v in plan.phases["via"])
     assert first == pytest.approx(0.6, abs=1e-9) and 0.6 < second < plan.duration < 3.0
@@ -326,6 +326,8 @@ BAD = [
      "<test>: goals[0].duration.max: must be >= goals[0].duration.min (2), got 1"),
     ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": 1, "dwell": -1}, {"xy": [1, 1], "duration": 1}]},
      "<test>: goals[0].dwell: must be >= 0"),
+    ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": 1, "dwell": 0.2, "hold": False}, {"xy": [1, 1], "duration": 1}]},
+     "<test>: goals[0].hold: a dwell rests with the holding torque on both sides"),
     ({"goal": None, "duration": None, "via": [{"xy": [1.0, 0.9]}], "goals": [{"xy": [0.8, 0.9], "duration": 1}, {"xy": [1, 1], "duration": 1}]},
      "<test>: via: via points go with goal, not with goals"),
     ({"via": [{"xy": [1.0, 0.9]}], "obstacles": [{"center": [1.0, 0.9], "radius": 0.1}]},

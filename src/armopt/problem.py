@@ -953,7 +953,9 @@ def _goals(source, data, arm: Arm) -> tuple[Stop, ...]:
         except UnreachableError as error:
             r.fail(str(error), r.key("xy"))
         dwell = r.number("dwell", default=0.0, minimum=0.0, maximum=MAX_DURATION)
-        hold = r.boolean("hold", False) or dwell > 0
+        hold = r.boolean("hold", dwell > 0)
+        if dwell > 0 and not hold:
+            r.fail("a dwell rests with the holding torque on both sides: hold cannot be false with a dwell", r.key("hold"))
         if not r.has("duration"):
             r.fail("missing required key (the duration of the segment that ends at this goal)", r.key("duration"))
         segment = _duration(source, r.raw("duration"), r.key("duration"))
