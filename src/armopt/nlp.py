@@ -66,6 +66,12 @@ class Structure:
     #: each separating line also separates the obstacle from the bodies at the
     #: neighbouring point in time (docs/collision.md, "Between the points")
     swept: bool = True
+    #: via points or the goals of a sequence (docs/phases.md): ``phases`` on, one
+    #: :class:`armopt.phases.Junction` per phase boundary; off and empty for a plain reach
+    phases: bool = False
+    junctions: tuple = ()
+    #: how the phases' durations add up: ``fixed`` or ``free`` (rows hold the sum), or ``""``
+    phase_total: str = ""
 
     def __post_init__(self):
         if isinstance(self.obstacles, int):
@@ -134,7 +140,7 @@ class Parameters:
     non-uniform mesh, and moving its points, needs no rebuild.
     """
 
-    def __init__(self, obstacles, intervals: int = 1, bodies: int = 2):
+    def __init__(self, obstacles, intervals: int = 1, bodies: int = 2, junctions: int | None = None):
         if isinstance(obstacles, int):
             obstacles = ("circle",) * obstacles
         self.intervals = intervals
@@ -158,6 +164,11 @@ class Parameters:
             ("link_radius", 2),
             ("angles", 4),  # q1min, q1max, q2min, q2max [rad]
             ("torque_rate", NU),  # [N m/s]
+            # phases (armopt.phases): each junction's point, velocity and time; the
+            # moving time's bounds; the dwells. Empty for a plain reach.
+            ("junctions", 5 * (junctions or 0)),
+            ("phase_total", 0 if junctions is None else 2),
+            ("dwells", 0 if junctions is None else junctions + 1),
             ("mesh", intervals),
         ):
             self.slices[name] = slice(offset, offset + size)
@@ -212,6 +223,8 @@ class Built:
     n_stage: int
     build_time_s: float
     nx: int
+    #: each interval's effort quadrature of a solution: stage_efforts(x, p) -> (1, N)
+    stage_efforts: ca.Function | None = None
 
 
 def _solver_options(structure: Structure, equality: list[bool]) -> dict:
@@ -416,7 +429,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
     scheme = transcription.get(structure.method, structure.degree, continuous_torque=structure.torque_rate_limits)
     N = structure.intervals
     free = structure.free_duration
-    layout = Parameters(structure.obstacles, N, bodies(structure))
+    layout = Parameters(structure.obstacles, N, bodies(structure), len(structure.junctions) if structure.phases else None)
     S = ca.DM(dynamics.actuation_matrix(structure.actuation))
 
     state_parts, control_parts = scheme.stage_state(), scheme.stage_controls()
@@ -672,13 +685,33 @@ def _build(structure: Structure, function_options: dict) -> Built:
         return objective
 
     objective = assemble_f(efforts)
+    if structure.phases:
+        # Phases (docs/phases.md): node rows at the junctions, each phase's own
+        # duration (its T no longer tied to the next phase's), the time price on their sum.
+        from . import phases
+
+        rows, row_lower, row_upper, total = phases.nlp_rows(
+            structure, layout, V, s_last, P, state_offsets["x"][0], state_offsets["T"][0] if free else None
+        )
+        if free:
+            for junction in structure.junctions:
+                k = junction.node - 1  # the stage whose T-gap row ties it to the next phase
+                row = (0 if k == 0 else n_gap + NX + (n_coll + n_ineq) + (k - 1) * (n_gap + n_coll + n_ineq)) + (
+                    0 if compact else state_offsets["T"][0]
+                )
+                lower[row], upper[row] = -np.inf, np.inf
+            objective = P[layout.slices["effort_weight"]][0] * ca.sum2(efforts) + P[layout.slices["time_weight"]][0] * total
+        g = ca.vertcat(g, rows)
+        lower, upper = np.concatenate([lower, row_lower]), np.concatenate([upper, row_upper])
+        equality = [bool(lo == hi) for lo, hi in zip(lower, upper)]
     x = ca.vertcat(ca.vec(V), s_last)
     effort = ca.Function("effort", [x, P], [ca.sum2(efforts)]).expand()
+    stage_efforts = ca.Function("stage_efforts", [x, P], [efforts]).expand() if structure.phases else None
     nlp = {"x": x, "p": P, "f": objective, "g": g}
     options = _solver_options(structure, equality)
     for key, value in structure.options:
         options[structure.solver][key] = value
-    if not structure.expand:
+    if not structure.expand and not structure.phases:  # the junction rows are not stage-wise: CasADi differentiates
         n_rows = n_gap + n_coll + n_ineq
         n_rest = n_rows - n_gap
 
@@ -739,4 +772,5 @@ def _build(structure: Structure, function_options: dict) -> Built:
         nx=int(x.numel()),
         n_state=n_state,
         n_stage=n_stage,
+        stage_efforts=stage_efforts,
     )

@@ -19,7 +19,7 @@ import signal
 
 import numpy as np
 
-from . import dynamics, geometry, nlp
+from . import dynamics, geometry, nlp, phases
 from .audit import CLEARANCE_TOLERANCE, OBSTACLE_SAMPLES, Audit, audit
 from .errors import ArmoptError, ProblemError
 from .problem import Problem, as_problem
@@ -120,6 +120,8 @@ class Plan:
     warnings: list = field(default_factory=list)
     #: how the mesh was refined (see :mod:`armopt.refine`), or None
     refinement: dict | None = None
+    #: with via points or goals: where each was passed, and the segments (armopt.phases.finish)
+    phases: dict | None = None
 
     @property
     def converged(self) -> bool:
@@ -184,6 +186,8 @@ def node_fractions(mesh: np.ndarray) -> np.ndarray:
 def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndarray:
     """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
     guess satisfies the dynamics and only the cost is left to improve."""
+    if built.structure.phases:
+        return phases.initial_vector(built, problem, guess)
     arm = problem.arm
     S_inv = np.linalg.inv(arm.actuation_matrix)
 
@@ -274,6 +278,8 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
     the better optima less often).
     """
     choice = solver or problem.transcription.solver
+    if phases.active(problem):
+        return "ipopt"  # the junction rows are not stage-wise (docs/phases.md)
     if choice != "auto":
         return choice
     fits = problem.transcription.intervals <= FATROP_MAX_INTERVALS and not problem.duration.free
@@ -282,7 +288,7 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
 
 def structure_of(problem: Problem, solver: str | None = None, options: tuple = (), expand: bool = False) -> nlp.Structure:
     tr = problem.transcription
-    return nlp.Structure(
+    structure = nlp.Structure(
         method=tr.method,
         intervals=tr.intervals,
         degree=tr.degree if tr.method == "radau" else None,
@@ -301,6 +307,7 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         dynamics=tr.dynamics,
         jit=tr.jit,
     )
+    return phases.structure(problem, structure) if phases.active(problem) else structure
 
 
 def obstacle_parameters(obstacle) -> list[float]:
@@ -318,7 +325,7 @@ def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: floa
     bodies = nlp.bodies(built.structure)
     margins = np.zeros((bodies, len(problem.obstacles))) if margins is None else np.asarray(margins, dtype=float)
     obstacles = [v for o in problem.obstacles for v in obstacle_parameters(o)]
-    return built.parameters.pack(
+    p = built.parameters.pack(
         arm=problem.arm.parameters,
         start=problem.start.state,
         goal=_goal_state(problem, winding),
@@ -335,6 +342,7 @@ def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: floa
         torque_rate=problem.limits.torque_rate if problem.limits.torque_rate is not None else (0.0, 0.0),
         mesh=_mesh_for(built, problem),
     )
+    return phases.parameters(built, problem, p) if built.structure.phases else p
 
 
 def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
@@ -352,7 +360,7 @@ def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]
         elif component.kind == "torque" and limits.torque is not None:
             tau = np.array(limits.torque)
             lbx[idx], ubx[idx] = -tau, tau
-        elif component.kind == "duration":
+        elif component.kind == "duration" and problem.duration.free:
             lbx[idx], ubx[idx] = problem.duration.min, problem.duration.max
         if component.kind == "state" and limits.angles is not None:
             ranges = np.array(limits.angles)
@@ -361,6 +369,8 @@ def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]
         if endpoint.hold:
             idx, value = _hold(built, problem, endpoint, at_start)
             lbx[idx], ubx[idx] = value, value
+    if built.structure.phases:
+        phases.bounds(built, problem, lbx, ubx)
     return lbx, ubx
 
 
@@ -488,7 +498,8 @@ def _run_start(built: nlp.Built, p, lbx, ubx, x0, fixed_duration: float | None) 
     T = built.last["T"]
     held_lbx, held_ubx = lbx.copy(), ubx.copy()
     every_T = np.concatenate([built.index["T"].ravel(), T])
-    held_lbx[every_T] = held_ubx[every_T] = fixed_duration
+    # with phases, each phase's duration is held at its own guess
+    held_lbx[every_T] = held_ubx[every_T] = phases.held_durations(built, x0) if built.structure.phases else fixed_duration
     first = _run(built, p, held_lbx, held_ubx, x0)
     second = _run(built, p, lbx, ubx, first.x if first.status in SUCCESS else x0)
     second.iterations += first.iterations
@@ -536,12 +547,16 @@ def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float)
     x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], S_next, p))
     x_coeffs = x_coeffs.reshape(4, N, -1).transpose(1, 2, 0)
     u_coeffs = u_coeffs.reshape(2, N, -1).transpose(1, 2, 0)
+    if built.structure.phases:
+        return phases.trajectory(built, x, p, x_coeffs, u_coeffs)
     breaks = duration * node_fractions(built.parameters.mesh(p))
     return Trajectory(PiecewisePolynomial(breaks, x_coeffs), PiecewisePolynomial(breaks, u_coeffs))
 
 
 def _duration(built: nlp.Built, problem: Problem, x: np.ndarray) -> float:
     """The plan's duration [s]: the problem's, or the solution's when free."""
+    if built.structure.phases:
+        return phases.duration(built, problem, x)
     return float(x[built.last["T"]][0]) if problem.duration.free else float(problem.duration.value)
 
 
@@ -585,8 +600,12 @@ def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallba
         structure=built.structure,
         solver_status=outcome.status,
     )
+    if built.structure.phases:
+        phases.finish(plan, built, x, p)
     if np.all(np.isfinite(x)):
         plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
+        if built.structure.phases:
+            phases.replay(plan)  # phase by phase
         plan.warnings = list(plan.audit.warnings)
         if success and plan.audit.verdict != "ok":
             plan.status, plan.success = plan.audit.verdict, False
@@ -791,6 +810,8 @@ def _solve_mesh(
     options = tuple(sorted((solver_options or {}).items()))
     if workers is None:
         workers = os.cpu_count() or 1
+    if phases.active(problem):
+        mode = "local"  # the search's coarse mesh would not keep the phases (docs/phases.md)
     reason = None if (guess is not None or mode == "local") else search.has_alternatives(problem)
     if reason is None:
         plan = _solve_local(problem, solver, starts if mode == "local" else None, workers, guess, options, warm_start, expand, reuse)
@@ -897,7 +918,8 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
 
 def _solve_local(problem, solver, starts, workers, guess, options, warm_start, expand, reuse) -> Plan:
     """The nearest class's few guesses (or one given guess), solved on the problem's mesh."""
-    guesses = [guess] if guess is not None else search.passable(problem, candidate_guesses(problem, starts), winding=lambda g: g.winding)
+    candidates = phases.candidate_guesses if phases.active(problem) else candidate_guesses
+    guesses = [guess] if guess is not None else search.passable(problem, candidates(problem, starts), winding=lambda g: g.winding)
     solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)
     local = LocalSolve(problem, structure_of(problem, solver, options, expand))
     built, lbx, ubx, build_time = local.built, local.lbx, local.ubx, local.build_time_s
@@ -980,4 +1002,6 @@ def _refined(problem: Problem, plan: Plan) -> Plan:
     """The plan on a mesh refined to meet ``transcription.tolerance`` (see :mod:`armopt.refine`)."""
     from .refine import refine
 
-    return refine(problem, plan) if problem.transcription.refine else plan
+    if not problem.transcription.refine:
+        return plan
+    return phases.refine(problem, plan) if phases.active(problem) else refine(problem, plan)

@@ -92,6 +92,7 @@ def summary(plan: Plan) -> dict:
     problem = plan.problem
     audit = plan.audit
     return {
+        **_phases_summary(plan),
         "name": problem.name,
         "source": problem.source,
         "status": plan.status,
@@ -148,6 +149,14 @@ def summary(plan: Plan) -> dict:
         "distinct_optima": plan.search.distinct if plan.search is not None and plan.search.optima else len(plan.distinct_optima()),
         "search": plan.search.to_dict() if plan.search is not None else None,
     }
+
+
+def _phases_summary(plan: Plan) -> dict:
+    """With via points or goals: ``via`` (each point's time passed [s] and miss [m]),
+    or ``goals`` and ``segments`` (start, arrival and end [s], effort, cost, cost share)."""
+    from .phases import summary as phases_summary
+
+    return phases_summary(plan)
 
 
 def trajectory_table(plan: Plan) -> np.ndarray:
@@ -325,6 +334,8 @@ def read_plan(folder: Path) -> Plan:
         intervals=int(data.get("intervals") or len(arrays["t"]) - 1), degree=data.get("degree"), audit=audit,
         starts=[StartOutcome(**s) for s in data.get("starts") or []], best_start=data.get("best_start") or "",
         fallback=data.get("fallback"), winding=_winding(data.get("turn")),
+        # via points or goals: where each was passed, for the figures
+        phases={k: data[k] for k in ("via", "goals", "segments") if data.get(k) is not None} or None,
     )
 
 
