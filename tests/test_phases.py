@@ -367,3 +367,13 @@ def test_a_single_goal_with_a_rest_is_the_held_reach_and_the_rest():
     single = reach(START, PICK, 1.0, 30, start_hold=False, goal_hold=True)
     assert plan.duration == pytest.approx(1.5) and plan.t[-1] == pytest.approx(1.5)
     assert plan.cost == pytest.approx(single.cost + holding_effort(PICK, 0.5)[0], rel=1e-9)
+
+
+def test_fatrop_asked_for_with_phases_is_an_input_error_not_a_silent_switch(tmp_path):
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    run = subprocess.run([sys.executable, "-m", "armopt", "solve", str(root / "problems" / "via_point.yaml"), "--solver", "fatrop",
+                          "--out", str(tmp_path), "--no-figures"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "solver fatrop" in lines[0] and "via_point.yaml" in lines[0], run.stderr
+    assert not (tmp_path / "via_point" / "summary.json").exists()

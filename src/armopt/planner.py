@@ -279,7 +279,11 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
     """
     choice = solver or problem.transcription.solver
     if phases.active(problem):
-        return "ipopt"  # the junction rows are not stage-wise (docs/phases.md)
+        # The junction rows are not stage-wise (docs/phases.md): fatrop asked for
+        # explicitly is refused rather than replaced behind the user's back.
+        if solver == "fatrop":
+            raise ProblemError(f"{problem.source or problem.name}: solver fatrop: via points and goal sequences are solved with ipopt (docs/phases.md)")
+        return "ipopt"
     if choice != "auto":
         return choice
     fits = problem.transcription.intervals <= FATROP_MAX_INTERVALS and not problem.duration.free
