@@ -833,8 +833,9 @@ def _solve_mesh(
 #: When refining the best optimum to the tolerance moves its cost by more than
 #: this (relative), its mesh was too coarse to rank the optima: the rivals
 #: within RIVALS_WITHIN of it (at most RIVALS) are refined too, and the cheapest
-#: accurate plan wins. Measured on bench/global (swing-ups over 3 to 6 s): a
-#: 60-interval optimum 5% ahead can end 10% behind once both are accurate.
+#: accurate plan wins; so it does when the best's refinement fails. Measured on
+#: bench/global (swing-ups over 3 to 6 s): a 60-interval optimum 5% ahead can
+#: end 10% behind once both are accurate.
 RIVALS_MOVED, RIVALS_WITHIN, RIVALS = 1e-3, 0.3, 3
 
 
@@ -843,10 +844,10 @@ def _refined_best(problem: Problem, plan: Plan) -> Plan:
     rivals too when the refinement changed the ranking's premise (see RIVALS_MOVED)."""
     rivals = plan.__dict__.pop("_rivals", [])
     best = _refined(problem, plan)
-    if not (problem.transcription.refine and best.success and plan.converged and rivals):
+    if not (problem.transcription.refine and plan.converged and rivals):
         return best
-    if abs(best.cost - plan.cost) <= RIVALS_MOVED * max(1.0, abs(plan.cost)):
-        return best
+    if best.success and abs(best.cost - plan.cost) <= RIVALS_MOVED * max(1.0, abs(plan.cost)):
+        return best  # the mesh ranked the optima as accurate plans would
     started = time.perf_counter()
     tried = [{"class": list(plan.winding), "cost_on_mesh": plan.cost, "cost": best.cost, "intervals": best.intervals, "status": best.status}]
     for make in rivals:
@@ -855,7 +856,7 @@ def _refined_best(problem: Problem, plan: Plan) -> Plan:
             continue
         accurate = _refined(problem, rival)
         tried.append({"class": list(rival.winding), "cost_on_mesh": rival.cost, "cost": accurate.cost, "intervals": accurate.intervals, "status": accurate.status})
-        if accurate.success and accurate.cost < best.cost:
+        if accurate.success and (not best.success or accurate.cost < best.cost):
             accurate.search, accurate.starts = plan.search, plan.starts
             accurate.message += f"; ranked after refinement: {rival.cost:.6g} on {rival.intervals} intervals, behind {plan.cost:.6g} there"
             accurate.build_time_s = best.build_time_s
