@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from armopt import nlp
-from armopt.planner import _bounds, _initial_vector, _parameters, _run, candidate_guesses, structure_of
+from armopt.planner import _run, candidate_guesses, structure_of
 
 from conftest import make_problem
 
@@ -66,8 +66,8 @@ def test_assembled_derivatives_equal_casadis(case, solver):
     reference = nlp.build(dataclasses.replace(structure, expand=True))
     guess = candidate_guesses(problem, 1)[0]
     rng = np.random.default_rng(3)
-    x = _initial_vector(ours, problem, guess) + 0.1 * rng.normal(size=ours.nx)
-    p = _parameters(ours, problem, guess.winding, guess.duration)
+    x = ours.guess_vector(problem, guess) + 0.1 * rng.normal(size=ours.nx)
+    p = ours.pack(problem, guess.winding, guess.duration)
     lam_g = rng.normal(size=len(ours.lbg))
     for name, args in (("nlp_grad_f", (x, p)), ("nlp_jac_g", (x, p)), ("nlp_hess_l", (x, p, 0.7, lam_g))):
         mine = [np.asarray(v.full()) for v in ours.solver.get_function(name).call(list(args))]
@@ -76,7 +76,7 @@ def test_assembled_derivatives_equal_casadis(case, solver):
             if name == "nlp_hess_l" and solver == "ipopt":  # both upper triangles of the same symmetric matrix
                 a, b = np.triu(a + a.T - np.diag(np.diag(a))), np.triu(b + b.T - np.diag(np.diag(b)))
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10 * (1 + np.abs(b).max()), err_msg=name)
-    assert _bounds(ours, problem)[0].shape == (ours.nx,)
+    assert ours.bounds(problem)[0].shape == (ours.nx,)
 
 
 @pytest.mark.skipif(not nlp.has_compiler(), reason="no C compiler for jit")
@@ -94,16 +94,16 @@ def test_compiled_functions_give_the_same_derivatives_and_solve(solver):
     compiled = nlp.build(dataclasses.replace(structure, jit=True))
     guess = candidate_guesses(problem, 1)[0]
     rng = np.random.default_rng(5)
-    x = _initial_vector(interpreted, problem, guess) + 0.1 * rng.normal(size=interpreted.nx)
-    p = _parameters(interpreted, problem, guess.winding, guess.duration)
+    x = interpreted.guess_vector(problem, guess) + 0.1 * rng.normal(size=interpreted.nx)
+    p = interpreted.pack(problem, guess.winding, guess.duration)
     lam_g = rng.normal(size=len(interpreted.lbg))
     for name, args in (("nlp_g", (x, p)), ("nlp_grad_f", (x, p)), ("nlp_jac_g", (x, p)), ("nlp_hess_l", (x, p, 0.7, lam_g))):
         mine = [np.asarray(v.full()) for v in compiled.solver.get_function(name).call(list(args))]
         theirs = [np.asarray(v.full()) for v in interpreted.solver.get_function(name).call(list(args))]
         for a, b in zip(mine, theirs):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * (1 + np.abs(b).max()), err_msg=name)
-    lbx, ubx = _bounds(interpreted, problem)
-    x0 = _initial_vector(interpreted, problem, guess)
+    lbx, ubx = interpreted.bounds(problem)
+    x0 = interpreted.guess_vector(problem, guess)
     one, two = (_run(b, p, lbx, ubx, x0) for b in (interpreted, compiled))
     assert one.status == two.status == "optimal" and one.iterations == two.iterations
     assert two.f == pytest.approx(one.f, rel=1e-10)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from armopt import bench, nlp
-from armopt.planner import _initial_vector, _initial_vector_from, solve, structure_of
+from armopt.planner import solve, structure_of
 from armopt.search import Guess
 
 from conftest import make_problem
@@ -41,7 +41,7 @@ def test_the_initial_vector_samples_every_block_in_one_call():
     built = nlp.build(structure_of(problem, "ipopt"))
     guess = Guess("g", 1.0, (0, 0), (0.3, -0.2))
     calls = []
-    reference = _initial_vector(built, problem, guess)
+    reference = built.guess_vector(problem, guess)
 
     def sample(t):
         calls.append(len(t))
@@ -49,7 +49,7 @@ def test_the_initial_vector_samples_every_block_in_one_call():
         t = np.asarray(t)
         return np.repeat(t[:, None], 4, axis=1), np.repeat(2 * t[:, None], 2, axis=1), np.repeat(3 * t[:, None], 2, axis=1)
 
-    x0 = _initial_vector_from(built, sample, 1.0)
+    x0 = built.initial_vector(sample, 1.0)
     assert len(calls) == 1
     # Each block holds its own time: the state block of stage k starts at k h.
     state = x0[built.index["x"]]

@@ -11,12 +11,19 @@ offers them as methods, so a caller never indexes the vectors itself.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
-from . import dynamics, transcription
+from . import dynamics, geometry, phases, transcription
+from .problem import Problem
+from .search import Guess, goal_state, guess_motion
+from .trajectory import PiecewisePolynomial, Trajectory
 from .transcription import NU, NX
+
+if TYPE_CHECKING:
+    from . import nlp
 
 #: NLP parameters per obstacle: a circle's centre and radius; a box's four
 #: corners; a wall's unit normal and offset ``n . p``.
@@ -192,3 +199,208 @@ def index_maps(stages: StageLayout, N: int) -> tuple[dict, dict]:
         o, n, _ = stages.state_offsets[target]
         index[alias] = np.array([(k + 1) * n_stage + o + np.arange(n) for k in range(N)])
     return index, last
+
+
+# ---------------------------------------------------------------------- a problem on the vectors
+# ``built`` below is an :class:`armopt.nlp.Built`; with phases (via points and
+# goals), :mod:`armopt.phases` adds its part of each vector.
+def mesh_of(problem: Problem) -> np.ndarray:
+    """The problem's mesh: each interval's fraction of the duration, shape (N,),
+    summing to 1 (uniform unless :func:`armopt.refine.refine` moved its points)."""
+    tr = problem.transcription
+    if tr.mesh is not None:
+        return np.asarray(tr.mesh, dtype=float)
+    return np.full(tr.intervals, 1.0 / tr.intervals)
+
+
+def mesh_for(built: "nlp.Built", problem: Problem) -> np.ndarray:
+    """The problem's mesh where ``built`` has its interval count (else uniform: a
+    coarse screening mesh of the search)."""
+    N = built.structure.intervals
+    mesh = mesh_of(problem)
+    return mesh if len(mesh) == N else np.full(N, 1.0 / N)
+
+
+def node_fractions(mesh: np.ndarray) -> np.ndarray:
+    """The nodes' times as fractions of the duration, shape (N + 1,), from 0 to 1."""
+    breaks = np.concatenate([[0.0], np.cumsum(mesh)])
+    breaks[-1] = 1.0
+    return breaks
+
+
+def guess_vector(built: "nlp.Built", problem: Problem, guess: Guess) -> np.ndarray:
+    """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
+    guess satisfies the dynamics and only the cost is left to improve."""
+    if built.structure.phases:
+        return phases.initial_vector(built, problem, guess)
+    arm = problem.arm
+    S_inv = np.linalg.inv(arm.actuation_matrix)
+
+    def sample(t):
+        q, qd, qdd = guess_motion(problem, guess, t)
+        return np.hstack([q, qd]), qdd, _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
+
+    return initial_vector(built, sample, guess.duration, mesh_for(built, problem), problem)
+
+
+def initial_vector(built: "nlp.Built", sample, duration: float, mesh: np.ndarray | None = None, problem: Problem | None = None) -> np.ndarray:
+    """A motion on the NLP's blocks: ``sample(t)`` gives states (n, 4),
+    accelerations (n, 2) and motor torques (n, 2) at times ``t`` [s], taken at
+    each block's time on ``mesh`` (interval fractions; default uniform); it is
+    called once, on every block's times together. With obstacles, ``problem``
+    gives the separating lines' guess (:func:`separation_guess`)."""
+    N = built.structure.intervals
+    T = duration
+    x0 = np.zeros(built.nx)
+    mesh = np.full(N, 1.0 / N) if mesh is None else np.asarray(mesh, dtype=float)
+    starts = node_fractions(mesh)[:-1]
+    blocks = [(c, built.index[name], starts, mesh) for name, c in built.components.items()]
+    blocks += [(built.components[name], idx[None, :], np.array([1.0]), np.zeros(1)) for name, idx in built.last.items()]
+    timed = [
+        (component, idx, np.minimum(t_nodes + component.offset * h, 1.0) * T)
+        for component, idx, t_nodes, h in blocks
+        if component.kind != "duration"
+    ]
+    for component, idx, *_ in blocks:
+        if component.kind == "duration":
+            x0[idx] = T
+    if not timed:
+        return x0
+    state, accel, torque = sample(np.concatenate([t for _, _, t in timed]))
+    start = 0
+    for component, idx, t in timed:
+        rows = slice(start, start + len(t))
+        start += len(t)
+        if component.kind == "separation":
+            x0[idx] = separation_guess(built.structure, problem, state[rows, :2])
+        elif component.kind == "state":
+            x0[idx] = state[rows]
+        elif component.kind == "accel":
+            x0[idx] = accel[rows]
+        elif component.kind == "torque":
+            x0[idx] = torque[rows]
+    return x0
+
+
+def separation_guess(structure: "nlp.Structure", problem: Problem, q: np.ndarray) -> np.ndarray:
+    """Separating lines (docs/collision.md) for configurations ``q`` (n, 2): for each
+    body and obstacle, the line midway between them, normal to their nearest
+    points (where they overlap, along the least penetration). Shape (n, size)."""
+    q = np.atleast_2d(q)
+    ends = geometry.bodies(problem, q)
+    rows = np.zeros((len(q), sum(size for *_, size in separation_layout(structure))))
+    for i in range(len(q)):
+        values = []
+        for body, j, size in separation_layout(structure):
+            _, a, b, _ = ends[body]
+            normal, beta = geometry.separating_line(a[i], b[i], problem.obstacles[j])
+            values += [normal[0], normal[1], beta][:size]
+        rows[i] = values
+    return rows
+
+
+def _inverse_dynamics(arm, q, qd, qdd) -> np.ndarray:
+    """Generalized forces along a sampled motion: (n, 2) arrays in, (n, 2) out."""
+    return np.asarray(dynamics.generalized_forces(q.T, qd.T, qdd.T, arm.parameters)).T
+
+
+def obstacle_parameters(obstacle) -> list[float]:
+    """One obstacle's NLP parameters (:data:`armopt.nlp.OBSTACLE_PARAMETERS`)."""
+    if obstacle.shape == "circle":
+        return [*obstacle.center, obstacle.radius]
+    if obstacle.shape == "box":
+        return list(geometry.box_corners(obstacle).ravel())
+    return [*obstacle.normal, float(np.dot(obstacle.normal, obstacle.point))]
+
+
+def pack(built: "nlp.Built", problem: Problem, winding: int, duration: float, margins=None) -> np.ndarray:
+    """The NLP's data. ``margins`` [m], shape (bodies, obstacles), inflate each
+    body's required clearance from each obstacle (see :func:`armopt.planner._clear_obstacles_densely`)."""
+    margins = np.zeros((bodies(built.structure), len(problem.obstacles))) if margins is None else np.asarray(margins, dtype=float)
+    obstacles = [v for o in problem.obstacles for v in obstacle_parameters(o)]
+    p = built.parameters.pack(
+        arm=problem.arm.parameters,
+        start=problem.start.state,
+        goal=goal_state(problem, winding),
+        duration=duration,
+        effort_weight=problem.cost.effort,
+        time_weight=problem.cost.time,
+        elbow=problem.limits.elbow if problem.limits.elbow is not None else (0.0, 0.0),
+        torque_limit=problem.limits.torque if problem.limits.torque is not None else (0.0, 0.0),
+        velocity_limit=problem.limits.velocity if problem.limits.velocity is not None else (0.0, 0.0),
+        obstacles=obstacles,
+        margins=margins.ravel(),
+        link_radius=problem.arm.link_radius,
+        angles=np.ravel(problem.limits.angles) if problem.limits.angles is not None else np.zeros(4),
+        torque_rate=problem.limits.torque_rate if problem.limits.torque_rate is not None else (0.0, 0.0),
+        mesh=mesh_for(built, problem),
+    )
+    return phases.parameters(built, problem, p) if built.structure.phases else p
+
+
+def bounds(built: "nlp.Built", problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    lbx, ubx = np.full(built.nx, -np.inf), np.full(built.nx, np.inf)
+    limits = problem.limits
+    blocks = [(c, built.index[name]) for name, c in built.components.items()] + [
+        (built.components[name], idx[None, :]) for name, idx in built.last.items()
+    ]
+    for component, idx in blocks:
+        if component.copy:
+            continue  # bounded where it lives, in the next stage
+        if component.kind == "state" and limits.velocity is not None:
+            v = np.array(limits.velocity)
+            lbx[idx[:, 2:]], ubx[idx[:, 2:]] = -v, v
+        elif component.kind == "torque" and limits.torque is not None:
+            tau = np.array(limits.torque)
+            lbx[idx], ubx[idx] = -tau, tau
+        elif component.kind == "duration" and problem.duration.free:
+            lbx[idx], ubx[idx] = problem.duration.min, problem.duration.max
+        if component.kind == "state" and limits.angles is not None:
+            ranges = np.array(limits.angles)
+            lbx[idx[:, :2]], ubx[idx[:, :2]] = ranges[:, 0], ranges[:, 1]
+    for endpoint, at_start in ((problem.start, True), (problem.goal, False)):
+        if endpoint.hold:
+            idx, value = hold(built, problem, endpoint, at_start)
+            lbx[idx], ubx[idx] = value, value
+    if built.structure.phases:
+        phases.bounds(built, problem, lbx, ubx)
+    return lbx, ubx
+
+
+def hold(built: "nlp.Built", problem: Problem, endpoint, at_start: bool):
+    """Where and to what an end's hold fixes the NLP: at rest there (the end
+    state's velocity is zero), zero acceleration makes the torque the holding
+    torque ``S^-1 G(q)``. With accelerations as variables, the acceleration at
+    the end is fixed at 0 and the dynamics rows give the torque; with them
+    substituted (explicit), the torque is fixed at the holding torque."""
+    explicit = built.structure.dynamics == "explicit"
+    if built.structure.method == "radau":  # the last Radau point is the end; none is the start
+        d = built.structure.degree
+        idx = built.index[f"U{d}" if explicit else f"A{d}"][-1]
+    elif at_start:
+        idx = built.index["u" if explicit else "a"][0]
+    else:
+        idx = built.last["u" if explicit else "a"]
+    value = problem.arm.gravity_torques(endpoint.q) if explicit else np.zeros(2)
+    return idx, value
+
+
+def trajectory(built: "nlp.Built", x: np.ndarray, p: np.ndarray, duration: float) -> Trajectory:
+    """The scheme's own polynomials, evaluated from the same symbolic coefficients the NLP uses."""
+    N = built.structure.intervals
+    V = x[: built.n_stage * N].reshape(N, built.n_stage).T
+    S_next = np.hstack([V[: built.n_state, 1:], x[built.n_stage * N :, None]])
+    x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], S_next, p))
+    x_coeffs = x_coeffs.reshape(4, N, -1).transpose(1, 2, 0)
+    u_coeffs = u_coeffs.reshape(2, N, -1).transpose(1, 2, 0)
+    if built.structure.phases:
+        return phases.trajectory(built, x, p, x_coeffs, u_coeffs)
+    breaks = duration * node_fractions(built.parameters.mesh(p))
+    return Trajectory(PiecewisePolynomial(breaks, x_coeffs), PiecewisePolynomial(breaks, u_coeffs))
+
+
+def duration(built: "nlp.Built", problem: Problem, x: np.ndarray) -> float:
+    """The plan's duration [s]: the problem's, or the solution's when free."""
+    if built.structure.phases:
+        return phases.duration(built, problem, x)
+    return float(x[built.last["T"]][0]) if problem.duration.free else float(problem.duration.value)

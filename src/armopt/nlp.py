@@ -143,6 +143,36 @@ class Built:
     #: each interval's effort quadrature of a solution: stage_efforts(x, p) -> (1, N)
     stage_efforts: ca.Function | None = None
 
+    # The decision vector's layout, for a problem (armopt.layout): callers never index it.
+    def pack(self, problem, winding, duration: float, margins=None) -> np.ndarray:
+        """The NLP's data ``p`` for ``problem``, its goal in winding class ``winding``,
+        at ``duration`` [s]; ``margins`` [m] (bodies, obstacles) inflate the clearances."""
+        return layout.pack(self, problem, winding, duration, margins)
+
+    def bounds(self, problem) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds ``(lbx, ubx)`` on the decision vector: limits, durations, holds."""
+        return layout.bounds(self, problem)
+
+    def mesh(self, problem) -> np.ndarray:
+        """The problem's mesh on this NLP's intervals (uniform if their count differs), shape (N,)."""
+        return layout.mesh_for(self, problem)
+
+    def guess_vector(self, problem, guess) -> np.ndarray:
+        """The decision vector of a :class:`armopt.search.Guess`, its torques by inverse dynamics."""
+        return layout.guess_vector(self, problem, guess)
+
+    def initial_vector(self, sample, duration: float, mesh=None, problem=None) -> np.ndarray:
+        """The decision vector of a motion ``sample(t)`` (see :func:`armopt.layout.initial_vector`)."""
+        return layout.initial_vector(self, sample, duration, mesh, problem)
+
+    def trajectory(self, x: np.ndarray, p: np.ndarray, duration: float):
+        """A solution ``x`` as the scheme's own polynomials (a :class:`armopt.trajectory.Trajectory`)."""
+        return layout.trajectory(self, x, p, duration)
+
+    def duration(self, problem, x: np.ndarray) -> float:
+        """The duration [s] of a solution ``x``: the problem's, or the solution's when free."""
+        return layout.duration(self, problem, x)
+
 
 def _solver_options(structure: Structure, equality: list[bool]) -> dict:
     if structure.solver == "ipopt":

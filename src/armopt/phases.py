@@ -418,14 +418,12 @@ def initial_vector(built, problem: Problem, guess) -> np.ndarray:
 
 def _vector(built, problem: Problem, sample, durations: np.ndarray) -> np.ndarray:
     """A motion ``sample(t)`` on the NLP's time axis (no dwells) on the NLP's
-    blocks (:func:`armopt.planner._initial_vector_from` on the mesh these phase
+    blocks (:func:`armopt.layout.initial_vector` on the mesh these phase
     ``durations`` [s] make), each phase's duration variable set."""
-    from .planner import _initial_vector_from
-
     structure = built.structure
     phase = phase_of_intervals(structure)
     mesh = durations[phase] * phase_mesh(problem, structure) / durations.sum()
-    x0 = _initial_vector_from(built, sample, float(durations.sum()), mesh, problem)
+    x0 = built.initial_vector(sample, float(durations.sum()), mesh, problem)
     if structure.free_duration:
         x0[built.index["T"][:, 0]] = durations[phase]
         x0[built.last["T"]] = durations[-1]
@@ -488,10 +486,10 @@ def refine(problem: Problem, plan, rounds: int = 4):
         fresh = planner.structure_of(meshed)
         structure = replace(current.structure, intervals=fresh.intervals, junctions=fresh.junctions)  # phases stays on
         built, build_time = planner._built(structure, problem)
-        lbx, ubx = planner._bounds(built, meshed)
+        lbx, ubx = built.bounds(meshed)
         winding = _turns(current, problem)
         margins = None if current.obstacle_margins is None else np.array(current.obstacle_margins)
-        p = planner._parameters(built, meshed, winding, current.duration, margins)
+        p = built.pack(meshed, winding, current.duration, margins)
         outcome = planner._run(built, p, lbx, ubx, warm_vector(built, meshed, current))
         guess = Guess(current.best_start, current.duration, winding)
         solve_time = outcome.solve_time_s

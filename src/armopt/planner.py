@@ -19,14 +19,14 @@ import signal
 
 import numpy as np
 
-from . import dynamics, geometry, nlp, phases
+from . import geometry, nlp, phases
 from .audit import CLEARANCE_TOLERANCE, OBSTACLE_SAMPLES, Audit, audit
 from .errors import ArmoptError, ProblemError
 from .problem import Problem, as_problem
 from .workers import die_with_parent
 from . import search
-from .search import Guess, _goal_state, base_winding, candidate_guesses, guess_motion
-from .trajectory import PiecewisePolynomial, Trajectory
+from .search import Guess, _goal_state, base_winding, candidate_guesses
+from .trajectory import Trajectory
 
 IPOPT_STATUS = {
     "Solve_Succeeded": "optimal",
@@ -159,106 +159,6 @@ class Plan:
         return found
 
 
-def mesh_of(problem: Problem) -> np.ndarray:
-    """The problem's mesh: each interval's fraction of the duration, shape (N,),
-    summing to 1 (uniform unless :func:`armopt.refine.refine` moved its points)."""
-    tr = problem.transcription
-    if tr.mesh is not None:
-        return np.asarray(tr.mesh, dtype=float)
-    return np.full(tr.intervals, 1.0 / tr.intervals)
-
-
-def _mesh_for(built: nlp.Built, problem: Problem) -> np.ndarray:
-    """The problem's mesh where ``built`` has its interval count (else uniform: a
-    coarse screening mesh of the search)."""
-    N = built.structure.intervals
-    mesh = mesh_of(problem)
-    return mesh if len(mesh) == N else np.full(N, 1.0 / N)
-
-
-def node_fractions(mesh: np.ndarray) -> np.ndarray:
-    """The nodes' times as fractions of the duration, shape (N + 1,), from 0 to 1."""
-    breaks = np.concatenate([[0.0], np.cumsum(mesh)])
-    breaks[-1] = 1.0
-    return breaks
-
-
-def _initial_vector(built: nlp.Built, problem: Problem, guess: Guess) -> np.ndarray:
-    """The guess on the NLP's blocks; torques by inverse dynamics along it, so the
-    guess satisfies the dynamics and only the cost is left to improve."""
-    if built.structure.phases:
-        return phases.initial_vector(built, problem, guess)
-    arm = problem.arm
-    S_inv = np.linalg.inv(arm.actuation_matrix)
-
-    def sample(t):
-        q, qd, qdd = guess_motion(problem, guess, t)
-        return np.hstack([q, qd]), qdd, _inverse_dynamics(arm, q, qd, qdd) @ S_inv.T
-
-    return _initial_vector_from(built, sample, guess.duration, _mesh_for(built, problem), problem)
-
-
-def _initial_vector_from(built: nlp.Built, sample, duration: float, mesh: np.ndarray | None = None, problem: Problem | None = None) -> np.ndarray:
-    """A motion on the NLP's blocks: ``sample(t)`` gives states (n, 4),
-    accelerations (n, 2) and motor torques (n, 2) at times ``t`` [s], taken at
-    each block's time on ``mesh`` (interval fractions; default uniform); it is
-    called once, on every block's times together. With obstacles, ``problem``
-    gives the separating lines' guess (:func:`separation_guess`)."""
-    N = built.structure.intervals
-    T = duration
-    x0 = np.zeros(built.nx)
-    mesh = np.full(N, 1.0 / N) if mesh is None else np.asarray(mesh, dtype=float)
-    starts = node_fractions(mesh)[:-1]
-    blocks = [(c, built.index[name], starts, mesh) for name, c in built.components.items()]
-    blocks += [(built.components[name], idx[None, :], np.array([1.0]), np.zeros(1)) for name, idx in built.last.items()]
-    timed = [
-        (component, idx, np.minimum(t_nodes + component.offset * h, 1.0) * T)
-        for component, idx, t_nodes, h in blocks
-        if component.kind != "duration"
-    ]
-    for component, idx, *_ in blocks:
-        if component.kind == "duration":
-            x0[idx] = T
-    if not timed:
-        return x0
-    state, accel, torque = sample(np.concatenate([t for _, _, t in timed]))
-    start = 0
-    for component, idx, t in timed:
-        rows = slice(start, start + len(t))
-        start += len(t)
-        if component.kind == "separation":
-            x0[idx] = separation_guess(built.structure, problem, state[rows, :2])
-        elif component.kind == "state":
-            x0[idx] = state[rows]
-        elif component.kind == "accel":
-            x0[idx] = accel[rows]
-        elif component.kind == "torque":
-            x0[idx] = torque[rows]
-    return x0
-
-
-def separation_guess(structure: nlp.Structure, problem: Problem, q: np.ndarray) -> np.ndarray:
-    """Separating lines (docs/collision.md) for configurations ``q`` (n, 2): for each
-    body and obstacle, the line midway between them, normal to their nearest
-    points (where they overlap, along the least penetration). Shape (n, size)."""
-    q = np.atleast_2d(q)
-    bodies = geometry.bodies(problem, q)
-    rows = np.zeros((len(q), sum(size for *_, size in nlp.separation_layout(structure))))
-    for i in range(len(q)):
-        values = []
-        for body, j, size in nlp.separation_layout(structure):
-            _, a, b, _ = bodies[body]
-            normal, beta = geometry.separating_line(a[i], b[i], problem.obstacles[j])
-            values += [normal[0], normal[1], beta][:size]
-        rows[i] = values
-    return rows
-
-
-def _inverse_dynamics(arm, q, qd, qdd) -> np.ndarray:
-    """Generalized forces along a sampled motion: (n, 2) arrays in, (n, 2) out."""
-    return np.asarray(dynamics.generalized_forces(q.T, qd.T, qdd.T, arm.parameters)).T
-
-
 # ---------------------------------------------------------------------- structure and data
 #: Above this many intervals IPOPT's iterations win (measured: N = 200 and 400).
 FATROP_MAX_INTERVALS = 100
@@ -312,88 +212,6 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         jit=tr.jit,
     )
     return phases.structure(problem, structure) if phases.active(problem) else structure
-
-
-def obstacle_parameters(obstacle) -> list[float]:
-    """One obstacle's NLP parameters (:data:`armopt.nlp.OBSTACLE_PARAMETERS`)."""
-    if obstacle.shape == "circle":
-        return [*obstacle.center, obstacle.radius]
-    if obstacle.shape == "box":
-        return list(geometry.box_corners(obstacle).ravel())
-    return [*obstacle.normal, float(np.dot(obstacle.normal, obstacle.point))]
-
-
-def _parameters(built: nlp.Built, problem: Problem, winding: int, duration: float, margins=None) -> np.ndarray:
-    """The NLP's data. ``margins`` [m], shape (bodies, obstacles), inflate each
-    body's required clearance from each obstacle (see :func:`_clear_obstacles_densely`)."""
-    bodies = nlp.bodies(built.structure)
-    margins = np.zeros((bodies, len(problem.obstacles))) if margins is None else np.asarray(margins, dtype=float)
-    obstacles = [v for o in problem.obstacles for v in obstacle_parameters(o)]
-    p = built.parameters.pack(
-        arm=problem.arm.parameters,
-        start=problem.start.state,
-        goal=_goal_state(problem, winding),
-        duration=duration,
-        effort_weight=problem.cost.effort,
-        time_weight=problem.cost.time,
-        elbow=problem.limits.elbow if problem.limits.elbow is not None else (0.0, 0.0),
-        torque_limit=problem.limits.torque if problem.limits.torque is not None else (0.0, 0.0),
-        velocity_limit=problem.limits.velocity if problem.limits.velocity is not None else (0.0, 0.0),
-        obstacles=obstacles,
-        margins=margins.ravel(),
-        link_radius=problem.arm.link_radius,
-        angles=np.ravel(problem.limits.angles) if problem.limits.angles is not None else np.zeros(4),
-        torque_rate=problem.limits.torque_rate if problem.limits.torque_rate is not None else (0.0, 0.0),
-        mesh=_mesh_for(built, problem),
-    )
-    return phases.parameters(built, problem, p) if built.structure.phases else p
-
-
-def _bounds(built: nlp.Built, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
-    lbx, ubx = np.full(built.nx, -np.inf), np.full(built.nx, np.inf)
-    limits = problem.limits
-    blocks = [(c, built.index[name]) for name, c in built.components.items()] + [
-        (built.components[name], idx[None, :]) for name, idx in built.last.items()
-    ]
-    for component, idx in blocks:
-        if component.copy:
-            continue  # bounded where it lives, in the next stage
-        if component.kind == "state" and limits.velocity is not None:
-            v = np.array(limits.velocity)
-            lbx[idx[:, 2:]], ubx[idx[:, 2:]] = -v, v
-        elif component.kind == "torque" and limits.torque is not None:
-            tau = np.array(limits.torque)
-            lbx[idx], ubx[idx] = -tau, tau
-        elif component.kind == "duration" and problem.duration.free:
-            lbx[idx], ubx[idx] = problem.duration.min, problem.duration.max
-        if component.kind == "state" and limits.angles is not None:
-            ranges = np.array(limits.angles)
-            lbx[idx[:, :2]], ubx[idx[:, :2]] = ranges[:, 0], ranges[:, 1]
-    for endpoint, at_start in ((problem.start, True), (problem.goal, False)):
-        if endpoint.hold:
-            idx, value = _hold(built, problem, endpoint, at_start)
-            lbx[idx], ubx[idx] = value, value
-    if built.structure.phases:
-        phases.bounds(built, problem, lbx, ubx)
-    return lbx, ubx
-
-
-def _hold(built: nlp.Built, problem: Problem, endpoint, at_start: bool):
-    """Where and to what an end's hold fixes the NLP: at rest there (the end
-    state's velocity is zero), zero acceleration makes the torque the holding
-    torque ``S^-1 G(q)``. With accelerations as variables, the acceleration at
-    the end is fixed at 0 and the dynamics rows give the torque; with them
-    substituted (explicit), the torque is fixed at the holding torque."""
-    explicit = built.structure.dynamics == "explicit"
-    if built.structure.method == "radau":  # the last Radau point is the end; none is the start
-        d = built.structure.degree
-        idx = built.index[f"U{d}" if explicit else f"A{d}"][-1]
-    elif at_start:
-        idx = built.index["u" if explicit else "a"][0]
-    else:
-        idx = built.last["u" if explicit else "a"]
-    value = problem.arm.gravity_torques(endpoint.q) if explicit else np.zeros(2)
-    return idx, value
 
 
 # ---------------------------------------------------------------------- solving
@@ -524,9 +342,9 @@ def _solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, dead
     jobs = []
     for guess in guesses:
         duration = guess.duration if problem.duration.free else problem.duration.value
-        p = _parameters(built, problem, guess.winding, duration, margins)
+        p = built.pack(problem, guess.winding, duration, margins)
         held = guess.duration if problem.duration.free and hold_first else None
-        jobs.append((built.structure, deadline, p, lbx, ubx, _initial_vector(built, problem, guess), held))
+        jobs.append((built.structure, deadline, p, lbx, ubx, built.guess_vector(problem, guess), held))
     if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
         # Forked workers inherit the built solver: no construction in them.
         pool = ProcessPoolExecutor(
@@ -543,32 +361,11 @@ def _solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, dead
     return outcomes
 
 
-def _trajectory(built: nlp.Built, x: np.ndarray, p: np.ndarray, duration: float) -> Trajectory:
-    """The scheme's own polynomials, evaluated from the same symbolic coefficients the NLP uses."""
-    N = built.structure.intervals
-    V = x[: built.n_stage * N].reshape(N, built.n_stage).T
-    S_next = np.hstack([V[: built.n_state, 1:], x[built.n_stage * N :, None]])
-    x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], S_next, p))
-    x_coeffs = x_coeffs.reshape(4, N, -1).transpose(1, 2, 0)
-    u_coeffs = u_coeffs.reshape(2, N, -1).transpose(1, 2, 0)
-    if built.structure.phases:
-        return phases.trajectory(built, x, p, x_coeffs, u_coeffs)
-    breaks = duration * node_fractions(built.parameters.mesh(p))
-    return Trajectory(PiecewisePolynomial(breaks, x_coeffs), PiecewisePolynomial(breaks, u_coeffs))
-
-
-def _duration(built: nlp.Built, problem: Problem, x: np.ndarray) -> float:
-    """The plan's duration [s]: the problem's, or the solution's when free."""
-    if built.structure.phases:
-        return phases.duration(built, problem, x)
-    return float(x[built.last["T"]][0]) if problem.duration.free else float(problem.duration.value)
-
-
 def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallback=None) -> Plan:
     x = outcome.x
-    duration = _duration(built, problem, x)
-    p = _parameters(built, problem, guess.winding, duration)
-    trajectory = _trajectory(built, x, p, duration)
+    duration = built.duration(problem, x)
+    p = built.pack(problem, guess.winding, duration)
+    trajectory = built.trajectory(x, p, duration)
     N = built.structure.intervals
     t = trajectory.state_poly.breaks
     states = trajectory.state(t)
@@ -635,7 +432,7 @@ class LocalSolve:
     def __init__(self, problem: Problem, structure: nlp.Structure, hold_first: bool = True):
         self.problem = problem
         self.built, self.build_time_s = _built(structure, problem)
-        self.lbx, self.ubx = _bounds(self.built, problem)
+        self.lbx, self.ubx = self.built.bounds(problem)
         self.intervals = structure.intervals
         self.solve_time_s = 0.0
         #: a free duration held at the guess's before it goes free (a local
@@ -653,11 +450,11 @@ class LocalSolve:
         return outcomes
 
     def duration_of(self, outcome) -> float:
-        return _duration(self.built, self.problem, outcome.x)
+        return self.built.duration(self.problem, outcome.x)
 
     def trajectory_of(self, outcome, guess: Guess) -> Trajectory:
         duration = self.duration_of(outcome)
-        return _trajectory(self.built, outcome.x, _parameters(self.built, self.problem, guess.winding, duration), duration)
+        return self.built.trajectory(outcome.x, self.built.pack(self.problem, guess.winding, duration), duration)
 
     def solve_from(self, source: "LocalSolve", outcome, guess: Guess) -> _Outcome:
         """Solve starting from ``source``'s solution (another mesh), interpolated
@@ -669,8 +466,8 @@ class LocalSolve:
             t = np.clip(t, 0.0, duration)
             return trajectory.state(t), trajectory.state_rate(t)[:, 2:], trajectory.torque(t)
 
-        x0 = _initial_vector_from(self.built, sample, duration, _mesh_for(self.built, self.problem), self.problem)
-        p = _parameters(self.built, self.problem, guess.winding, duration if self.problem.duration.free else self.problem.duration.value)
+        x0 = self.built.initial_vector(sample, duration, self.built.mesh(self.problem), self.problem)
+        p = self.built.pack(self.problem, guess.winding, duration if self.problem.duration.free else self.problem.duration.value)
         result = _run(self.built, p, self.lbx, self.ubx, x0)
         self.solve_time_s += result.solve_time_s
         return result
@@ -888,7 +685,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     if warm_start is not None and warm_start.structure == fine.structure and warm_start.solution is not None:
         duration = float(warm_start.duration) if problem.duration.free else problem.duration.value
         warm_guess = Guess("warm start", duration, base_winding(problem))
-        warm = _run(fine.built, _parameters(fine.built, problem, warm_guess.winding, duration), fine.lbx, fine.ubx, warm_start.solution)
+        warm = _run(fine.built, fine.built.pack(problem, warm_guess.winding, duration), fine.lbx, fine.ubx, warm_start.solution)
         fine.solve_time_s += warm.solve_time_s
         candidates.append((warm, warm_guess))
     if not candidates:  # not one start converged on the coarse mesh: the local solve's own guesses
@@ -931,7 +728,7 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
         # A neighbour's solution as the one initial guess; the default guesses if it fails.
         k0 = base_winding(problem)
         duration = problem.duration.value if not problem.duration.free else float(warm_start.duration)
-        warm = _run(built, _parameters(built, problem, k0, duration), lbx, ubx, warm_start.solution)
+        warm = _run(built, built.pack(problem, k0, duration), lbx, ubx, warm_start.solution)
         if warm.status in SUCCESS:
             label = Guess("warm start", duration, k0)
             info = [StartOutcome(label.label, warm.status, warm.f, duration, warm.iterations, warm.solve_time_s)]
@@ -948,7 +745,7 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
 
     starts_info = []
     for g, o in zip(guesses, outcomes):
-        starts_info.append(StartOutcome(g.label, o.status, o.f, _duration(built, problem, o.x), o.iterations, o.solve_time_s))
+        starts_info.append(StartOutcome(g.label, o.status, o.f, built.duration(problem, o.x), o.iterations, o.solve_time_s))
     ranked = sorted(range(len(outcomes)), key=lambda i: _rank(outcomes[i]))
     best = ranked[0]
     outcome, chosen = outcomes[best], guesses[best]
@@ -964,8 +761,8 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
 
 
 def _dense_clearance(built, problem, outcome, guess) -> float:
-    duration = _duration(built, problem, outcome.x)
-    trajectory = _trajectory(built, outcome.x, _parameters(built, problem, guess.winding, duration), duration)
+    duration = built.duration(problem, outcome.x)
+    trajectory = built.trajectory(outcome.x, built.pack(problem, guess.winding, duration), duration)
     return float(geometry.clearance(problem, trajectory.state(trajectory.sample(OBSTACLE_SAMPLES))[:, :2]).min())
 
 
@@ -982,9 +779,9 @@ def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: i
     extra_time = 0.0
     floor = 1e-6 * sum(problem.arm.lengths)
     for _ in range(rounds):
-        duration = _duration(built, problem, outcome.x)
-        p = _parameters(built, problem, guess.winding, duration, margins)
-        trajectory = _trajectory(built, outcome.x, p, duration)
+        duration = built.duration(problem, outcome.x)
+        p = built.pack(problem, guess.winding, duration, margins)
+        trajectory = built.trajectory(outcome.x, p, duration)
         q = trajectory.state(trajectory.sample(OBSTACLE_SAMPLES))[:, :2]
         cuts = -geometry.clearances(problem, q).min(axis=0)  # (bodies, obstacles), > 0: inside
         # Cuts within half the audit's tolerance stand: chasing them would only
@@ -993,7 +790,7 @@ def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: i
         if not np.any(deep):
             break
         margins = margins + np.where(deep, 1.5 * cuts + floor, 0.0)
-        p = _parameters(built, problem, guess.winding, duration, margins)
+        p = built.pack(problem, guess.winding, duration, margins)
         refined = _run(built, p, lbx, ubx, outcome.x)
         extra_time += refined.solve_time_s
         if refined.status not in SUCCESS:

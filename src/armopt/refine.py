@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from . import planner
+from .layout import node_fractions
 from .problem import Problem
 from .search import Guess, base_winding
 
@@ -62,7 +63,7 @@ def next_mesh(mesh: np.ndarray, errors: np.ndarray, tolerance: float, order: int
     weight = mesh / step
     count = int(min(cap, max(floor, math.ceil(weight.sum() - 1e-9))))
     cumulative = np.concatenate([[0.0], np.cumsum(weight)])
-    old_breaks = planner.node_fractions(mesh)
+    old_breaks = node_fractions(mesh)
     targets = np.linspace(0.0, cumulative[-1], count + 1)
     breaks = np.interp(targets, cumulative, old_breaks)
     breaks[0], breaks[-1] = 0.0, 1.0
@@ -117,18 +118,18 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
     if structure.solver == "fatrop" and problem.transcription.solver == "auto" and N > planner.FATROP_MAX_INTERVALS:
         structure = dataclasses.replace(structure, solver="ipopt")
     built, build_time = planner._built(structure, problem)
-    lbx, ubx = planner._bounds(built, meshed)
+    lbx, ubx = built.bounds(meshed)
     winding = _turns(previous, problem)
     duration = float(previous.duration)
     margins = None if previous.obstacle_margins is None else np.array(previous.obstacle_margins)
-    p = planner._parameters(built, data, winding, duration, margins)
-    x0 = planner._initial_vector_from(built, _motion(previous.trajectory), duration, mesh, problem)
+    p = built.pack(data, winding, duration, margins)
+    x0 = built.initial_vector(_motion(previous.trajectory), duration, mesh, problem)
     outcome = planner._run(built, p, lbx, ubx, x0)
     if outcome.status not in planner.SUCCESS and structure.solver == "fatrop":
         built, extra_build = planner._built(dataclasses.replace(structure, solver="ipopt"), problem)
         build_time += extra_build
-        lbx, ubx = planner._bounds(built, meshed)
-        x0 = planner._initial_vector_from(built, _motion(previous.trajectory), duration, mesh, problem)
+        lbx, ubx = built.bounds(meshed)
+        x0 = built.initial_vector(_motion(previous.trajectory), duration, mesh, problem)
         retry = planner._run(built, p, lbx, ubx, x0)
         retry.solve_time_s += outcome.solve_time_s
         outcome = retry
