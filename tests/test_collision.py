@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 from armopt import dynamics, geometry, nlp
 from armopt.audit import CLEARANCE_TOLERANCE, audit
 from armopt.errors import ProblemError
-from armopt.planner import _run, solve, structure_of
+from armopt.planner import solve, structure_of
+from armopt.run import run
 from armopt.problem import Obstacle, load_problem
 from armopt.search import Guess, _goal_state
 
@@ -219,7 +220,7 @@ def test_end_effector_collision_reproduces_the_costs_before(key):
     guess = Guess("before", 1.2, winding, bump)
     built = nlp.build(structure_of(problem, solver))
     lbx, ubx = built.bounds(problem)
-    outcome = _run(built, built.pack(problem, winding, 1.2), lbx, ubx, built.guess_vector(problem, guess))
+    outcome = run(built, built.pack(problem, winding, 1.2), lbx, ubx, built.guess_vector(problem, guess))
     assert outcome.status == "optimal"
     assert outcome.f == pytest.approx(BEFORE[key][0], rel=1e-9)
     assert solve(problem, solver=solver, guess=guess).cost == pytest.approx(BEFORE[key][1], rel=1e-9)
@@ -304,7 +305,7 @@ def test_a_tunnelling_plan_is_caught_by_the_dense_audit():
     lbx, ubx = built.bounds(problem)
     guess = Guess("straight", 1.2, -1)
     p = built.pack(problem, guess.winding, 1.2)
-    outcome = _run(built, p, lbx, ubx, built.guess_vector(problem, guess))
+    outcome = run(built, p, lbx, ubx, built.guess_vector(problem, guess))
     assert outcome.status == "optimal"
     trajectory = built.trajectory(outcome.x, p, 1.2)
     at_points = geometry.clearance(problem, trajectory.state(np.linspace(0, 1.2, 9))[:, :2]).min()

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from armopt import nlp
-from armopt.planner import _run, candidate_guesses, structure_of
+from armopt.planner import candidate_guesses, structure_of
+from armopt.run import run
 
 from conftest import make_problem
 
@@ -104,7 +105,7 @@ def test_compiled_functions_give_the_same_derivatives_and_solve(solver):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * (1 + np.abs(b).max()), err_msg=name)
     lbx, ubx = interpreted.bounds(problem)
     x0 = interpreted.guess_vector(problem, guess)
-    one, two = (_run(b, p, lbx, ubx, x0) for b in (interpreted, compiled))
+    one, two = (run(b, p, lbx, ubx, x0) for b in (interpreted, compiled))
     assert one.status == two.status == "optimal" and one.iterations == two.iterations
     assert two.f == pytest.approx(one.f, rel=1e-10)
     np.testing.assert_allclose(two.x, one.x, rtol=1e-7, atol=1e-8)

@@ -276,9 +276,9 @@ def _worker_main(conn, out: str, options: Options, parent: int, close: tuple) ->
         except OSError:
             pass
     die_with_parent(parent)
-    from . import planner
+    from . import run
 
-    planner.FATROP_IN_CHILD = False  # this worker is killed at the batch's time limit instead
+    run.FATROP_IN_CHILD = False  # this worker is killed at the batch's time limit instead
     while True:
         try:
             task = conn.recv()

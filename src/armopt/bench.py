@@ -45,16 +45,16 @@ def problem(method="hermite-simpson", intervals=50, degree=None, solver="ipopt",
 def fatrop_in_process():
     """fatrop solved in this process, as in a batch worker, while the bench
     times it: its problems are known to converge, and the forked child that
-    bounds a fatrop solve elsewhere (planner.FATROP_IN_CHILD) would be timed too
+    bounds a fatrop solve elsewhere (run.FATROP_IN_CHILD) would be timed too
     and would keep fatrop's statistics from this process's solver."""
-    from . import planner
+    from . import run
 
-    before = planner.FATROP_IN_CHILD
-    planner.FATROP_IN_CHILD = False
+    before = run.FATROP_IN_CHILD
+    run.FATROP_IN_CHILD = False
     try:
         yield
     finally:
-        planner.FATROP_IN_CHILD = before
+        run.FATROP_IN_CHILD = before
 
 
 def _best_of(fn, repeats):
@@ -392,12 +392,12 @@ def speedup_over_goals(meshes=(50, 100, 200, 400), count=10, repeats=3, jit=Fals
 def fatrop_breakdown(intervals=400, repeats=5, jit=False):
     """Where fatrop's solve time goes (HS, N = ``intervals``), from its own
     statistics and CasADi's, for the fastest of ``repeats`` solves."""
-    from . import planner
+    from . import run
     from .planner import structure_of
 
     pr = problem(intervals=intervals, solver="fatrop", jit=jit)
     # The statistics live in the process that solved: not in a forked child.
-    in_child, planner.FATROP_IN_CHILD = planner.FATROP_IN_CHILD, False
+    in_child, run.FATROP_IN_CHILD = run.FATROP_IN_CHILD, False
     try:
         solve(pr)
         solver = nlp.build(structure_of(pr)).solver
@@ -407,7 +407,7 @@ def fatrop_breakdown(intervals=400, repeats=5, jit=False):
             if best is None or elapsed < best[0]:
                 best = (elapsed, solver.stats())
     finally:
-        planner.FATROP_IN_CHILD = in_child
+        run.FATROP_IN_CHILD = in_child
     elapsed, stats = best
     f = stats["fatrop"]
     calls = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp"))

@@ -456,6 +456,7 @@ def refine(problem: Problem, plan, rounds: int = 4):
     import time
 
     from . import planner
+    from .run import SUCCESS, run
     from .refine import _turns, local_order, next_mesh
     from .search import Guess
 
@@ -490,10 +491,10 @@ def refine(problem: Problem, plan, rounds: int = 4):
         winding = _turns(current, problem)
         margins = None if current.obstacle_margins is None else np.array(current.obstacle_margins)
         p = built.pack(meshed, winding, current.duration, margins)
-        outcome = planner._run(built, p, lbx, ubx, warm_vector(built, meshed, current))
+        outcome = run(built, p, lbx, ubx, warm_vector(built, meshed, current))
         guess = Guess(current.best_start, current.duration, winding)
         solve_time = outcome.solve_time_s
-        if problem.obstacles and outcome.status in planner.SUCCESS:
+        if problem.obstacles and outcome.status in SUCCESS:
             outcome, margins, extra = planner._clear_obstacles_densely(built, meshed, guess, outcome, lbx, ubx)
             solve_time += extra
         raw_starts = [replace(s, cost=s.cost - rest_cost(problem)) for s in current.starts]  # finish adds it again

@@ -4,6 +4,13 @@
 in its data, solves from one or several initial guesses, and audits the best
 solution: the dynamics defect and the constraints densely between the nodes,
 and an open-loop replay of the torques through an accurate integrator.
+
+It reads as problem -> search -> plan: the problem's NLP structure and one
+local solve of it (:class:`LocalSolve`), the search across guesses and classes
+(:func:`solve`; the global strategies live in :mod:`armopt.search`), and the
+audited :class:`Plan` with obstacles cleared and the mesh refined. The NLP
+itself (:mod:`armopt.nlp`) packs and decodes its own vectors, and running the
+solver is :mod:`armopt.run`'s.
 """
 
 from __future__ import annotations
@@ -11,45 +18,23 @@ from __future__ import annotations
 import functools
 import math
 import os
+import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+import types
 from dataclasses import dataclass, field, replace
-import multiprocessing
-import signal
 
 import numpy as np
 
 from . import geometry, nlp, phases
+from . import run as running
 from .audit import CLEARANCE_TOLERANCE, OBSTACLE_SAMPLES, Audit, audit
 from .errors import ArmoptError, ProblemError
 from .problem import Problem, as_problem
-from .workers import die_with_parent
 from . import search
+from .run import IPOPT_STATUS, SUCCESS, UNIFIED_STATUS, Outcome, run, solve_starts  # noqa: F401 (re-exported)
 from .search import Guess, _goal_state, base_winding, candidate_guesses
 from .trajectory import Trajectory
 
-IPOPT_STATUS = {
-    "Solve_Succeeded": "optimal",
-    "Solved_To_Acceptable_Level": "acceptable",
-    "Infeasible_Problem_Detected": "infeasible",
-    "Maximum_Iterations_Exceeded": "max-iterations",
-    "Maximum_CpuTime_Exceeded": "time-limit",
-    "Maximum_WallTime_Exceeded": "time-limit",
-    "Restoration_Failed": "restoration-failed",
-    "Search_Direction_Becomes_Too_Small": "step-too-small",
-    "Diverging_Iterates": "diverging",
-    "Invalid_Number_Detected": "invalid-number",
-    "Not_Enough_Degrees_Of_Freedom": "too-few-degrees-of-freedom",
-    "User_Requested_Stop": "stopped",
-    "Error_In_Step_Computation": "step-failed",
-}
-UNIFIED_STATUS = {
-    "SOLVER_RET_SUCCESS": "optimal",
-    "SOLVER_RET_LIMITED": "max-iterations",
-    "SOLVER_RET_INFEASIBLE": "infeasible",
-    "SOLVER_RET_NAN": "invalid-number",
-}
-SUCCESS = ("optimal", "acceptable")
 #: a converged plan whose audit finds it misses its tolerance, or a limit between the nodes
 VERDICT_STATUS = ("inaccurate", "violates-limits")
 
@@ -159,7 +144,7 @@ class Plan:
         return found
 
 
-# ---------------------------------------------------------------------- structure and data
+# ---------------------------------------------------------------------- the structure and one local solve
 #: Above this many intervals IPOPT's iterations win (measured: N = 200 and 400).
 FATROP_MAX_INTERVALS = 100
 
@@ -214,206 +199,6 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
     return phases.structure(problem, structure) if phases.active(problem) else structure
 
 
-# ---------------------------------------------------------------------- solving
-@dataclass
-class _Outcome:
-    x: np.ndarray
-    f: float
-    status: str
-    message: str
-    iterations: int
-    solve_time_s: float
-
-
-def _status(solver_name: str, stats: dict) -> tuple[str, str]:
-    raw = str(stats.get("return_status", ""))
-    if solver_name == "ipopt":
-        status = IPOPT_STATUS.get(raw, "error")
-    else:
-        status = UNIFIED_STATUS.get(str(stats.get("unified_return_status", "")), "error")
-        if status == "error" and stats.get("success"):
-            status = "optimal"
-    if solver_name != "ipopt":  # fatrop's own code is a bare integer: say it in words too
-        raw = f"{stats.get('unified_return_status', '')} (return code {raw})"
-    return status, f"{solver_name}: {raw}"
-
-
-#: Run each fatrop solve in a forked child killed at ``nlp.MAX_WALL_TIME_S``
-#: (see :func:`_run_in_child`; about 5 to 50 ms a solve for the fork). armopt
-#: batch's worker processes turn it off: the batch kills a worker at its own
-#: time limit, and a batch is where fatrop's speed counts.
-FATROP_IN_CHILD = True
-
-
-def _run(built: nlp.Built, p, lbx, ubx, x0) -> _Outcome:
-    if built.structure.solver == "fatrop" and FATROP_IN_CHILD and hasattr(os, "fork"):
-        return _run_in_child(built, p, lbx, ubx, x0, nlp.MAX_WALL_TIME_S)
-    return _run_here(built, p, lbx, ubx, x0)
-
-
-def _run_in_child(built: nlp.Built, p, lbx, ubx, x0, limit_s: float) -> _Outcome:
-    """fatrop has no wall-time limit and can spin past its iteration limit
-    (measured: a goal given in degrees, still running after 300 s). So it runs
-    in a forked child (which inherits the built solver) that is killed at
-    ``limit_s``; the outcome then says ``time-limit`` and the caller falls back
-    on IPOPT as for any failed fatrop solve."""
-    import pickle
-    import select
-
-    started = time.perf_counter()
-    read_end, write_end = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: solve, send the outcome, leave without clean-up
-        os.close(read_end)
-        try:
-            data = pickle.dumps(_run_here(built, p, lbx, ubx, x0))
-            view = memoryview(data)
-            while view:
-                view = view[os.write(write_end, view):]
-        finally:
-            os._exit(0)
-    os.close(write_end)
-    chunks, deadline = [], time.monotonic() + limit_s
-    try:
-        while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0 or not select.select([read_end], [], [], remaining)[0]:
-                os.kill(pid, signal.SIGKILL)
-                return _Outcome(np.asarray(x0), float("nan"), "time-limit",
-                                f"fatrop: stopped after {limit_s:g} s (its wall-time limit)", 0, time.perf_counter() - started)
-            chunk = os.read(read_end, 1 << 20)
-            if not chunk:
-                break
-            chunks.append(chunk)
-    finally:
-        os.close(read_end)
-        os.waitpid(pid, 0)
-    if not chunks:
-        return _Outcome(np.asarray(x0), float("nan"), "error", "fatrop: the solve's process ended without an answer", 0, time.perf_counter() - started)
-    return pickle.loads(b"".join(chunks))
-
-
-def _run_here(built: nlp.Built, p, lbx, ubx, x0) -> _Outcome:
-    started = time.perf_counter()
-    try:
-        solution = built.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
-    except RuntimeError as error:  # a solver that throws (e.g. NaN in a function) returns its guess
-        return _Outcome(np.asarray(x0), float("nan"), "error", f"{built.structure.solver}: {error}".splitlines()[0], 0, time.perf_counter() - started)
-    elapsed = time.perf_counter() - started
-    stats = built.solver.stats()
-    status, message = _status(built.structure.solver, stats)
-    x = np.asarray(solution["x"]).ravel()
-    f = float(solution["f"])
-    if not np.all(np.isfinite(x)) or not math.isfinite(f):
-        status, message = "invalid-number", message + " (non-finite iterate)"
-    return _Outcome(x, f, status, message, int(stats.get("iter_count", 0)), elapsed)
-
-
-def _run_start(built: nlp.Built, p, lbx, ubx, x0, fixed_duration: float | None) -> _Outcome:
-    """One start. With a free duration, first solve with the duration held at
-    the guess, then free it from there: the fixed-duration problem is far better
-    behaved, and its optimum is a much better guess than a quintic."""
-    if fixed_duration is None or built.structure.solver == "fatrop":
-        # fatrop's interior point takes ~1000 iterations on a duration held by
-        # equal bounds (measured on problems/free_duration.yaml); it goes free at once.
-        return _run(built, p, lbx, ubx, x0)
-    T = built.last["T"]
-    held_lbx, held_ubx = lbx.copy(), ubx.copy()
-    every_T = np.concatenate([built.index["T"].ravel(), T])
-    # with phases, each phase's duration is held at its own guess
-    held_lbx[every_T] = held_ubx[every_T] = phases.held_durations(built, x0) if built.structure.phases else fixed_duration
-    first = _run(built, p, held_lbx, held_ubx, x0)
-    second = _run(built, p, lbx, ubx, first.x if first.status in SUCCESS else x0)
-    second.iterations += first.iterations
-    second.solve_time_s += first.solve_time_s
-    return second
-
-
-def _worker_run(args):
-    structure, deadline, *rest = args
-    if deadline is not None and time.monotonic() > deadline:
-        return None  # the search's budget is spent: this start does not run
-    return _run_start(nlp.build(structure), *rest)
-
-
-def _solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadline=None, hold_first=True):
-    """One outcome per guess (None for a start the ``deadline`` [time.monotonic()] cut off).
-    ``hold_first``: a free duration is first held at the guess's (see :func:`_run_start`)."""
-    jobs = []
-    for guess in guesses:
-        duration = guess.duration if problem.duration.free else problem.duration.value
-        p = built.pack(problem, guess.winding, duration, margins)
-        held = guess.duration if problem.duration.free and hold_first else None
-        jobs.append((built.structure, deadline, p, lbx, ubx, built.guess_vector(problem, guess), held))
-    if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
-        # Forked workers inherit the built solver: no construction in them.
-        pool = ProcessPoolExecutor(
-            min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork"), initializer=die_with_parent, initargs=(os.getpid(),)
-        )
-        with pool:
-            return list(pool.map(_worker_run, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
-    outcomes = []
-    for job in jobs:
-        if deadline is not None and time.monotonic() > deadline:
-            outcomes.append(None)
-            continue
-        outcomes.append(_run_start(built, *job[2:]))
-    return outcomes
-
-
-def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallback=None) -> Plan:
-    x = outcome.x
-    duration = built.duration(problem, x)
-    p = built.pack(problem, guess.winding, duration)
-    trajectory = built.trajectory(x, p, duration)
-    N = built.structure.intervals
-    t = trajectory.state_poly.breaks
-    states = trajectory.state(t)
-    tau = trajectory.torque(t)
-    # The scheme's own quadrature of the effort, as in the objective.
-    effort = float(built.effort(x, p))
-    success = outcome.status in SUCCESS
-    plan = Plan(
-        problem=problem,
-        status=outcome.status,
-        success=success,
-        message=outcome.message,
-        cost=outcome.f,
-        effort=float(effort),
-        duration=duration,
-        t=t,
-        q=states[:, :2],
-        qd=states[:, 2:],
-        tau=tau,
-        trajectory=trajectory,
-        iterations=outcome.iterations,
-        build_time_s=build_time,
-        solve_time_s=solve_time,
-        solver=built.structure.solver,
-        method=built.structure.method,
-        intervals=N,
-        degree=built.structure.degree,
-        starts=starts,
-        best_start=guess.label,
-        fallback=fallback,
-        winding=tuple(int(v) for v in np.array(guess.turns) - np.array(base_winding(problem))),
-        solution=x,
-        structure=built.structure,
-        solver_status=outcome.status,
-    )
-    if built.structure.phases:
-        phases.finish(plan, built, x, p)
-    if np.all(np.isfinite(x)):
-        plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
-        if built.structure.phases:
-            phases.replay(plan)  # phase by phase
-        plan.warnings = list(plan.audit.warnings)
-        if success and plan.audit.verdict != "ok":
-            plan.status, plan.success = plan.audit.verdict, False
-            plan.message += f"; audit: {plan.audit.verdict}"
-    return plan
-
-
 def _built(structure: nlp.Structure, problem: Problem) -> tuple[nlp.Built, float]:
     """The NLP of ``structure`` and its construction time [s] if this call built it (0 if cached)."""
     misses = nlp.build.cache_info().misses
@@ -445,7 +230,7 @@ class LocalSolve:
         return self.built.structure
 
     def solve_guesses(self, guesses, workers: int = 1, deadline: float | None = None) -> list:
-        outcomes = _solve_starts(self.built, self.problem, guesses, self.lbx, self.ubx, workers, deadline=deadline, hold_first=self.hold_first)
+        outcomes = solve_starts(self.built, self.problem, guesses, self.lbx, self.ubx, workers, deadline=deadline, hold_first=self.hold_first)
         self.solve_time_s += sum(o.solve_time_s for o in outcomes if o is not None)
         return outcomes
 
@@ -456,7 +241,7 @@ class LocalSolve:
         duration = self.duration_of(outcome)
         return self.built.trajectory(outcome.x, self.built.pack(self.problem, guess.winding, duration), duration)
 
-    def solve_from(self, source: "LocalSolve", outcome, guess: Guess) -> _Outcome:
+    def solve_from(self, source: "LocalSolve", outcome, guess: Guess) -> Outcome:
         """Solve starting from ``source``'s solution (another mesh), interpolated
         by its own polynomials; a free duration starts free at that solution's."""
         trajectory = source.trajectory_of(outcome, guess)
@@ -468,7 +253,7 @@ class LocalSolve:
 
         x0 = self.built.initial_vector(sample, duration, self.built.mesh(self.problem), self.problem)
         p = self.built.pack(self.problem, guess.winding, duration if self.problem.duration.free else self.problem.duration.value)
-        result = _run(self.built, p, self.lbx, self.ubx, x0)
+        result = run(self.built, p, self.lbx, self.ubx, x0)
         self.solve_time_s += result.solve_time_s
         return result
 
@@ -491,6 +276,7 @@ def _coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
     )
 
 
+# ---------------------------------------------------------------------- the search
 #: how many times the mesh is doubled when a plan still collides between the points
 MESH_REFINEMENTS = 2
 
@@ -560,29 +346,6 @@ def solve(
         )
         plan = again
     return plan
-
-
-def _mark_collision(plan: Plan) -> Plan:
-    """A plan that collides between the points is not a success (issue 12's figure: -1e-4 m)."""
-    if plan.success and plan.audit is not None and plan.audit.clearance < -CLEARANCE_TOLERANCE:
-        plan.success, plan.status = False, "collision"
-        plan.message += f"; collides between the points: clearance {plan.audit.contact.describe()}"
-    return plan
-
-
-def _clear_best(built, problem, ranked, lbx, ubx):
-    """The best converged ``(outcome, guess)`` of ``ranked`` that clears every
-    obstacle densely once inflated where it cuts in; else the best as it is.
-    Returns the outcome, its guess, the margins (or None) and the extra solve time [s]."""
-    extra_time = 0.0
-    for outcome, guess in ranked:
-        if outcome.status not in SUCCESS:
-            break
-        cleared, margins, extra = _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx)
-        extra_time += extra
-        if cleared.status in SUCCESS and _dense_clearance(built, problem, cleared, guess) >= -CLEARANCE_TOLERANCE:
-            return cleared, guess, margins, extra_time
-    return ranked[0][0], ranked[0][1], None, extra_time
 
 
 def _solve_mesh(
@@ -664,7 +427,7 @@ def _refined_best(problem: Problem, plan: Plan) -> Plan:
     return best
 
 
-def _rank(outcome: _Outcome) -> tuple:
+def _rank(outcome: Outcome) -> tuple:
     """Converged before not, then the cheaper first."""
     return (outcome.status not in SUCCESS, outcome.f if math.isfinite(outcome.f) else np.inf)
 
@@ -685,7 +448,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     if warm_start is not None and warm_start.structure == fine.structure and warm_start.solution is not None:
         duration = float(warm_start.duration) if problem.duration.free else problem.duration.value
         warm_guess = Guess("warm start", duration, base_winding(problem))
-        warm = _run(fine.built, fine.built.pack(problem, warm_guess.winding, duration), fine.lbx, fine.ubx, warm_start.solution)
+        warm = run(fine.built, fine.built.pack(problem, warm_guess.winding, duration), fine.lbx, fine.ubx, warm_start.solution)
         fine.solve_time_s += warm.solve_time_s
         candidates.append((warm, warm_guess))
     if not candidates:  # not one start converged on the coarse mesh: the local solve's own guesses
@@ -728,18 +491,18 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
         # A neighbour's solution as the one initial guess; the default guesses if it fails.
         k0 = base_winding(problem)
         duration = problem.duration.value if not problem.duration.free else float(warm_start.duration)
-        warm = _run(built, built.pack(problem, k0, duration), lbx, ubx, warm_start.solution)
+        warm = run(built, built.pack(problem, k0, duration), lbx, ubx, warm_start.solution)
         if warm.status in SUCCESS:
             label = Guess("warm start", duration, k0)
             info = [StartOutcome(label.label, warm.status, warm.f, duration, warm.iterations, warm.solve_time_s)]
             return _mark_collision(_plan(built, problem, warm, label, build_time, warm.solve_time_s, info))
-    outcomes = _solve_starts(built, problem, guesses, lbx, ubx, min(workers, len(guesses)))
+    outcomes = solve_starts(built, problem, guesses, lbx, ubx, min(workers, len(guesses)))
 
     fallback = None
     if built.structure.solver == "fatrop" and not any(o.status in SUCCESS for o in outcomes):
         ipopt = LocalSolve(problem, structure_of(problem, "ipopt", expand=expand))
         fallback = f"fatrop did not converge ({outcomes[0].message}); solved again with ipopt"
-        outcomes = _solve_starts(ipopt.built, problem, guesses, ipopt.lbx, ipopt.ubx, min(workers, len(guesses)))
+        outcomes = solve_starts(ipopt.built, problem, guesses, ipopt.lbx, ipopt.ubx, min(workers, len(guesses)))
         built, lbx, ubx = ipopt.built, ipopt.lbx, ipopt.ubx
         build_time += ipopt.build_time_s
 
@@ -758,6 +521,83 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
     plan = _plan(built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
     plan.obstacle_margins = None if margins is None else margins.tolist()
     return _mark_collision(plan)
+
+
+# ---------------------------------------------------------------------- the plan
+def _plan(built, problem, outcome, guess, build_time, solve_time, starts, fallback=None) -> Plan:
+    x = outcome.x
+    duration = built.duration(problem, x)
+    p = built.pack(problem, guess.winding, duration)
+    trajectory = built.trajectory(x, p, duration)
+    N = built.structure.intervals
+    t = trajectory.state_poly.breaks
+    states = trajectory.state(t)
+    tau = trajectory.torque(t)
+    # The scheme's own quadrature of the effort, as in the objective.
+    effort = float(built.effort(x, p))
+    success = outcome.status in SUCCESS
+    plan = Plan(
+        problem=problem,
+        status=outcome.status,
+        success=success,
+        message=outcome.message,
+        cost=outcome.f,
+        effort=float(effort),
+        duration=duration,
+        t=t,
+        q=states[:, :2],
+        qd=states[:, 2:],
+        tau=tau,
+        trajectory=trajectory,
+        iterations=outcome.iterations,
+        build_time_s=build_time,
+        solve_time_s=solve_time,
+        solver=built.structure.solver,
+        method=built.structure.method,
+        intervals=N,
+        degree=built.structure.degree,
+        starts=starts,
+        best_start=guess.label,
+        fallback=fallback,
+        winding=tuple(int(v) for v in np.array(guess.turns) - np.array(base_winding(problem))),
+        solution=x,
+        structure=built.structure,
+        solver_status=outcome.status,
+    )
+    if built.structure.phases:
+        phases.finish(plan, built, x, p)
+    if np.all(np.isfinite(x)):
+        plan.audit = audit(problem, trajectory, _goal_state(problem, guess.winding))
+        if built.structure.phases:
+            phases.replay(plan)  # phase by phase
+        plan.warnings = list(plan.audit.warnings)
+        if success and plan.audit.verdict != "ok":
+            plan.status, plan.success = plan.audit.verdict, False
+            plan.message += f"; audit: {plan.audit.verdict}"
+    return plan
+
+
+def _mark_collision(plan: Plan) -> Plan:
+    """A plan that collides between the points is not a success (issue 12's figure: -1e-4 m)."""
+    if plan.success and plan.audit is not None and plan.audit.clearance < -CLEARANCE_TOLERANCE:
+        plan.success, plan.status = False, "collision"
+        plan.message += f"; collides between the points: clearance {plan.audit.contact.describe()}"
+    return plan
+
+
+def _clear_best(built, problem, ranked, lbx, ubx):
+    """The best converged ``(outcome, guess)`` of ``ranked`` that clears every
+    obstacle densely once inflated where it cuts in; else the best as it is.
+    Returns the outcome, its guess, the margins (or None) and the extra solve time [s]."""
+    extra_time = 0.0
+    for outcome, guess in ranked:
+        if outcome.status not in SUCCESS:
+            break
+        cleared, margins, extra = _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx)
+        extra_time += extra
+        if cleared.status in SUCCESS and _dense_clearance(built, problem, cleared, guess) >= -CLEARANCE_TOLERANCE:
+            return cleared, guess, margins, extra_time
+    return ranked[0][0], ranked[0][1], None, extra_time
 
 
 def _dense_clearance(built, problem, outcome, guess) -> float:
@@ -791,7 +631,7 @@ def _clear_obstacles_densely(built, problem, guess, outcome, lbx, ubx, rounds: i
             break
         margins = margins + np.where(deep, 1.5 * cuts + floor, 0.0)
         p = built.pack(problem, guess.winding, duration, margins)
-        refined = _run(built, p, lbx, ubx, outcome.x)
+        refined = run(built, p, lbx, ubx, outcome.x)
         extra_time += refined.solve_time_s
         if refined.status not in SUCCESS:
             break
@@ -806,3 +646,19 @@ def _refined(problem: Problem, plan: Plan) -> Plan:
     if not problem.transcription.refine:
         return plan
     return phases.refine(problem, plan) if phases.active(problem) else refine(problem, plan)
+
+
+class _Planner(types.ModuleType):
+    """``planner.FATROP_IN_CHILD`` reads and sets :data:`armopt.run.FATROP_IN_CHILD`,
+    where the solver-running machinery now lives (batch workers and benchmarks set it)."""
+
+    @property
+    def FATROP_IN_CHILD(self) -> bool:
+        return running.FATROP_IN_CHILD
+
+    @FATROP_IN_CHILD.setter
+    def FATROP_IN_CHILD(self, value: bool) -> None:
+        running.FATROP_IN_CHILD = value
+
+
+sys.modules[__name__].__class__ = _Planner

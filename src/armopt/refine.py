@@ -26,6 +26,7 @@ import numpy as np
 
 from . import planner
 from .layout import node_fractions
+from .run import SUCCESS, run
 from .problem import Problem
 from .search import Guess, base_winding
 
@@ -124,18 +125,18 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
     margins = None if previous.obstacle_margins is None else np.array(previous.obstacle_margins)
     p = built.pack(data, winding, duration, margins)
     x0 = built.initial_vector(_motion(previous.trajectory), duration, mesh, problem)
-    outcome = planner._run(built, p, lbx, ubx, x0)
-    if outcome.status not in planner.SUCCESS and structure.solver == "fatrop":
+    outcome = run(built, p, lbx, ubx, x0)
+    if outcome.status not in SUCCESS and structure.solver == "fatrop":
         built, extra_build = planner._built(dataclasses.replace(structure, solver="ipopt"), problem)
         build_time += extra_build
         lbx, ubx = built.bounds(meshed)
         x0 = built.initial_vector(_motion(previous.trajectory), duration, mesh, problem)
-        retry = planner._run(built, p, lbx, ubx, x0)
+        retry = run(built, p, lbx, ubx, x0)
         retry.solve_time_s += outcome.solve_time_s
         outcome = retry
     guess = Guess(previous.best_start, duration, winding)
     solve_time = outcome.solve_time_s
-    if problem.obstacles and outcome.status in planner.SUCCESS:
+    if problem.obstacles and outcome.status in SUCCESS:
         outcome, margins, extra = planner._clear_obstacles_densely(built, data, guess, outcome, lbx, ubx)
         solve_time += extra
     plan = planner._plan(built, meshed, outcome, guess, build_time, solve_time, previous.starts, previous.fallback)

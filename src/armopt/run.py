@@ -1,0 +1,197 @@
+"""Running the solver: one solve of a built NLP, one start, many starts.
+
+:func:`run` solves a built NLP (:class:`armopt.nlp.Built`) once from a given
+vector and returns an :class:`Outcome` with the solver's status in armopt's
+words; fatrop runs in a forked child bounded in time. :func:`run_start` is one
+start of a local solve (a free duration held first), :func:`solve_starts` many
+starts, in forked worker processes where there are several.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import signal
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import nlp, phases
+from .workers import die_with_parent
+
+IPOPT_STATUS = {
+    "Solve_Succeeded": "optimal",
+    "Solved_To_Acceptable_Level": "acceptable",
+    "Infeasible_Problem_Detected": "infeasible",
+    "Maximum_Iterations_Exceeded": "max-iterations",
+    "Maximum_CpuTime_Exceeded": "time-limit",
+    "Maximum_WallTime_Exceeded": "time-limit",
+    "Restoration_Failed": "restoration-failed",
+    "Search_Direction_Becomes_Too_Small": "step-too-small",
+    "Diverging_Iterates": "diverging",
+    "Invalid_Number_Detected": "invalid-number",
+    "Not_Enough_Degrees_Of_Freedom": "too-few-degrees-of-freedom",
+    "User_Requested_Stop": "stopped",
+    "Error_In_Step_Computation": "step-failed",
+}
+UNIFIED_STATUS = {
+    "SOLVER_RET_SUCCESS": "optimal",
+    "SOLVER_RET_LIMITED": "max-iterations",
+    "SOLVER_RET_INFEASIBLE": "infeasible",
+    "SOLVER_RET_NAN": "invalid-number",
+}
+SUCCESS = ("optimal", "acceptable")
+
+
+@dataclass
+class Outcome:
+    """One solve: the solution vector (or the last iterate), the objective, the
+    status in armopt's words (:data:`SUCCESS` when converged) and the solver's."""
+
+    x: np.ndarray
+    f: float
+    status: str
+    message: str
+    iterations: int
+    solve_time_s: float
+
+
+def status_of(solver_name: str, stats: dict) -> tuple[str, str]:
+    """The solver's statistics as armopt's status and a message in the solver's words."""
+    raw = str(stats.get("return_status", ""))
+    if solver_name == "ipopt":
+        status = IPOPT_STATUS.get(raw, "error")
+    else:
+        status = UNIFIED_STATUS.get(str(stats.get("unified_return_status", "")), "error")
+        if status == "error" and stats.get("success"):
+            status = "optimal"
+    if solver_name != "ipopt":  # fatrop's own code is a bare integer: say it in words too
+        raw = f"{stats.get('unified_return_status', '')} (return code {raw})"
+    return status, f"{solver_name}: {raw}"
+
+
+#: Run each fatrop solve in a forked child killed at ``nlp.MAX_WALL_TIME_S``
+#: (see :func:`run_in_child`; about 5 to 50 ms a solve for the fork). armopt
+#: batch's worker processes turn it off: the batch kills a worker at its own
+#: time limit, and a batch is where fatrop's speed counts.
+FATROP_IN_CHILD = True
+
+
+def run(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
+    """Solve ``built`` once with data ``p`` and bounds from ``x0``."""
+    if built.structure.solver == "fatrop" and FATROP_IN_CHILD and hasattr(os, "fork"):
+        return run_in_child(built, p, lbx, ubx, x0, nlp.MAX_WALL_TIME_S)
+    return run_here(built, p, lbx, ubx, x0)
+
+
+def run_in_child(built: nlp.Built, p, lbx, ubx, x0, limit_s: float) -> Outcome:
+    """fatrop has no wall-time limit and can spin past its iteration limit
+    (measured: a goal given in degrees, still running after 300 s). So it runs
+    in a forked child (which inherits the built solver) that is killed at
+    ``limit_s``; the outcome then says ``time-limit`` and the caller falls back
+    on IPOPT as for any failed fatrop solve."""
+    import pickle
+    import select
+
+    started = time.perf_counter()
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: solve, send the outcome, leave without clean-up
+        os.close(read_end)
+        try:
+            data = pickle.dumps(run_here(built, p, lbx, ubx, x0))
+            view = memoryview(data)
+            while view:
+                view = view[os.write(write_end, view):]
+        finally:
+            os._exit(0)
+    os.close(write_end)
+    chunks, deadline = [], time.monotonic() + limit_s
+    try:
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not select.select([read_end], [], [], remaining)[0]:
+                os.kill(pid, signal.SIGKILL)
+                return Outcome(np.asarray(x0), float("nan"), "time-limit",
+                                f"fatrop: stopped after {limit_s:g} s (its wall-time limit)", 0, time.perf_counter() - started)
+            chunk = os.read(read_end, 1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    finally:
+        os.close(read_end)
+        os.waitpid(pid, 0)
+    if not chunks:
+        return Outcome(np.asarray(x0), float("nan"), "error", "fatrop: the solve's process ended without an answer", 0, time.perf_counter() - started)
+    return pickle.loads(b"".join(chunks))
+
+
+def run_here(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
+    started = time.perf_counter()
+    try:
+        solution = built.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
+    except RuntimeError as error:  # a solver that throws (e.g. NaN in a function) returns its guess
+        return Outcome(np.asarray(x0), float("nan"), "error", f"{built.structure.solver}: {error}".splitlines()[0], 0, time.perf_counter() - started)
+    elapsed = time.perf_counter() - started
+    stats = built.solver.stats()
+    status, message = status_of(built.structure.solver, stats)
+    x = np.asarray(solution["x"]).ravel()
+    f = float(solution["f"])
+    if not np.all(np.isfinite(x)) or not math.isfinite(f):
+        status, message = "invalid-number", message + " (non-finite iterate)"
+    return Outcome(x, f, status, message, int(stats.get("iter_count", 0)), elapsed)
+
+
+def run_start(built: nlp.Built, p, lbx, ubx, x0, fixed_duration: float | None) -> Outcome:
+    """One start. With a free duration, first solve with the duration held at
+    the guess, then free it from there: the fixed-duration problem is far better
+    behaved, and its optimum is a much better guess than a quintic."""
+    if fixed_duration is None or built.structure.solver == "fatrop":
+        # fatrop's interior point takes ~1000 iterations on a duration held by
+        # equal bounds (measured on problems/free_duration.yaml); it goes free at once.
+        return run(built, p, lbx, ubx, x0)
+    T = built.last["T"]
+    held_lbx, held_ubx = lbx.copy(), ubx.copy()
+    every_T = np.concatenate([built.index["T"].ravel(), T])
+    # with phases, each phase's duration is held at its own guess
+    held_lbx[every_T] = held_ubx[every_T] = phases.held_durations(built, x0) if built.structure.phases else fixed_duration
+    first = run(built, p, held_lbx, held_ubx, x0)
+    second = run(built, p, lbx, ubx, first.x if first.status in SUCCESS else x0)
+    second.iterations += first.iterations
+    second.solve_time_s += first.solve_time_s
+    return second
+
+
+def _worker_run(args):
+    structure, deadline, *rest = args
+    if deadline is not None and time.monotonic() > deadline:
+        return None  # the search's budget is spent: this start does not run
+    return run_start(nlp.build(structure), *rest)
+
+
+def solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadline=None, hold_first=True):
+    """One outcome per guess (None for a start the ``deadline`` [time.monotonic()] cut off).
+    ``hold_first``: a free duration is first held at the guess's (see :func:`run_start`)."""
+    jobs = []
+    for guess in guesses:
+        duration = guess.duration if problem.duration.free else problem.duration.value
+        p = built.pack(problem, guess.winding, duration, margins)
+        held = guess.duration if problem.duration.free and hold_first else None
+        jobs.append((built.structure, deadline, p, lbx, ubx, built.guess_vector(problem, guess), held))
+    if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
+        # Forked workers inherit the built solver: no construction in them.
+        pool = ProcessPoolExecutor(
+            min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork"), initializer=die_with_parent, initargs=(os.getpid(),)
+        )
+        with pool:
+            return list(pool.map(_worker_run, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+    outcomes = []
+    for job in jobs:
+        if deadline is not None and time.monotonic() > deadline:
+            outcomes.append(None)
+            continue
+        outcomes.append(run_start(built, *job[2:]))
+    return outcomes
