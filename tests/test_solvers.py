@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import armopt
-from armopt import nlp
+from armopt import nlp, phases
 from armopt.planner import solve, structure_of
 
 from conftest import PROBLEMS, make_problem
@@ -13,6 +13,10 @@ from conftest import PROBLEMS, make_problem
 @pytest.mark.parametrize("path", PROBLEMS, ids=[p.stem for p in PROBLEMS])
 def test_both_solvers_reach_the_same_optimum(path, capfd):
     problem = armopt.load_problem(path)
+    if phases.active(problem):  # via points and goals: fatrop asked for is an input error (docs/phases.md)
+        with pytest.raises(armopt.ProblemError, match="solver fatrop"):
+            solve(problem, solver="fatrop", starts=1)
+        return
     ipopt = solve(problem, solver="ipopt", starts=1)
     fatrop = solve(problem, solver="fatrop", starts=1)
     assert ipopt.success and fatrop.success, (ipopt.message, fatrop.message)
