@@ -44,7 +44,7 @@ def test_the_global_search_finds_a_cheaper_class_than_a_local_solve(horizontal, 
 
 def test_the_distinct_optima_are_distinct_and_each_passes_the_audit(horizontal, horizontal_global):
     optima = [o for o in horizontal_global.search.optima if o.status in search.SUCCESS]
-    assert len(optima) >= 2
+    assert len(optima) >= 2 and optima[0].verdict == "ok"
     assert optima[0].cost == pytest.approx(horizontal_global.cost, rel=1e-12)
     for i, a in enumerate(optima):
         for b in optima[i + 1 :]:
@@ -52,9 +52,12 @@ def test_the_distinct_optima_are_distinct_and_each_passes_the_audit(horizontal, 
         assert a.cost >= optima[0].cost
         goal = search.goal_state(horizontal, np.array(a.winding) + np.array(search.base_winding(horizontal)))
         check = audit(horizontal, a.trajectory, goal)
-        # Each optimum reaches its own class's goal and meets the dynamics.
+        # Each optimum reaches its own class's goal, its reported verdict is the
+        # independent audit's, and it meets the dynamics on the problem's mesh
+        # (the plan alone is then refined to the tolerance, 1e-5 rad).
         np.testing.assert_allclose(a.trajectory.state([a.trajectory.duration])[0], goal, atol=1e-8)
-        assert check.replay_error < 1e-2, a
+        assert a.verdict == check.verdict, a
+        assert check.local_error < 1e-3, a
 
 
 def test_a_plain_reach_is_one_local_solve_and_brute_force_agrees():

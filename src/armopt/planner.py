@@ -468,9 +468,10 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     plan = _plan(fine.built, problem, outcome, chosen, build_time, fine.solve_time_s + coarse.solve_time_s, starts_info, fallback)
     plan.obstacle_margins = None if margins is None else margins.tolist()
     _mark_collision(plan)
-    for optimum in report.optima[:6]:  # for the figures: each optimum as the scheme's polynomial
+    for optimum in report.optima:  # each optimum as the scheme's polynomial (the figures, the API), and its audit's verdict
         if optimum.status in SUCCESS and optimum.outcome is not None:
             optimum.trajectory = fine.trajectory_of(optimum.outcome, optimum.guess)
+            optimum.verdict = audit(problem, optimum.trajectory, _goal_state(problem, optimum.guess.winding)).verdict
     report.time_s = time.perf_counter() - started
     plan.search = report
     if not problem.obstacles and outcome.status in SUCCESS:

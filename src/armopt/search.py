@@ -41,18 +41,26 @@ class SearchDefaults:
     #: intervals of the screening mesh (the problem's own if it has fewer)
     coarse_intervals: int = 20
     #: ... or more, to take at least this many steps per pendulum period
-    #: 2 pi sqrt((l1 + l2) / g) over the screened duration (None: no more)
-    coarse_per_period: float | None = None
+    #: 2 pi sqrt((l1 + l2) / g) over the screened duration (None: no more).
+    #: Measured on bench/global: a 3 s swing-up screened on 20 intervals ranks
+    #: its fine optima poorly (swingup_weak_fixed 21.96 against 19.57 with 40)
+    coarse_per_period: float | None = 40.0
     #: IPOPT iterations allowed to one screening start: measured on the bench
     #: set, the starts past 60 took 27% to 76% of the screen's iterations while
     #: nearly all of the ten best coarse optima converged within it
     coarse_max_iter: int = 60
     #: the screen's tolerance: its optima are polished on the problem's mesh
     coarse_tol: float = 1e-4
-    #: wall time allowed to one screening start [s]
-    coarse_max_wall_s: float = 2.0
-    #: distinct coarse optima refined on the problem's mesh
-    refine: int = 4
+    #: wall time allowed to one screening start [s]: a bound far above the
+    #: 60 iterations' need (under 0.3 s), so that the screen, and the plan, do
+    #: not depend on the machine's load (at 2 s, a loaded machine cut starts
+    #: and changed the plan of free_duration_example)
+    coarse_max_wall_s: float = 20.0
+    #: distinct coarse optima refined on the problem's mesh: the coarse costs
+    #: rank the fine ones loosely on long swings, and a fine solve from a coarse
+    #: optimum costs a few coarse starts (measured: 4 missed swingup_serial_free's
+    #: 17.72 and returned 20.33)
+    refine: int = 12
     #: ... and any other within this relative cost of the best coarse one
     refine_within: float = 0.05
     #: whole turns per joint tried around the nearest class
@@ -75,7 +83,7 @@ class SearchDefaults:
     random_spread: float = 2.0
     #: basin-hopping: the best few distinct coarse optima, each perturbed this
     #: many times (seeded) and screened again
-    hop_from: int = 6
+    hop_from: int = 10
     hops: int = 8
     #: spread of a hop's bump and wave [rad], and of its log-duration
     hop_spread: float = 1.5
@@ -580,11 +588,15 @@ class Optimum:
     #: the fine mesh's outcome (for the planner), not serialised
     outcome: object = field(default=None, repr=False)
     guess: Guess | None = field(default=None, repr=False)
-    #: its trajectory (the planner sets it for the best few, for the figures)
+    #: its trajectory on the problem's mesh (the planner sets it, for the figures)
     trajectory: object = field(default=None, repr=False)
+    #: the audit's verdict on that trajectory (``ok``, ``inaccurate``, ``violates-limits``;
+    #: the plan itself is then refined to the tolerance, the other optima are not)
+    verdict: str | None = None
 
     def to_dict(self) -> dict:
-        return {"class": list(self.winding), "duration": self.duration, "cost": self.cost, "start": self.start, "status": self.status}
+        return {"class": list(self.winding), "duration": self.duration, "cost": self.cost, "start": self.start, "status": self.status,
+                "verdict": self.verdict}
 
 
 @dataclass
