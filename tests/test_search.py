@@ -67,10 +67,11 @@ def test_a_plain_reach_is_one_local_solve_and_brute_force_agrees():
     plan = solve(problem)
     assert plan.search.reason.startswith("nothing to search")
     assert len(plan.starts) == 1
-    # Every class and shape the search would have tried, solved locally: none is cheaper.
+    # Every class within one turn per joint and every shape, solved locally: none
+    # is cheaper. (Two turns out there is a cheaper one: the next test.)
     k0 = search.base_winding(problem)
     costs, converged = [], 0
-    for winding in search.winding_classes(problem):
+    for winding in search.winding_classes(problem, turns=1, extra_rotation=None):
         for shape in search.SHAPES:
             guess = search._shaped(problem, 1.0, winding, shape, search.DEFAULTS.amplitude)
             other = solve(problem, guess=guess, solver="ipopt")
@@ -83,6 +84,25 @@ def test_a_plain_reach_is_one_local_solve_and_brute_force_agrees():
     assert converged >= 40 and len(costs) >= 20
     assert min(costs) >= plan.cost * (1 - 1e-9)
     assert plan.winding == (0, 0) and k0 == search.base_winding(problem)
+
+
+def _wound_basic_reach():
+    return solve(make_problem(), guess=search._shaped(make_problem(), 1.0, (-1, -2), "straight", search.DEFAULTS.amplitude), solver="ipopt")
+
+
+def test_the_basic_reach_has_a_cheaper_class_two_turns_out():
+    """The basic reach's class (-1, -2) (the elbow wound once backwards) has an
+    accurate optimum of 105.07, below the direct reach's 110.99."""
+    direct, wound = solve(make_problem(search={"mode": "local"})), _wound_basic_reach()
+    assert wound.success and direct.success and wound.audit.accurate
+    assert wound.winding == (-1, -2) and wound.cost < direct.cost * 0.97
+
+
+@pytest.mark.xfail(strict=True, reason="known gap (issue 10): has_alternatives judges classes by their guesses' "
+                   "cost to follow, and the basic reach's class (-1, -2) looks 10x costlier than it is")
+def test_the_basic_reach_default_finds_its_cheaper_class():
+    """Strict: this fails (XPASS) once the default finds the class above."""
+    assert solve(make_problem()).cost <= _wound_basic_reach().cost * (1 + 1e-6)
 
 
 def test_the_elbow_range_excludes_classes_and_holds_densely():
@@ -131,7 +151,14 @@ def test_winding_classes_are_per_joint():
     classes = search.winding_classes(problem)
     assert (0, 0) == classes[0]
     assert any(a != b for a, b in classes)  # the elbow can make a net turn
-    assert len(classes) == 9
+    assert (-1, -2) in classes  # two turns of q2: the basic reach's cheapest class
+    # Within two turns per joint, only those within two extra turns of total rotation.
+    start = problem.start.state[:2]
+    rotation = [float(np.abs(search.goal_state(problem, c)[:2] - start).sum()) for c in classes]
+    assert rotation == sorted(rotation) and rotation[-1] <= rotation[0] + 4 * math.pi + 1e-9
+    every = [(a, b) for a in range(-2, 3) for b in range(-2, 3)]
+    left_out = [c for c in every if c not in classes]
+    assert left_out and all(float(np.abs(search.goal_state(problem, c)[:2] - start).sum()) > rotation[0] + 4 * math.pi for c in left_out)
 
 
 def test_guess_shapes_keep_the_end_states():

@@ -64,10 +64,13 @@ class SearchDefaults:
     #: ... and any other within this relative cost of the best coarse one
     refine_within: float = 0.05
     #: whole turns per joint tried around the nearest class
-    turns: int = 1
+    turns: int = 2
     #: ... of which only the classes whose total rotation |dq1| + |dq2| is within
-    #: this of the least are kept [rad] (None: all of them)
-    extra_rotation: float | None = None
+    #: this of the least are kept [rad] (None: all of them). Measured on
+    #: bench/global: the best plans of two_obstacles_fixed and serial_free_velocity
+    #: turn q2 twice backwards (class (-1, -2)), which one turn never tries;
+    #: all 25 classes of two turns would nearly triple the screen
+    extra_rotation: float | None = 4 * math.pi
     #: amplitude of the shaped starts [rad]
     amplitude: float = 2.0
     #: durations of a free window screened (log-spaced, end points included)
