@@ -119,10 +119,16 @@ def test_free_duration_is_no_worse_than_any_fixed_duration():
         fixed = solve(make_problem(duration=T), starts=2)
         assert fixed.success
         assert free.cost <= fixed.effort + weight * T + 1e-6 * free.cost, T
-    # Distinct local optima were found and reported; the best is kept (and then
-    # refined: the search's costs are on the problem's mesh, as is the first one refined).
+    # Distinct local optima were found and reported; the plan is one of them,
+    # refined (the search's costs are on the problem's mesh), and when the best
+    # on the mesh moved in its refinement, no rival refined cheaper.
     assert free.search.distinct >= 2
-    assert free.refinement["meshes"][0]["cost"] == min(o.cost for o in free.search.optima if o.status == "optimal")
+    on_mesh = [o.cost for o in free.search.optima if o.status == "optimal"]
+    assert any(abs(free.refinement["meshes"][0]["cost"] - c) <= 1e-9 * c for c in on_mesh)
+    if free.search.refined:
+        assert free.cost <= min(r["cost"] for r in free.search.refined if r["status"] == "optimal") * (1 + 1e-9)
+    else:
+        assert free.refinement["meshes"][0]["cost"] == min(on_mesh)
 
 
 def test_an_active_torque_limit_holds_densely():
