@@ -381,7 +381,7 @@ def _solve_mesh(
         plan = _solve_local(problem, solver, starts if mode == "local" else None, workers, guess, options, warm_start, expand, reuse)
         plan.search = search.SearchReport(
             mode=mode if guess is None else "guess",
-            reason=None if mode == "local" or guess is not None else "nothing to search: one class, and its direct reach is clearly the cheapest",
+            reason=None if mode == "local" or guess is not None else "nothing to search: no other class or shape is competitive to follow (a guess-based judgement; docs/search.md, Known limits)",
             starts_run=len(plan.starts), converged=sum(s.status in SUCCESS for s in plan.starts),
             optima=[], coarse_intervals=plan.intervals, time_s=plan.solve_time_s, seed=seed,
         )
