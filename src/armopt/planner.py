@@ -327,18 +327,15 @@ def solve(
     status ``collision`` and ``success`` false (docs/collision.md).
     """
     problem = as_problem(problem)  # a Problem, a problem file's data as a mapping, or a path
-    arguments = dict(
-        solver=solver, starts=starts, workers=workers, guess=guess, solver_options=solver_options,
-        warm_start=warm_start, expand=expand, reuse=reuse, mode=mode, seed=seed, budget_s=budget_s,
-    )
-    plan = _solve_mesh(problem, **arguments)
+    request = _Request(solver, starts, workers, guess, solver_options, warm_start, expand, reuse, mode, seed, budget_s)
+    plan = _solve_mesh(problem, request)
     refined = problem
     for _ in range(MESH_REFINEMENTS):
         if plan.status != "collision":
             break
         transcription = refined.transcription
         refined = refined.with_changes(transcription=replace(transcription, intervals=2 * transcription.intervals))
-        again = _solve_mesh(refined, **{**arguments, "warm_start": None})
+        again = _solve_mesh(refined, replace(request, warm_start=None))
         again.solve_time_s += plan.solve_time_s
         again.message += (
             f" (mesh refined from {problem.transcription.intervals} to {refined.transcription.intervals} intervals:"
@@ -348,46 +345,48 @@ def solve(
     return plan
 
 
-def _solve_mesh(
-    problem: Problem,
-    *,
-    solver: str | None = None,
-    starts: int | None = None,
-    workers: int | None = None,
-    guess: Guess | None = None,
-    solver_options: dict | None = None,
-    warm_start: "Plan | None" = None,
-    expand: bool = False,
-    reuse: bool = False,
-    mode: str | None = None,
-    seed: int | None = None,
-    budget_s: float | None = None,
-) -> Plan:
-    """One mesh of :func:`solve` (the same arguments)."""
-    settings = problem.search
-    mode = mode or settings.mode
+@dataclass(frozen=True)
+class _Request:
+    """:func:`solve`'s keyword arguments, as given (None: the problem's or the default)."""
+
+    solver: str | None
+    starts: int | None
+    workers: int | None
+    guess: Guess | None
+    solver_options: dict | None
+    warm_start: "Plan | None"
+    expand: bool
+    reuse: bool
+    mode: str | None
+    seed: int | None
+    budget_s: float | None
+
+
+def _solve_mesh(problem: Problem, request: _Request) -> Plan:
+    """One mesh of :func:`solve`."""
+    r, settings = request, problem.search
+    mode = r.mode or settings.mode
     if mode not in search.MODES:
         raise ValueError(f"mode must be one of {search.MODES}, got {mode!r}")
-    starts = starts if starts is not None else settings.starts
-    seed = settings.seed if seed is None else seed
-    budget = budget_s if budget_s is not None else (settings.budget_s or search.DEFAULTS.budget_s)
-    options = tuple(sorted((solver_options or {}).items()))
-    if workers is None:
-        workers = os.cpu_count() or 1
+    starts = r.starts if r.starts is not None else settings.starts
+    seed = settings.seed if r.seed is None else r.seed
+    budget = r.budget_s if r.budget_s is not None else (settings.budget_s or search.DEFAULTS.budget_s)
+    options = tuple(sorted((r.solver_options or {}).items()))
+    workers = r.workers if r.workers is not None else (os.cpu_count() or 1)
     if phases.active(problem):
         mode = "local"  # the search's coarse mesh would not keep the phases (docs/phases.md)
-    reason = None if (guess is not None or mode == "local") else search.has_alternatives(problem)
+    reason = None if (r.guess is not None or mode == "local") else search.has_alternatives(problem)
     if reason is None:
-        plan = _solve_local(problem, solver, starts if mode == "local" else None, workers, guess, options, warm_start, expand, reuse)
+        plan = _solve_local(problem, r.solver, starts if mode == "local" else None, workers, r.guess, options, r.warm_start, r.expand, r.reuse)
         plan.search = search.SearchReport(
-            mode=mode if guess is None else "guess",
-            reason=None if mode == "local" or guess is not None else "nothing to search: no other class or shape is competitive to follow (a guess-based judgement; docs/search.md, Known limits)",
+            mode=mode if r.guess is None else "guess",
+            reason=None if mode == "local" or r.guess is not None else "nothing to search: no other class or shape is competitive to follow (a guess-based judgement; docs/search.md, Known limits)",
             starts_run=len(plan.starts), converged=sum(s.status in SUCCESS for s in plan.starts),
             optima=[], coarse_intervals=plan.intervals, time_s=plan.solve_time_s, seed=seed,
         )
         return _refined(problem, plan)  # accuracy (issue 13): refine the plan's mesh to the tolerance
-    plan = _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason)
-    return _refined_best(problem, plan)
+    plan, rivals = _solve_global(problem, r.solver, starts, workers, options, r.warm_start, r.expand, r.reuse, seed, budget, reason)
+    return _refined_best(problem, plan, rivals)
 
 
 #: When refining the best optimum to the tolerance moves its cost by more than
@@ -399,10 +398,10 @@ def _solve_mesh(
 RIVALS_MOVED, RIVALS_WITHIN, RIVALS = 1e-3, 0.3, 3
 
 
-def _refined_best(problem: Problem, plan: Plan) -> Plan:
+def _refined_best(problem: Problem, plan: Plan, rivals: list) -> Plan:
     """The global search's plan on a mesh refined to the tolerance, and its
-    rivals too when the refinement changed the ranking's premise (see RIVALS_MOVED)."""
-    rivals = plan.__dict__.pop("_rivals", [])
+    ``rivals`` (functions that make their plans) too when the refinement
+    changed the ranking's premise (see RIVALS_MOVED)."""
     best = _refined(problem, plan)
     if not (problem.transcription.refine and plan.converged and rivals):
         return best
@@ -433,7 +432,9 @@ def _rank(outcome: Outcome) -> tuple:
     return (outcome.status not in SUCCESS, outcome.f if math.isfinite(outcome.f) else np.inf)
 
 
-def _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason) -> Plan:
+def _solve_global(problem, solver, starts, workers, options, warm_start, expand, reuse, seed, budget, reason) -> tuple[Plan, list]:
+    """The global search's plan on the problem's mesh, and its rivals for
+    :func:`_refined_best`: functions that make their plans, only if asked."""
     started = time.perf_counter()
     fine_solver = choose_solver(problem, solver, starts=1, reuse=reuse)
     fine = LocalSolve(problem, structure_of(problem, fine_solver, options, expand))
@@ -474,12 +475,12 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
             optimum.verdict = audit(problem, optimum.trajectory, _goal_state(problem, optimum.guess.winding)).verdict
     report.time_s = time.perf_counter() - started
     plan.search = report
+    rivals = []
     if not problem.obstacles and outcome.status in SUCCESS:
-        # Plans of the rivals, made only if the refinement asks for them (_refined_best).
         within = outcome.f + RIVALS_WITHIN * max(1.0, abs(outcome.f))
-        rivals = [(o, g) for o, g in ranked[1:] if o is not outcome and o.status in SUCCESS and o.f <= within][:RIVALS]
-        plan._rivals = [functools.partial(_plan, fine.built, problem, o, g, 0.0, o.solve_time_s, starts_info, fallback) for o, g in rivals]
-    return plan
+        close = [(o, g) for o, g in ranked[1:] if o is not outcome and o.status in SUCCESS and o.f <= within][:RIVALS]
+        rivals = [functools.partial(_plan, fine.built, problem, o, g, 0.0, o.solve_time_s, starts_info, fallback) for o, g in close]
+    return plan, rivals
 
 
 def _solve_local(problem, solver, starts, workers, guess, options, warm_start, expand, reuse) -> Plan:
