@@ -67,3 +67,20 @@ def still_running(processes, timeout=20.0):
         if not alive or time.monotonic() > deadline:
             return alive
         time.sleep(0.1)
+
+
+def kill_and_find_orphans(process, workers):
+    """Kill ``process`` alone (SIGKILL, not its group), then return those of its
+    ``workers`` still running; the whole group is killed afterwards either way."""
+    import os
+    import signal
+
+    try:
+        process.kill()
+        process.wait(timeout=30)
+        return still_running(workers)
+    finally:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass

@@ -28,7 +28,7 @@ from armopt.errors import BatchError, excerpt
 from armopt.problem import MAX_NAME_BYTES, as_problem, parse_problem
 from armopt.sweep import expand, load_points
 
-from conftest import ROOT, children, still_running
+from conftest import ROOT, children, kill_and_find_orphans, still_running
 
 MEMORY_CAP = 2 * 1024**3  # [bytes] address space of each capped subprocess
 
@@ -613,18 +613,10 @@ def _start_long_batch(tmp_path, num=200):
 
 def test_low_workers_die_with_a_killed_batch(tmp_path):
     process, out = _start_long_batch(tmp_path)
-    try:
-        workers = children(process.pid)
-        assert len(workers) >= 2
-        process.kill()  # the main process only, not its group
-        process.wait(timeout=30)
-        alive = still_running(workers)
-        assert not alive, f"orphaned workers: {[p.pid for p in alive]}"
-    finally:
-        try:
-            os.killpg(process.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+    workers = children(process.pid)
+    alive = kill_and_find_orphans(process, workers)  # the main process only, not its group
+    assert len(workers) >= 2
+    assert not alive, f"orphaned workers: {[p.pid for p in alive]}"
     with (out / "batch.csv").open() as stream:  # what was recorded stays valid
         rows = list(csv.DictReader(stream))
     assert rows and all(r["status"] == "optimal" for r in rows)

@@ -15,7 +15,7 @@ from armopt import search
 from armopt.audit import audit
 from armopt.planner import solve
 
-from conftest import ROOT, children, make_problem, still_running
+from conftest import ROOT, children, kill_and_find_orphans, make_problem
 
 HORIZONTAL = ROOT / "problems" / "horizontal.yaml"
 
@@ -221,8 +221,6 @@ def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path):
 
 
 def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):
-    import os
-    import signal
     import time
 
     pytest.importorskip("psutil")
@@ -233,22 +231,14 @@ def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):
         "armopt.solve(p, workers=2, starts=400)\n"
     )
     process = subprocess.Popen([sys.executable, str(script)], start_new_session=True)
-    try:
-        deadline = time.monotonic() + 120
-        workers = []
-        while time.monotonic() < deadline and len(workers) < 2:
-            time.sleep(0.2)
-            workers = children(process.pid)
-        assert len(workers) >= 2, "the search's workers did not start"
-        process.kill()  # the main process only
-        process.wait(timeout=30)
-        alive = still_running(workers)
-        assert not alive, f"orphaned workers: {[w.pid for w in alive]}"
-    finally:
-        try:
-            os.killpg(process.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+    deadline = time.monotonic() + 120
+    workers = []
+    while time.monotonic() < deadline and len(workers) < 2:
+        time.sleep(0.2)
+        workers = children(process.pid)
+    alive = kill_and_find_orphans(process, workers)  # the main process only
+    assert len(workers) >= 2, "the search's workers did not start"
+    assert not alive, f"orphaned workers: {[w.pid for w in alive]}"
 
 
 def test_a_second_refinement_reuses_the_screen(horizontal):
