@@ -239,6 +239,8 @@ def _build(structure: Structure, function_options: dict) -> Built:
 
     options = _solver_options(structure, nlp.equality)
     for key, value in structure.options:
+        if key == "max_wall_time" and structure.solver == "fatrop":
+            continue  # fatrop has no such option: armopt.run bounds it (run.wall_limit)
         options[structure.solver][key] = value
     if nlp.derivatives is not None:
         if structure.solver == "fatrop":

@@ -14,13 +14,12 @@ import multiprocessing
 import os
 import signal
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import nlp, phases
-from .workers import die_with_parent
+from .workers import fork_map
 
 IPOPT_STATUS = {
     "Solve_Succeeded": "optimal",
@@ -73,7 +72,8 @@ def status_of(solver_name: str, stats: dict) -> tuple[str, str]:
     return status, f"{solver_name}: {raw}"
 
 
-#: Run each fatrop solve in a forked child killed at ``nlp.MAX_WALL_TIME_S``
+#: Run each fatrop solve in a forked child killed at its wall-time limit
+#: (:func:`wall_limit`: ``max_wall_time``, else ``nlp.MAX_WALL_TIME_S``)
 #: (see :func:`run_in_child`; about 5 to 50 ms a solve for the fork). armopt
 #: batch's worker processes turn it off: the batch kills a worker at its own
 #: time limit, and a batch is where fatrop's speed counts.
@@ -83,7 +83,7 @@ FATROP_IN_CHILD = True
 def run(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
     """Solve ``built`` once with data ``p`` and bounds from ``x0``."""
     if built.structure.solver == "fatrop" and FATROP_IN_CHILD and hasattr(os, "fork"):
-        return run_in_child(built, p, lbx, ubx, x0, nlp.MAX_WALL_TIME_S)
+        return run_in_child(built, p, lbx, ubx, x0, wall_limit(built.structure))
     return run_here(built, p, lbx, ubx, x0)
 
 
@@ -172,6 +172,28 @@ def _worker_run(args):
     return run_start(nlp.build(structure), *rest)
 
 
+def _pooled_run(args):
+    """A start in a :func:`armopt.workers.fork_map` worker, which bounds it in time:
+    fatrop runs right there, not in a child of its own."""
+    global FATROP_IN_CHILD
+    FATROP_IN_CHILD = False
+    return _worker_run(args)
+
+
+def wall_limit(structure: nlp.Structure) -> float:
+    """The wall time [s] one solve of ``structure`` may take: its ``max_wall_time``
+    option (IPOPT keeps to it; fatrop, which has none, is stopped at it), else
+    ``nlp.MAX_WALL_TIME_S``."""
+    return float(dict(structure.options).get("max_wall_time", nlp.MAX_WALL_TIME_S))
+
+
+def _stopped(job, limit_s: float | None) -> Outcome:
+    structure, x0 = job[0], job[5]
+    said = f"stopped after {limit_s:g} s (its wall-time limit)" if limit_s is not None else "the solve's process ended without an answer"
+    return Outcome(np.asarray(x0), float("nan"), "time-limit" if limit_s is not None else "error",
+                   f"{structure.solver}: {said}", 0, limit_s or 0.0)
+
+
 def solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadline=None, hold_first=True):
     """One outcome per guess (None for a start the ``deadline`` [time.monotonic()] cut off).
     ``hold_first``: a free duration is first held at the guess's (see :func:`run_start`)."""
@@ -183,11 +205,10 @@ def solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadl
         jobs.append((built.structure, deadline, p, lbx, ubx, built.guess_vector(problem, guess), held))
     if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
         # Forked workers inherit the built solver: no construction in them.
-        pool = ProcessPoolExecutor(
-            min(workers, len(jobs)), mp_context=multiprocessing.get_context("fork"), initializer=die_with_parent, initargs=(os.getpid(),)
-        )
-        with pool:
-            return list(pool.map(_worker_run, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+        # IPOPT keeps to its own wall-time limit; fatrop, which has none, is
+        # bounded by the pool (its worker killed at the limit).
+        limit = wall_limit(built.structure) if built.structure.solver == "fatrop" else None
+        return fork_map(_pooled_run, jobs, workers, limit, _stopped)
     outcomes = []
     for job in jobs:
         if deadline is not None and time.monotonic() > deadline:

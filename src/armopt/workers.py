@@ -19,3 +19,171 @@ def die_with_parent(parent: int) -> None:
             pass
     if os.getppid() != parent:  # the parent died before the line above
         os._exit(0)
+
+
+# The work of the current :func:`fork_map`, inherited by its forked workers
+# (so that neither the function nor its items, which may hold built solvers,
+# are ever pickled: only their indices go out, and the results come back).
+_WORK: tuple | None = None
+
+
+def _serve(jobs: int, results: int) -> None:
+    """A worker's loop: read an item's index, send back its pickled result; stop at EOF."""
+    import pickle
+
+    fn, items = _WORK
+    while True:
+        index = _read_exactly(jobs, 4)
+        if index is None:
+            return
+        try:
+            reply = ("ok", fn(items[int.from_bytes(index, "little")]))
+        except BaseException as error:  # noqa: BLE001 - said to the parent, which raises it
+            reply = ("error", f"{type(error).__name__}: {error}")
+        data = pickle.dumps(reply)
+        _write_all(results, len(data).to_bytes(8, "little") + data)
+
+
+def _read_exactly(fd: int, n: int) -> bytes | None:
+    chunks, got = [], 0
+    while got < n:
+        chunk = os.read(fd, n - got)
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        got += len(chunk)
+    return b"".join(chunks)
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+class _Worker:
+    def __init__(self, parent: int):
+        job_read, self.jobs = os.pipe()
+        self.results, result_write = os.pipe()
+        self.pid = os.fork()
+        if self.pid == 0:  # the worker: serve until the parent closes the job pipe
+            code = 0
+            try:
+                os.close(self.jobs)
+                os.close(self.results)
+                die_with_parent(parent)
+                signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+                _serve(job_read, result_write)
+            except BaseException:  # noqa: BLE001
+                code = 1
+            finally:
+                os._exit(code)
+        os.close(job_read)
+        os.close(result_write)
+        self.index, self.started, self.buffer = None, 0.0, b""
+
+    def give(self, index: int) -> None:
+        import time
+
+        self.index, self.started, self.buffer = index, time.monotonic(), b""
+        _write_all(self.jobs, index.to_bytes(4, "little"))
+
+    def reply(self):
+        """Read what is there; the (status, value) reply once whole, else None.
+        Raises EOFError if the worker died."""
+        import pickle
+
+        chunk = os.read(self.results, 1 << 20)
+        if not chunk:
+            raise EOFError
+        self.buffer += chunk
+        if len(self.buffer) >= 8 and len(self.buffer) - 8 >= int.from_bytes(self.buffer[:8], "little"):
+            size = int.from_bytes(self.buffer[:8], "little")
+            reply, self.buffer = pickle.loads(self.buffer[8 : 8 + size]), b""
+            self.index = None
+            return reply
+        return None
+
+    def stop(self, kill: bool = False) -> None:
+        for fd in (self.jobs, self.results):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        if kill:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        try:
+            os.waitpid(self.pid, 0)
+        except ChildProcessError:
+            pass
+
+
+def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_out=None) -> list:
+    """``[fn(item) for item in items]``, in up to ``workers`` forked processes
+    where there are several of both (the results must pickle), else here.
+
+    The workers inherit this process's memory (its built NLPs: nothing is
+    pickled on the way out) and die with it. ``limit_s``: an item still running
+    after that long [s] has its worker killed (and replaced), and its result is
+    ``timed_out(item, limit_s)``: the bound on a solver that has none of its own
+    (so is a worker's crash, as ``timed_out(item, None)``).
+    Here, in one process, ``fn`` must bound itself."""
+    global _WORK
+    import multiprocessing
+    import select
+    import time
+
+    items = list(items)
+    if workers <= 1 or len(items) <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        return [fn(item) for item in items]
+    _WORK = (fn, items)
+    parent = os.getpid()
+    results: list = [None] * len(items)
+    pending = list(range(len(items)))[::-1]
+    pool: list[_Worker] = []
+    try:
+        pool = [_Worker(parent) for _ in range(min(workers, len(items)))]
+        for worker in pool:
+            worker.give(pending.pop())
+        while any(w.index is not None for w in pool):
+            busy = [w for w in pool if w.index is not None]
+            wait = None
+            if limit_s is not None:
+                wait = max(0.0, min(w.started + limit_s for w in busy) - time.monotonic())
+            ready = select.select([w.results for w in busy], [], [], wait)[0]
+            now = time.monotonic()
+            for k, worker in enumerate(pool):
+                if worker.index is None:
+                    continue
+                index = worker.index
+                if worker.results in ready:
+                    try:
+                        reply = worker.reply()
+                    except EOFError:  # the worker died (a crash in the solver)
+                        if timed_out is None:
+                            raise RuntimeError("a worker process ended without an answer") from None
+                        worker.stop()
+                        worker = pool[k] = _Worker(parent)
+                        reply = ("ok", timed_out(items[index], None))
+                    if reply is None:
+                        continue
+                    status, value = reply
+                    if status == "error":
+                        raise RuntimeError(f"in a worker process: {value}")
+                    results[index] = value
+                elif limit_s is not None and now - worker.started >= limit_s:
+                    worker.stop(kill=True)
+                    worker = pool[k] = _Worker(parent)
+                    results[index] = timed_out(items[index], limit_s)
+                else:
+                    continue
+                if pending:
+                    worker.give(pending.pop())
+        return results
+    finally:
+        for worker in pool:
+            worker.stop(kill=True)
+        _WORK = None

@@ -1,0 +1,72 @@
+"""The forked worker pool (armopt.workers.fork_map) that runs the search's
+starts and polishes: results in order, a bound in time on every item, a
+crashed worker replaced, and nothing left running."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+from armopt.workers import fork_map
+
+
+def _square(x):
+    return x * x
+
+
+def test_results_come_back_in_order_from_several_workers():
+    items = list(range(23))
+    assert fork_map(_square, items, 2) == [x * x for x in items]
+    assert fork_map(_square, items, 1) == [x * x for x in items]  # here, in this process
+
+
+def test_the_workers_inherit_unpicklable_work_and_return_what_pickles():
+    lock = __import__("threading").Lock()  # cannot be pickled: the items never are
+    items = [(lock, k) for k in range(4)]
+    pids = fork_map(lambda item: (item[1], os.getpid()), items, 2)
+    assert [k for k, _ in pids] == [0, 1, 2, 3]
+    assert all(pid != os.getpid() for _, pid in pids)
+
+
+def _sleepy(seconds):
+    time.sleep(seconds)
+    return seconds
+
+
+def test_an_item_past_the_limit_is_stopped_and_the_rest_run():
+    started = time.monotonic()
+    out = fork_map(_sleepy, [0.0, 30.0, 0.0, 0.0], 2, limit_s=1.0, timed_out=lambda item, limit: ("stopped", item, limit))
+    assert out == [0.0, ("stopped", 30.0, 1.0), 0.0, 0.0]
+    assert time.monotonic() - started < 10.0  # the 30 s item did not run out
+
+
+def _crash(x):
+    if x == 1:
+        os._exit(3)  # a solver that takes its process down
+    return x
+
+
+def test_a_crashed_worker_is_replaced_and_its_item_reported():
+    out = fork_map(_crash, [0, 1, 2, 3], 2, timed_out=lambda item, limit: ("lost", item, limit))
+    assert out == [0, ("lost", 1, None), 2, 3]
+
+
+def _fails(x):
+    raise ValueError(f"bad item {x}")
+
+
+def test_an_exception_in_a_worker_is_raised_here():
+    with pytest.raises(RuntimeError, match="ValueError: bad item"):
+        fork_map(_fails, [1, 2], 2)
+
+
+def test_no_worker_outlives_the_map():
+    import psutil
+
+    before = {p.pid for p in psutil.Process().children()}
+    pids = fork_map(lambda x: os.getpid(), list(range(8)), 2)
+    assert set(pids) and not set(pids) & before
+    alive = [p for p in psutil.Process().children() if p.pid in set(pids)]
+    assert not alive  # each worker was stopped and reaped
