@@ -34,6 +34,7 @@ from . import search
 from .run import IPOPT_STATUS, SUCCESS, UNIFIED_STATUS, Outcome, run, solve_starts  # noqa: F401 (re-exported)
 from .search import Guess, _goal_state, base_winding, candidate_guesses
 from .trajectory import Trajectory
+from .workers import fork_map
 
 #: a converged plan whose audit finds it misses its tolerance, or a limit between the nodes
 VERDICT_STATUS = ("inaccurate", "violates-limits")
@@ -241,36 +242,65 @@ class LocalSolve:
         duration = self.duration_of(outcome)
         return self.built.trajectory(outcome.x, self.built.pack(self.problem, guess.winding, duration), duration)
 
-    def solve_from(self, source: "LocalSolve", outcome, guess: Guess) -> Outcome:
-        """Solve starting from ``source``'s solution (another mesh), interpolated
-        by its own polynomials; a free duration starts free at that solution's."""
-        trajectory = source.trajectory_of(outcome, guess)
-        duration = trajectory.duration
+    def polish(self, source: "LocalSolve", pairs: list, workers: int = 1) -> list[Outcome]:
+        """Each ``(guess, outcome)`` of ``source`` (another mesh) solved on this
+        structure from that solution, interpolated by its own polynomials (a free
+        duration starts free at that solution's); from the guess itself when
+        that fails, or when the outcome is ``None``. In up to ``workers``
+        processes, each solve at most :data:`POLISH_MAX_ITER` iterations."""
+        options = dict(self.structure.options)
+        options["max_iter"] = min(int(options.get("max_iter", POLISH_MAX_ITER)), POLISH_MAX_ITER)
+        capped = LocalSolve(self.problem, replace(self.structure, options=tuple(sorted(options.items()))), self.hold_first)
+        self.build_time_s += capped.build_time_s
+        outcomes = fork_map(functools.partial(_polish_one, capped, source), pairs, workers)
+        self.solve_time_s += sum(o.solve_time_s for o in outcomes)
+        return outcomes
 
-        def sample(t):
-            t = np.clip(t, 0.0, duration)
-            return trajectory.state(t), trajectory.state_rate(t)[:, 2:], trajectory.torque(t)
 
-        x0 = self.built.initial_vector(sample, duration, self.built.mesh(self.problem), self.problem)
-        p = self.built.pack(self.problem, guess.winding, duration if self.problem.duration.free else self.problem.duration.value)
-        result = run(self.built, p, self.lbx, self.ubx, x0)
-        self.solve_time_s += result.solve_time_s
-        return result
+#: The iterations of one polishing solve: measured on bench/global, the
+#: converged ones took at most 89 (from a coarse optimum or the local solve's
+#: guess); the local solve's guess of obstacle_mars_free spun 626 and failed.
+POLISH_MAX_ITER = 150
+
+
+def _polish_one(fine: LocalSolve, source: LocalSolve, pair) -> Outcome:
+    guess, outcome = pair
+    from_guess = lambda: solve_starts(fine.built, fine.problem, [guess], fine.lbx, fine.ubx, 1, hold_first=fine.hold_first)[0]
+    if outcome is None:
+        return from_guess()
+    trajectory = source.trajectory_of(outcome, guess)
+    duration = trajectory.duration
+
+    def sample(t):
+        t = np.clip(t, 0.0, duration)
+        return trajectory.state(t), trajectory.state_rate(t)[:, 2:], trajectory.torque(t)
+
+    problem = fine.problem
+    x0 = fine.built.initial_vector(sample, duration, fine.built.mesh(problem), problem)
+    p = fine.built.pack(problem, guess.winding, duration if problem.duration.free else problem.duration.value)
+    result = run(fine.built, p, fine.lbx, fine.ubx, x0)
+    if result.status not in SUCCESS:
+        # The coarse optimum did not carry over: the guess itself on the fine mesh.
+        again = from_guess()
+        again.solve_time_s += result.solve_time_s
+        return again
+    return result
 
 
 def _coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
     """The screening mesh: few intervals, explicit dynamics (fewest iterations),
-    IPOPT (fatrop can spin past its iteration limit on wild starts: measured on
-    a goal given in degrees), a loose tolerance and few iterations: the
-    refinement on the problem's mesh does the polishing."""
+    the screen's solver (fatrop: 1.7x faster a screen than IPOPT, measured on
+    bench/global; it can spin past its iteration limit on wild starts, so the
+    screen's workers are stopped at ``coarse_max_wall_s``), a loose tolerance
+    and few iterations: the refinement on the problem's mesh does the polishing."""
     from dataclasses import replace
 
     return replace(
         fine,
         intervals=min(fine.intervals, search.coarse_intervals(problem)),
         dynamics="explicit",
-        solver="ipopt",
-        options=tuple(sorted(search.DEFAULTS.coarse_options().items())),
+        solver=search.DEFAULTS.coarse_solver,
+        options=tuple(sorted(search.DEFAULTS.coarse_options(search.DEFAULTS.coarse_solver).items())),
         jit=False,
         expand=False,
     )
@@ -386,7 +416,7 @@ def _solve_mesh(problem: Problem, request: _Request) -> Plan:
         )
         return _refined(problem, plan)  # accuracy (issue 13): refine the plan's mesh to the tolerance
     plan, rivals = _solve_global(problem, r.solver, starts, workers, options, r.warm_start, r.expand, r.reuse, seed, budget, reason)
-    return _refined_best(problem, plan, rivals)
+    return _refined_best(problem, plan, rivals, workers)
 
 
 #: When refining the best optimum to the tolerance moves its cost by more than
@@ -398,10 +428,10 @@ def _solve_mesh(problem: Problem, request: _Request) -> Plan:
 RIVALS_MOVED, RIVALS_WITHIN, RIVALS = 1e-3, 0.3, 3
 
 
-def _refined_best(problem: Problem, plan: Plan, rivals: list) -> Plan:
+def _refined_best(problem: Problem, plan: Plan, rivals: list, workers: int = 1) -> Plan:
     """The global search's plan on a mesh refined to the tolerance, and its
-    ``rivals`` (functions that make their plans) too when the refinement
-    changed the ranking's premise (see RIVALS_MOVED)."""
+    ``rivals`` (functions that make their plans) too, in up to ``workers``
+    processes, when the refinement changed the ranking's premise (see RIVALS_MOVED)."""
     best = _refined(problem, plan)
     if not (problem.transcription.refine and plan.converged and rivals):
         return best
@@ -409,11 +439,9 @@ def _refined_best(problem: Problem, plan: Plan, rivals: list) -> Plan:
         return best  # the mesh ranked the optima as accurate plans would
     started = time.perf_counter()
     tried = [{"class": list(plan.winding), "cost_on_mesh": plan.cost, "cost": best.cost, "intervals": best.intervals, "status": best.status}]
-    for make in rivals:
-        rival = make()
-        if not rival.converged:  # converged, if perhaps inaccurate on this mesh
+    for rival, accurate in fork_map(functools.partial(_rival_refined, problem), rivals, workers):
+        if accurate is None:  # converged, if perhaps inaccurate on this mesh
             continue
-        accurate = _refined(problem, rival)
         tried.append({"class": list(rival.winding), "cost_on_mesh": rival.cost, "cost": accurate.cost, "intervals": accurate.intervals, "status": accurate.status})
         if accurate.success and (not best.success or accurate.cost < best.cost):
             accurate.search, accurate.starts = plan.search, plan.starts
@@ -425,6 +453,12 @@ def _refined_best(problem: Problem, plan: Plan, rivals: list) -> Plan:
         plan.search.refined = tried
         plan.search.time_s += time.perf_counter() - started
     return best
+
+
+def _rival_refined(problem: Problem, make) -> tuple:
+    """A rival's plan, and that plan refined to the tolerance (None if it did not converge)."""
+    rival = make()
+    return rival, (_refined(problem, rival) if rival.converged else None)
 
 
 def _rank(outcome: Outcome) -> tuple:

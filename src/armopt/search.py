@@ -56,6 +56,9 @@ class SearchDefaults:
     #: not depend on the machine's load (at 2 s, a loaded machine cut starts
     #: and changed the plan of free_duration_example)
     coarse_max_wall_s: float = 20.0
+    #: the screen's solver: ``fatrop`` (in workers that the pool stops at
+    #: ``coarse_max_wall_s``) or ``ipopt``
+    coarse_solver: str = "fatrop"
     #: distinct coarse optima refined on the problem's mesh: the coarse costs
     #: rank the fine ones loosely on long swings, and a fine solve from a coarse
     #: optimum costs a few coarse starts (measured: 4 missed swingup_serial_free's
@@ -97,14 +100,13 @@ class SearchDefaults:
     distinct_rel: float = 1e-6
 
 
-    def coarse_options(self) -> dict:
-        """IPOPT's options for a screening start."""
-        return {
-            "max_iter": self.coarse_max_iter,
-            "tol": self.coarse_tol,
-            "acceptable_tol": 10 * self.coarse_tol,
-            "max_wall_time": self.coarse_max_wall_s,
-        }
+    def coarse_options(self, solver: str = "ipopt") -> dict:
+        """The solver's options for a screening start (``max_wall_time``: IPOPT
+        keeps to it, armopt.run stops fatrop at it)."""
+        options = {"max_iter": self.coarse_max_iter, "tol": self.coarse_tol, "max_wall_time": self.coarse_max_wall_s}
+        if solver == "ipopt":
+            options["acceptable_tol"] = 10 * self.coarse_tol
+        return options
 
 
 DEFAULTS = SearchDefaults()
@@ -570,7 +572,10 @@ class LocalSolver(Protocol):
 
     def solve_guesses(self, guesses: list[Guess], workers: int, deadline: float | None) -> list: ...
 
-    def solve_from(self, source: "LocalSolver", outcome, guess: Guess): ...
+    def polish(self, source: "LocalSolver", pairs: list, workers: int) -> list:
+        """One outcome per (guess, outcome-of-``source``) pair, solved on this
+        structure from that solution (else from the guess; ``None``: the guess alone)."""
+        ...
 
     def trajectory_of(self, outcome, guess: Guess): ...
 
@@ -689,12 +694,22 @@ def _class_text(problem: Problem, winding) -> str:
     return f"{turns[0]:+d},{turns[1]:+d}"
 
 
+def _same_motion(a: Guess, b: Guess) -> bool:
+    """Whether two guesses are the same motion (whatever their labels)."""
+    return (a.base is None and b.base is None and a.duration == b.duration and a.turns == b.turns
+            and tuple(a.bump) == tuple(b.bump) and tuple(a.wave) == tuple(b.wave))
+
+
 def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadline: float, seed: int, defaults: SearchDefaults):
-    """The screen: every start on ``coarse``, then the hops around its best
-    optima, until ``deadline`` [time.monotonic()]. Returns the (guess, outcome)
-    pairs that ran and whether the deadline cut some off."""
+    """The screen: every start on ``coarse`` (with the local solve's first guess,
+    by default), then the hops around its best optima, until ``deadline``
+    [time.monotonic()]. Returns the (guess, outcome) pairs that ran and whether
+    the deadline cut some off."""
     n_hops = hop_count(starts, defaults)
     guesses = global_starts(problem, None if starts is None else int(starts) - n_hops, seed, defaults)
+    direct = candidate_guesses(problem, 1)[0]
+    if starts is None and not any(_same_motion(g, direct) for g in guesses):
+        guesses.insert(0, direct)
     outcomes = coarse.solve_guesses(guesses, workers, deadline)
     ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
     # Basin-hopping: perturb the best distinct coarse optima and screen again.
@@ -736,36 +751,34 @@ def global_search(
         best = pool[0][1].f
         chosen = [go for i, go in enumerate(pool) if i < defaults.refine or go[1].f <= best * (1 + defaults.refine_within) + 1e-12]
         chosen = chosen[: 2 * defaults.refine]
+    # The local solve's own first guess too (about one local solve more): the
+    # search is never worse than a local solve. Measured on the goal map
+    # without it: 50 of 634 goals costlier than the local solve. It is
+    # screened with the others and polished from its coarse optimum; from the
+    # guess itself on the problem's mesh if it did not converge there (a long
+    # solve, so it goes first: obstacle_mars_free, 626 iterations).
+    direct = candidate_guesses(problem, 1)[0]
+    pairs = [(guess, outcome, guess.label) for guess, outcome in chosen]
+    if not any(_same_motion(guess, direct) for guess, _ in chosen):
+        screened_direct = [(g, o) for g, o in ran if _same_motion(g, direct) and o.status in SUCCESS]
+        guess, outcome = screened_direct[0] if screened_direct else (direct, None)
+        pairs.insert(0, (guess, outcome, f"{guess.label} (the local solve's guess)"))
+    # Each polished on the problem's mesh, in parallel (one fine solve each).
+    polished = fine.polish(coarse, [(guess, outcome) for guess, outcome, _ in pairs], workers)
     optima = []
-    for guess, outcome in chosen:
-        refined = fine.solve_from(coarse, outcome, guess)
-        if refined.status not in SUCCESS:
-            # The coarse optimum did not carry over: the guess itself on the fine mesh.
-            again = fine.solve_guesses([guess], 1, None)[0]
-            refined = again if again is not None and (again.status in SUCCESS or refined.status not in SUCCESS) else refined
+    for (guess, outcome, label), refined in zip(pairs, polished):
         optima.append(
             Optimum(
                 tuple(int(v) for v in np.array(guess.turns) - k0),
                 fine.duration_of(refined),
                 refined.f,
-                guess.label,
+                label,
                 refined.status,
-                outcome.f,
+                outcome.f if outcome is not None else float("nan"),
                 refined,
                 guess,
             )
         )
-    # The local solve's own first guess on the problem's mesh too (about one
-    # local solve more): the search is never worse than a local solve. Measured
-    # on the goal map without it: 50 of 634 goals costlier than the local solve.
-    direct = candidate_guesses(problem, 1)[0]
-    if all(go[0].label != direct.label for go in chosen):
-        outcome = fine.solve_guesses([direct], 1, None)[0]
-        if outcome is not None:
-            optima.append(
-                Optimum(tuple(int(v) for v in np.array(direct.turns) - k0), fine.duration_of(outcome), outcome.f,
-                        f"{direct.label} (the local solve's guess)", outcome.status, float("nan"), outcome, direct)
-            )
     good = [o for o in optima if o.status in SUCCESS and math.isfinite(o.cost)]
     rest = [o for o in optima if o not in good]
     good = _distinct(good, key_cost=lambda o: o.cost, key_class=lambda o: o.winding, rel=defaults.distinct_rel)
