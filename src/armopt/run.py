@@ -166,10 +166,11 @@ def run_start(built: nlp.Built, p, lbx, ubx, x0, fixed_duration: float | None) -
 
 
 def _worker_run(args):
-    structure, deadline, *rest = args
+    structure, deadline, p, lbx, ubx, problem, guess, held = args
     if deadline is not None and time.monotonic() > deadline:
         return None  # the search's budget is spent: this start does not run
-    return run_start(nlp.build(structure), *rest)
+    built = nlp.build(structure)  # inherited: no construction
+    return run_start(built, p, lbx, ubx, built.guess_vector(problem, guess), held)
 
 
 def _pooled_run(args):
@@ -188,7 +189,8 @@ def wall_limit(structure: nlp.Structure) -> float:
 
 
 def _stopped(job, limit_s: float | None) -> Outcome:
-    structure, x0 = job[0], job[5]
+    structure, problem, guess = job[0], job[5], job[6]
+    x0 = nlp.build(structure).guess_vector(problem, guess)
     said = f"stopped after {limit_s:g} s (its wall-time limit)" if limit_s is not None else "the solve's process ended without an answer"
     return Outcome(np.asarray(x0), float("nan"), "time-limit" if limit_s is not None else "error",
                    f"{structure.solver}: {said}", 0, limit_s or 0.0)
@@ -202,9 +204,10 @@ def solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadl
         duration = guess.duration if problem.duration.free else problem.duration.value
         p = built.pack(problem, guess.winding, duration, margins)
         held = guess.duration if problem.duration.free and hold_first else None
-        jobs.append((built.structure, deadline, p, lbx, ubx, built.guess_vector(problem, guess), held))
+        jobs.append((built.structure, deadline, p, lbx, ubx, problem, guess, held))
     if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
-        # Forked workers inherit the built solver: no construction in them.
+        # Forked workers inherit the built solver: no construction in them, and
+        # each makes its starts' initial vectors.
         # IPOPT keeps to its own wall-time limit; fatrop, which has none, is
         # bounded by the pool (its worker killed at the limit).
         limit = wall_limit(built.structure) if built.structure.solver == "fatrop" else None
@@ -214,5 +217,5 @@ def solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadl
         if deadline is not None and time.monotonic() > deadline:
             outcomes.append(None)
             continue
-        outcomes.append(run_start(built, *job[2:]))
+        outcomes.append(run_start(built, *job[2:5], built.guess_vector(problem, job[6]), job[7]))
     return outcomes
