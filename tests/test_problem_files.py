@@ -125,7 +125,7 @@ def test_cli_solves_writes_files_and_goes_on_past_a_bad_file(tmp_path):
         assert key in summary
     assert summary["status"] == "optimal" and summary["success"] is True
     rows = list(csv.DictReader((folder / "trajectory.csv").open()))
-    assert len(rows) == 51 and {"t", "q1", "q2", "qd1", "qd2", "tau1", "tau2"} <= set(rows[0])
+    assert len(rows) == summary["intervals"] + 1 and {"t", "q1", "q2", "qd1", "qd2", "tau1", "tau2"} <= set(rows[0])
     assert [float(rows[0]["q1"]), float(rows[0]["q2"])] == pytest.approx(summary["start_q"], abs=1e-11)
     assert [float(rows[-1]["x"]), float(rows[-1]["y"])] == pytest.approx([-0.4, 1.3], abs=1e-9)
     assert float(rows[-1]["t"]) == pytest.approx(summary["duration"])

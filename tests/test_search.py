@@ -60,18 +60,21 @@ def test_the_distinct_optima_are_distinct_and_each_passes_the_audit(horizontal, 
         assert check.local_error < 1e-3, a
 
 
-def test_a_plain_reach_is_one_local_solve_and_brute_force_agrees():
+def test_a_plain_reach_whose_elbow_cannot_wind_is_one_local_solve_and_brute_force_agrees():
     # One fixed mesh for the search and the brute force, so their costs compare
-    # (refined, each would get a mesh of its own).
-    problem = make_problem(search={"mode": "global"}, transcription={"intervals": 20, "refine": False})
+    # (refined, each would get a mesh of its own). The elbow range leaves the
+    # whole-arm turns (a, a) only, which are judged by their guesses.
+    problem = make_problem(search={"mode": "global"}, limits={"elbow": [0.2, 3.0]}, transcription={"intervals": 20, "refine": False})
     plan = solve(problem)
     assert plan.search.reason.startswith("nothing to search")
     assert len(plan.starts) == 1
-    # Every class within one turn per joint and every shape, solved locally: none
-    # is cheaper. (Two turns out there is a cheaper one: the next test.)
+    # Every class within one turn per joint that the range allows and every
+    # shape, solved locally: none is cheaper.
     k0 = search.base_winding(problem)
+    classes = search.winding_classes(problem, turns=1, extra_rotation=None)
+    assert len(classes) == 3 and all(b - a == k0[1] - k0[0] for a, b in classes)
     costs, converged = [], 0
-    for winding in search.winding_classes(problem, turns=1, extra_rotation=None):
+    for winding in classes:
         for shape in search.SHAPES:
             guess = search._shaped(problem, 1.0, winding, shape, search.DEFAULTS.amplitude)
             other = solve(problem, guess=guess, solver="ipopt")
@@ -81,9 +84,15 @@ def test_a_plain_reach_is_one_local_solve_and_brute_force_agrees():
             converged += other.converged
             if other.converged and other.audit.local_error < 0.1:
                 costs.append(other.cost)
-    assert converged >= 40 and len(costs) >= 20
+    assert converged >= 10 and len(costs) >= 8
     assert min(costs) >= plan.cost * (1 - 1e-9)
     assert plan.winding == (0, 0) and k0 == search.base_winding(problem)
+
+
+def test_a_plain_reach_whose_elbow_may_wind_is_searched():
+    problem = make_problem(search={"mode": "global"})
+    assert "elbow may wind" in search.has_alternatives(problem)
+    assert search.has_alternatives(make_problem(limits={"elbow": [0.2, 3.0]})) is None
 
 
 def _wound_basic_reach():
@@ -98,11 +107,14 @@ def test_the_basic_reach_has_a_cheaper_class_two_turns_out():
     assert wound.winding == (-1, -2) and wound.cost < direct.cost * 0.97
 
 
-@pytest.mark.xfail(strict=True, reason="known gap (issue 10): has_alternatives judges classes by their guesses' "
-                   "cost to follow, and the basic reach's class (-1, -2) looks 10x costlier than it is")
 def test_the_basic_reach_default_finds_its_cheaper_class():
-    """Strict: this fails (XPASS) once the default finds the class above."""
-    assert solve(make_problem()).cost <= _wound_basic_reach().cost * (1 + 1e-6)
+    """The default (global) search finds the class above; a local solve does not."""
+    wound = _wound_basic_reach()
+    default = solve(make_problem(search={"mode": "global"}))
+    local = solve(make_problem(search={"mode": "local"}))
+    assert default.success and default.audit.accurate and default.winding == (-1, -2)
+    assert default.cost <= wound.cost * (1 + 1e-6)
+    assert local.winding == (0, 0) and local.cost > default.cost * 1.03
 
 
 def test_the_elbow_range_excludes_classes_and_holds_densely():

@@ -473,7 +473,11 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     fine_solver = choose_solver(problem, solver, starts=1, reuse=reuse)
     fine = LocalSolve(problem, structure_of(problem, fine_solver, options, expand))
     coarse = LocalSolve(problem, _coarse_structure(problem, fine.structure), hold_first=False)
-    report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason)
+    rescue = None
+    if coarse.structure.solver != "ipopt":  # the plain quintics fatrop misses, on IPOPT
+        ipopt_options = tuple(sorted(search.DEFAULTS.coarse_options("ipopt").items()))
+        rescue = LocalSolve(problem, replace(coarse.structure, solver="ipopt", options=ipopt_options), hold_first=False)
+    report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason, rescue=rescue)
     fallback = None
     if fine.structure.solver == "fatrop" and not any(o.status in SUCCESS for o in report.optima):
         # fatrop lost every refinement: IPOPT refines the same coarse optima.
@@ -499,8 +503,9 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     if problem.obstacles and outcome.status in SUCCESS:
         outcome, chosen, margins, extra = _clear_best(fine.built, problem, ranked, fine.lbx, fine.ubx)
         fine.solve_time_s += extra
-    build_time = fine.build_time_s + coarse.build_time_s
-    plan = _plan(fine.built, problem, outcome, chosen, build_time, fine.solve_time_s + coarse.solve_time_s, starts_info, fallback)
+    build_time = fine.build_time_s + coarse.build_time_s + (rescue.build_time_s if rescue else 0.0)
+    solve_time = fine.solve_time_s + coarse.solve_time_s + (rescue.solve_time_s if rescue else 0.0)
+    plan = _plan(fine.built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
     plan.obstacle_margins = None if margins is None else margins.tolist()
     _mark_collision(plan)
     for optimum in report.optima:  # each optimum as the scheme's polynomial (the figures, the API), and its audit's verdict

@@ -554,8 +554,15 @@ def has_alternatives(problem: Problem) -> str | None:
         return "torque or velocity limits"
     duration = float(problem.duration.value)
     k0 = base_winding(problem)
+    classes = winding_classes(problem)
+    if any((b - a) != (k0[1] - k0[0]) for a, b in classes):
+        # The elbow may wind (no limits.elbow forbids it): such classes are not
+        # judged by their guesses. Measured on the basic reach: class (-1, -2)
+        # follows at over 8 times the direct reach's cost, yet its optimum is
+        # 105.07 against 110.99; only the search finds it.
+        return "the elbow may wind (a class with a net elbow turn)"
     direct = guess_cost(problem, Guess("direct", duration, k0))
-    for winding in winding_classes(problem):
+    for winding in classes:
         for shape in SHAPES:
             if winding == k0 and shape == "straight":
                 continue
@@ -700,17 +707,33 @@ def _same_motion(a: Guess, b: Guess) -> bool:
             and tuple(a.bump) == tuple(b.bump) and tuple(a.wave) == tuple(b.wave))
 
 
-def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadline: float, seed: int, defaults: SearchDefaults):
+def _plain(guess: Guess) -> bool:
+    """A plain quintic from start to goal (in its class, at its duration)."""
+    return guess.base is None and not any(guess.bump) and not any(guess.wave)
+
+
+def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadline: float, seed: int, defaults: SearchDefaults,
+            rescue: LocalSolver | None = None):
     """The screen: every start on ``coarse`` (with the local solve's first guess,
     by default), then the hops around its best optima, until ``deadline``
-    [time.monotonic()]. Returns the (guess, outcome) pairs that ran and whether
-    the deadline cut some off."""
+    [time.monotonic()]. ``rescue``: the same mesh on another solver, for the
+    plain quintics that ``coarse`` did not converge. Returns the (guess,
+    outcome) pairs that ran and whether the deadline cut some off."""
     n_hops = hop_count(starts, defaults)
     guesses = global_starts(problem, None if starts is None else int(starts) - n_hops, seed, defaults)
     direct = candidate_guesses(problem, 1)[0]
     if starts is None and not any(_same_motion(g, direct) for g in guesses):
         guesses.insert(0, direct)
     outcomes = coarse.solve_guesses(guesses, workers, deadline)
+    if rescue is not None:
+        # fatrop is less sure-footed than IPOPT from a plain quintic: the basic
+        # reach's class (-1, -2) fails on fatrop and reaches 103.40 on IPOPT
+        # (105.07 once polished, the cheapest plan). The plain quintics of each
+        # class and duration that fatrop did not converge get a second try.
+        again = [i for i, (g, o) in enumerate(zip(guesses, outcomes)) if o is not None and o.status not in SUCCESS and _plain(g)]
+        for i, o in zip(again, rescue.solve_guesses([guesses[i] for i in again], workers, deadline)):
+            if o is not None and o.status in SUCCESS:
+                outcomes[i] = o
     ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
     # Basin-hopping: perturb the best distinct coarse optima and screen again.
     hops = hop_guesses(problem, coarse, ran, seed, n_hops, defaults)
@@ -732,6 +755,7 @@ def global_search(
     reason: str | None = None,
     defaults: SearchDefaults = DEFAULTS,
     screened: "SearchReport | None" = None,
+    rescue: LocalSolver | None = None,
 ) -> SearchReport:
     """Screen the starts on ``coarse`` (``starts`` of them exactly, hops included,
     if given), refine the best distinct ones on ``fine``. ``screened``: an
@@ -742,7 +766,7 @@ def global_search(
     if screened is not None:
         ran, exhausted = list(screened.outcomes), screened.budget_exhausted
     else:
-        ran, exhausted = _screen(problem, coarse, starts, workers, time.monotonic() + budget_s, seed, defaults)
+        ran, exhausted = _screen(problem, coarse, starts, workers, time.monotonic() + budget_s, seed, defaults, rescue)
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
     # The cheapest of each class and cost, then the best few (and any close one).
     pool = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
