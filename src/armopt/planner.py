@@ -256,6 +256,22 @@ class LocalSolve:
         self.solve_time_s += sum(o.solve_time_s for o in outcomes)
         return outcomes
 
+    def adopt(self, source: "LocalSolve", outcome: Outcome, guess: Guess) -> Outcome:
+        """``source``'s ``outcome`` in this structure's vector layout (its
+        trajectory on this mesh), the rest of it as it is."""
+        x = self._vector_of(source, outcome, guess)
+        return replace(outcome, x=x)
+
+    def _vector_of(self, source: "LocalSolve", outcome: Outcome, guess: Guess) -> np.ndarray:
+        trajectory = source.trajectory_of(outcome, guess)
+        duration = trajectory.duration
+
+        def sample(t):
+            t = np.clip(t, 0.0, duration)
+            return trajectory.state(t), trajectory.state_rate(t)[:, 2:], trajectory.torque(t)
+
+        return self.built.initial_vector(sample, duration, self.built.mesh(self.problem), self.problem)
+
 
 #: The iterations of one polishing solve: measured on bench/global, the
 #: converged ones took at most 89 (from a coarse optimum or the local solve's
@@ -268,15 +284,9 @@ def _polish_one(fine: LocalSolve, source: LocalSolve, pair) -> Outcome:
     from_guess = lambda: solve_starts(fine.built, fine.problem, [guess], fine.lbx, fine.ubx, 1, hold_first=fine.hold_first)[0]
     if outcome is None:
         return from_guess()
-    trajectory = source.trajectory_of(outcome, guess)
-    duration = trajectory.duration
-
-    def sample(t):
-        t = np.clip(t, 0.0, duration)
-        return trajectory.state(t), trajectory.state_rate(t)[:, 2:], trajectory.torque(t)
-
     problem = fine.problem
-    x0 = fine.built.initial_vector(sample, duration, fine.built.mesh(problem), problem)
+    duration = source.duration_of(outcome)
+    x0 = fine._vector_of(source, outcome, guess)
     p = fine.built.pack(problem, guess.winding, duration if problem.duration.free else problem.duration.value)
     result = run(fine.built, p, fine.lbx, fine.ubx, x0)
     if result.status not in SUCCESS:

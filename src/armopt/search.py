@@ -586,6 +586,10 @@ class LocalSolver(Protocol):
 
     def trajectory_of(self, outcome, guess: Guess): ...
 
+    def adopt(self, source: "LocalSolver", outcome, guess: Guess):
+        """``source``'s outcome in this solver's vector layout."""
+        ...
+
     def duration_of(self, outcome) -> float: ...
 
 
@@ -733,7 +737,7 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
         again = [i for i, (g, o) in enumerate(zip(guesses, outcomes)) if o is not None and o.status not in SUCCESS and _plain(g)]
         for i, o in zip(again, rescue.solve_guesses([guesses[i] for i in again], workers, deadline)):
             if o is not None and o.status in SUCCESS:
-                outcomes[i] = o
+                outcomes[i] = coarse.adopt(rescue, o, guesses[i])
     ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
     # Basin-hopping: perturb the best distinct coarse optima and screen again.
     hops = hop_guesses(problem, coarse, ran, seed, n_hops, defaults)
