@@ -656,9 +656,12 @@ class SearchReport:
 
 def _distinct(items, key_cost, key_class, rel: float):
     """Keep the first (cheapest) of each (class, cost within ``rel``) group."""
-    kept = []
-    for item in sorted(items, key=key_cost):
-        if all(key_class(item) != key_class(k) or abs(key_cost(item) - key_cost(k)) > rel * max(1.0, abs(key_cost(k))) for k in kept):
+    keyed = sorted(((key_cost(item), i, key_class(item), item) for i, item in enumerate(items)), key=lambda k: (k[0], k[1]))
+    kept, costs_of = [], {}  # the kept costs per class
+    for cost, _, cls, item in keyed:
+        costs = costs_of.setdefault(cls, [])
+        if all(abs(cost - c) > rel * max(1.0, abs(c)) for c in costs):
+            costs.append(cost)
             kept.append(item)
     return kept
 
@@ -733,8 +736,12 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
         # fatrop is less sure-footed than IPOPT from a plain quintic: the basic
         # reach's class (-1, -2) fails on fatrop and reaches 103.40 on IPOPT
         # (105.07 once polished, the cheapest plan). The plain quintics of each
-        # class and duration that fatrop did not converge get a second try.
-        again = [i for i, (g, o) in enumerate(zip(guesses, outcomes)) if o is not None and o.status not in SUCCESS and _plain(g)]
+        # class at the problem's duration (a free one's guess) that fatrop did
+        # not converge get a second try (at every screened duration it cost
+        # free_duration_example 0.44 s, 12% of its search).
+        own = _durations(problem, 1)[0]
+        again = [i for i, (g, o) in enumerate(zip(guesses, outcomes))
+                 if o is not None and o.status not in SUCCESS and _plain(g) and g.duration == own]
         for i, o in zip(again, rescue.solve_guesses([guesses[i] for i in again], workers, deadline)):
             if o is not None and o.status in SUCCESS:
                 outcomes[i] = coarse.adopt(rescue, o, guesses[i])
