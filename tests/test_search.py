@@ -283,3 +283,30 @@ def test_optima_are_ranked_after_refinement_when_the_mesh_was_too_coarse():
     first = refined[0]
     assert abs(first["cost"] - first["cost_on_mesh"]) > 1e-3 * abs(first["cost_on_mesh"])
     assert json.loads(json.dumps(plan.search.to_dict()))["refined"] == refined
+
+
+def test_the_obstacle_guesses_are_the_smallest_clear_bumps_on_each_side():
+    """The batched candidates agree with each candidate's path checked alone."""
+    import math
+
+    from armopt import geometry
+    from armopt.problem import load_problem
+
+    problem = load_problem(ROOT / "bench" / "global" / "two_obstacles_fixed.yaml")
+    k0 = search.base_winding(problem)
+    guesses = search._obstacle_guesses(problem, 1.5, k0)
+    margin = 0.05 * sum(problem.arm.lengths)  # collision: end-effector
+    assert len(guesses) >= 2
+    directions = [np.array([math.cos(a), math.sin(a)]) for a in np.linspace(0, 2 * math.pi, 16, endpoint=False)]
+    candidates = [(0.0, 0.0)] + [tuple(m * d) for m in np.linspace(0.2, 3.0, 15) for d in directions]
+    for g in guesses:
+        i, side = int(g.label.split()[1]), g.label.split()[2]
+        path = search._joint_path(problem, g)
+        assert geometry.clearance(problem, path).min() >= margin
+        sign = 1.0 if side == "left" else -1.0
+        assert np.sign(search._side(problem.arm.fk_many(path), problem.obstacles[i].center)) == sign
+        for bump in candidates:  # no smaller bump clears on that side
+            if np.hypot(*bump) < np.hypot(*g.bump) - 1e-12:
+                other = search._joint_path(problem, search.Guess("c", 1.5, k0, bump))
+                passes = np.sign(search._side(problem.arm.fk_many(other), problem.obstacles[i].center)) == sign
+                assert not (geometry.clearance(problem, other).min() >= margin and passes)

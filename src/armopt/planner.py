@@ -299,9 +299,9 @@ def _polish_one(fine: LocalSolve, source: LocalSolve, pair) -> Outcome:
 
 def _coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
     """The screening mesh: few intervals, explicit dynamics (fewest iterations),
-    the screen's solver (fatrop: 1.7x faster a screen than IPOPT, measured on
-    bench/global; it can spin past its iteration limit on wild starts, so the
-    screen's workers are stopped at ``coarse_max_wall_s``), a loose tolerance
+    the screen's solver (:func:`armopt.search.screen_solver`; fatrop can spin
+    past its iteration limit on wild starts, so the screen's workers are
+    stopped at ``coarse_max_wall_s``), a loose tolerance
     and few iterations: the refinement on the problem's mesh does the polishing."""
     from dataclasses import replace
 
@@ -309,8 +309,8 @@ def _coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
         fine,
         intervals=min(fine.intervals, search.coarse_intervals(problem)),
         dynamics="explicit",
-        solver=search.DEFAULTS.coarse_solver,
-        options=tuple(sorted(search.DEFAULTS.coarse_options(search.DEFAULTS.coarse_solver).items())),
+        solver=search.screen_solver(problem),
+        options=tuple(sorted(search.DEFAULTS.coarse_options(search.screen_solver(problem)).items())),
         jit=False,
         expand=False,
     )

@@ -21,6 +21,7 @@ vectors. docs/search.md gives the design and its measurements.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -57,7 +58,8 @@ class SearchDefaults:
     #: and changed the plan of free_duration_example)
     coarse_max_wall_s: float = 20.0
     #: the screen's solver: ``fatrop`` (in workers that the pool stops at
-    #: ``coarse_max_wall_s``) or ``ipopt``
+    #: ``coarse_max_wall_s``) or ``ipopt``; with obstacles always IPOPT (see
+    #: :func:`screen_solver`)
     coarse_solver: str = "fatrop"
     #: distinct coarse optima refined on the problem's mesh: the coarse costs
     #: rank the fine ones loosely on long swings, and a fine solve from a coarse
@@ -127,6 +129,16 @@ def goal_state(problem: Problem, winding) -> np.ndarray:
 
 
 _goal_state = goal_state  # the name the planner has used
+
+
+def screen_solver(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> str:
+    """The screen's solver: ``defaults.coarse_solver``, but IPOPT with obstacles.
+    Measured on bench/global: with obstacles fatrop's screen converges far less
+    often (elbow_obstacle_fixed: 22 of 101 starts against 48) and
+    two_obstacles_fixed's search ends 0.24% above its best (75.699 against
+    75.512 from IPOPT's screen); without them fatrop screens 1.7x faster and
+    found the same optima (within 1e-5) or better ones."""
+    return "ipopt" if problem.obstacles else defaults.coarse_solver
 
 
 def coarse_intervals(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> int:
@@ -358,9 +370,11 @@ def _side(path: np.ndarray, centre) -> float:
     return angles[-1] - angles[0]
 
 
-def _obstacle_guesses(problem: Problem, duration: float, winding) -> list[Guess]:
+@functools.lru_cache(maxsize=128)
+def _obstacle_guesses(problem: Problem, duration: float, winding) -> tuple[Guess, ...]:
     """For each obstacle and each side of it, the smallest joint-space bump whose
-    end-effector path clears every obstacle with a margin and passes on that side."""
+    end-effector path clears every obstacle with a margin and passes on that side.
+    Memoised (about 0.1 s a call: the screen and the local solve's guess ask alike)."""
     # Clear of every obstacle with a margin: 5% of the reach for the tip alone;
     # 1% for the whole arm, whose links pass near an obstacle by the base far
     # more often (at 5% no bump kept link 1 clear of a post by the base).
@@ -370,11 +384,17 @@ def _obstacle_guesses(problem: Problem, duration: float, winding) -> list[Guess]
     magnitudes = np.linspace(0.2, 3.0, 15)
     candidates = [Guess("straight", duration, winding)]
     candidates += [Guess("bump", duration, winding, tuple(m * d)) for m in magnitudes for d in directions]
-    scored = []
-    for candidate in candidates:
-        # The whole arm's clearance (or the tip's, with collision: end-effector).
-        if float(geometry.clearance(problem, _joint_path(problem, candidate)).min()) >= margin:
-            scored.append((float(np.hypot(*candidate.bump)), candidate, _ee_path(problem, candidate)))
+    # Every candidate's joint path at once (the straight path plus its bump),
+    # 60 samples each: one clearance call for all (the whole arm's, or the
+    # tip's with collision: end-effector), one forward kinematics for those clear.
+    samples = 60
+    straight = _joint_path(problem, candidates[0], samples)
+    shape = _bump_terms(np.linspace(0.0, 1.0, samples)[:, None])[0]  # (samples, 1)
+    bumps = np.array([c.bump for c in candidates])  # (n, 2)
+    paths = straight[None] + bumps[:, None, :] * shape[None]
+    clear = geometry.clearance(problem, paths.reshape(-1, 2)).reshape(len(candidates), samples).min(axis=1) >= margin
+    tips = problem.arm.fk_many(paths[clear].reshape(-1, 2)).reshape(-1, samples, 2) if clear.any() else []
+    scored = [(float(np.hypot(*c.bump)), c, tip) for c, tip in zip([c for c, ok in zip(candidates, clear) if ok], tips)]
     guesses = []
     for i, obstacle in enumerate(problem.obstacles):
         if getattr(obstacle, "shape", "circle") == "wall":
@@ -387,7 +407,7 @@ def _obstacle_guesses(problem: Problem, duration: float, winding) -> list[Guess]
                     guesses.append(Guess(f"obstacle {i} {side}", best.duration, best.winding, best.bump))
     if not guesses:  # nothing clears: fall back on the straight guess
         guesses.append(Guess("straight", duration, winding))
-    return guesses
+    return tuple(guesses)
 
 
 def _label(duration: float, winding, k0, shape: str) -> str:
@@ -431,6 +451,8 @@ def candidate_guesses(problem: Problem, starts: int | None = None) -> list[Guess
             else:
                 family = [Guess(label, duration, winding)]
             guesses += [g for g in family if g not in guesses and _angles_allow(problem, g.winding)]
+            if len(guesses) >= count:  # the obstacle families cost ~0.1 s each: no more than needed
+                return guesses[:count]
     return guesses[:count]
 
 
@@ -720,16 +742,15 @@ def _plain(guess: Guess) -> bool:
 
 
 def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadline: float, seed: int, defaults: SearchDefaults,
-            rescue: LocalSolver | None = None):
+            rescue: LocalSolver | None = None, direct: Guess | None = None):
     """The screen: every start on ``coarse`` (with the local solve's first guess,
-    by default), then the hops around its best optima, until ``deadline``
+    ``direct``, by default), then the hops around its best optima, until ``deadline``
     [time.monotonic()]. ``rescue``: the same mesh on another solver, for the
     plain quintics that ``coarse`` did not converge. Returns the (guess,
     outcome) pairs that ran and whether the deadline cut some off."""
     n_hops = hop_count(starts, defaults)
     guesses = global_starts(problem, None if starts is None else int(starts) - n_hops, seed, defaults)
-    direct = candidate_guesses(problem, 1)[0]
-    if starts is None and not any(_same_motion(g, direct) for g in guesses):
+    if starts is None and direct is not None and not any(_same_motion(g, direct) for g in guesses):
         guesses.insert(0, direct)
     outcomes = coarse.solve_guesses(guesses, workers, deadline)
     if rescue is not None:
@@ -774,10 +795,11 @@ def global_search(
     refinement runs again (the planner's fallback from fatrop to IPOPT)."""
     started = time.perf_counter()
     k0 = np.array(base_winding(problem))
+    direct = candidate_guesses(problem, 1)[0]
     if screened is not None:
         ran, exhausted = list(screened.outcomes), screened.budget_exhausted
     else:
-        ran, exhausted = _screen(problem, coarse, starts, workers, time.monotonic() + budget_s, seed, defaults, rescue)
+        ran, exhausted = _screen(problem, coarse, starts, workers, time.monotonic() + budget_s, seed, defaults, rescue, direct)
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
     # The cheapest of each class and cost, then the best few (and any close one).
     pool = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
@@ -792,7 +814,6 @@ def global_search(
     # screened with the others and polished from its coarse optimum; from the
     # guess itself on the problem's mesh if it did not converge there (a long
     # solve, so it goes first: obstacle_mars_free, 626 iterations).
-    direct = candidate_guesses(problem, 1)[0]
     pairs = [(guess, outcome, guess.label) for guess, outcome in chosen]
     if not any(_same_motion(guess, direct) for guess, _ in chosen):
         screened_direct = [(g, o) for g, o in ran if _same_motion(g, direct) and o.status in SUCCESS]
