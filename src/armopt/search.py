@@ -697,11 +697,14 @@ def hop_count(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> int:
     return 0 if starts < 8 else min(full, int(starts) // 4)
 
 
-def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, count: int, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
+def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, count: int, defaults: SearchDefaults = DEFAULTS,
+                exact: bool = True) -> list[Guess]:
     """``count`` seeded perturbations of the best ``defaults.hop_from`` distinct
     converged coarse optima of ``ran`` ((guess, outcome) pairs), shared out in
     turn: each one's trajectory, its duration scaled (a free window) and a
-    random bump and wave added. With no converged optimum, random starts instead."""
+    random bump and wave added. With no converged optimum, random starts instead.
+    Not ``exact``: at most ``defaults.hops`` a parent (fewer parents, fewer hops:
+    elbow_obstacle_fixed has one, and spent 3.3 s of its 4.2 s on 80 hops of it)."""
     if count <= 0:
         return []
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
@@ -711,6 +714,8 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
     if not parents:
         return random_guesses(problem, count, seed + 1, defaults, first=10_000)
     bases = [coarse.trajectory_of(outcome, guess) for guess, outcome in parents]
+    if not exact:
+        count = min(count, defaults.hops * len(parents))
     hops = []
     for i in range(count):
         rank = i % len(parents)
@@ -768,7 +773,7 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
                 outcomes[i] = coarse.adopt(rescue, o, guesses[i])
     ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
     # Basin-hopping: perturb the best distinct coarse optima and screen again.
-    hops = hop_guesses(problem, coarse, ran, seed, n_hops, defaults)
+    hops = hop_guesses(problem, coarse, ran, seed, n_hops, defaults, exact=starts is not None)
     if hops and time.monotonic() < deadline:
         hop_outcomes = coarse.solve_guesses(hops, workers, deadline)
         ran += [(g, o) for g, o in zip(hops, hop_outcomes) if o is not None]
