@@ -70,3 +70,12 @@ def test_no_worker_outlives_the_map():
     assert set(pids) and not set(pids) & before
     alive = [p for p in psutil.Process().children() if p.pid in set(pids)]
     assert not alive  # each worker was stopped and reaped
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_until_stops_the_map_and_leaves_the_rest_unfinished(workers):
+    started = time.monotonic()
+    out = fork_map(_sleepy, [0.0, 30.0, 30.0, 30.0], workers, until=lambda index, result: index == 0)
+    assert out[0] == 0.0 and out[2:] == [None, None]
+    assert time.monotonic() - started < 10.0  # the 30 s items were stopped, or never begun
+    assert out[1] is None

@@ -440,16 +440,25 @@ RIVALS_MOVED, RIVALS_WITHIN, RIVALS = 1e-3, 0.3, 3
 
 def _refined_best(problem: Problem, plan: Plan, rivals: list, workers: int = 1) -> Plan:
     """The global search's plan on a mesh refined to the tolerance, and its
-    ``rivals`` (functions that make their plans) too, in up to ``workers``
-    processes, when the refinement changed the ranking's premise (see RIVALS_MOVED)."""
-    best = _refined(problem, plan)
+    ``rivals`` (functions that make their plans) too when the refinement
+    changed the ranking's premise (see RIVALS_MOVED). In up to ``workers``
+    processes, the rivals alongside the best on speculation: they are stopped
+    as soon as the best's refinement turns out not to move it."""
     if not (problem.transcription.refine and plan.converged and rivals):
-        return best
-    if best.success and abs(best.cost - plan.cost) <= RIVALS_MOVED * max(1.0, abs(plan.cost)):
-        return best  # the mesh ranked the optima as accurate plans would
+        return _refined(problem, plan)
+
+    def unmoved(refined: Plan) -> bool:  # the mesh ranked the optima as accurate plans would
+        return refined.success and abs(refined.cost - plan.cost) <= RIVALS_MOVED * max(1.0, abs(plan.cost))
+
     started = time.perf_counter()
+    jobs = [functools.partial(_refined, problem, plan)] + [functools.partial(_rival_refined, problem, make) for make in rivals]
+    results = fork_map(_call, jobs, workers, until=lambda index, result: index == 0 and unmoved(result))
+    best = results[0]
+    best.search, best.starts = plan.search, plan.starts  # the report stays the planner's one object
+    if unmoved(best):
+        return best
     tried = [{"class": list(plan.winding), "cost_on_mesh": plan.cost, "cost": best.cost, "intervals": best.intervals, "status": best.status}]
-    for rival, accurate in fork_map(functools.partial(_rival_refined, problem), rivals, workers):
+    for rival, accurate in results[1:]:
         if accurate is None:  # converged, if perhaps inaccurate on this mesh
             continue
         tried.append({"class": list(rival.winding), "cost_on_mesh": rival.cost, "cost": accurate.cost, "intervals": accurate.intervals, "status": accurate.status})
@@ -463,6 +472,10 @@ def _refined_best(problem: Problem, plan: Plan, rivals: list, workers: int = 1) 
         plan.search.refined = tried
         plan.search.time_s += time.perf_counter() - started
     return best
+
+
+def _call(job):
+    return job()
 
 
 def _rival_refined(problem: Problem, make) -> tuple:

@@ -121,7 +121,7 @@ class _Worker:
             pass
 
 
-def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_out=None) -> list:
+def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_out=None, until=None) -> list:
     """``[fn(item) for item in items]``, in up to ``workers`` forked processes
     where there are several of both (the results must pickle), else here.
 
@@ -129,7 +129,9 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
     pickled on the way out) and die with it. ``limit_s``: an item still running
     after that long [s] has its worker killed (and replaced), and its result is
     ``timed_out(item, limit_s)``: the bound on a solver that has none of its own
-    (so is a worker's crash, as ``timed_out(item, None)``).
+    (so is a worker's crash, as ``timed_out(item, None)``). ``until(index,
+    result)``: once it is true the map stops, the items not finished are left
+    ``None`` and their workers are stopped (work done on speculation).
     Here, in one process, ``fn`` must bound itself."""
     global _WORK
     import multiprocessing
@@ -138,7 +140,12 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
 
     items = list(items)
     if workers <= 1 or len(items) <= 1 or "fork" not in multiprocessing.get_all_start_methods():
-        return [fn(item) for item in items]
+        done: list = [None] * len(items)
+        for index, item in enumerate(items):
+            done[index] = fn(item)
+            if until is not None and until(index, done[index]):
+                break
+        return done
     _WORK = (fn, items)
     parent = os.getpid()
     results: list = [None] * len(items)
@@ -174,6 +181,8 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
                     if status == "error":
                         raise RuntimeError(f"in a worker process: {value}")
                     results[index] = value
+                    if until is not None and until(index, value):
+                        return results  # the rest is not needed: the workers are stopped below
                 elif limit_s is not None and now - worker.started >= limit_s:
                     worker.stop(kill=True)
                     worker = pool[k] = _Worker(parent)
