@@ -310,3 +310,24 @@ def test_the_obstacle_guesses_are_the_smallest_clear_bumps_on_each_side():
                 other = search._joint_path(problem, search.Guess("c", 1.5, k0, bump))
                 passes = np.sign(search._side(problem.arm.fk_many(other), problem.obstacles[i].center)) == sign
                 assert not (geometry.clearance(problem, other).min() >= margin and passes)
+
+
+def test_the_screens_fatrop_starts_are_bounded_even_in_a_batch_worker(monkeypatch):
+    """A batch worker turns off FATROP_IN_CHILD and solves with one process;
+    the screen's fatrop starts still run in a worker stopped at the limit
+    (fatrop spun on a goal of the goal map until the batch's 300 s)."""
+    from dataclasses import replace
+
+    from armopt import planner, run
+
+    monkeypatch.setattr(run, "FATROP_IN_CHILD", False)
+    problem = make_problem(search={"mode": "global"})
+    fine = planner.structure_of(problem, "ipopt")
+    coarse = replace(planner._coarse_structure(problem, fine), solver="fatrop",
+                     options=(("max_iter", 60), ("max_wall_time", 1e-4), ("tol", 1e-4)))
+    bounded = planner.LocalSolve(problem, coarse, hold_first=False, bounded=True)
+    guesses = search.global_starts(problem, 3, 0)
+    outcomes = bounded.solve_guesses(guesses, workers=1)
+    assert [o.status for o in outcomes] == ["time-limit"] * 3  # each stopped at 0.1 ms
+    free = planner.LocalSolve(problem, coarse, hold_first=False)  # not bounded: it runs to the end here
+    assert free.solve_guesses(guesses[:1], workers=1)[0].status in ("optimal", "acceptable", "max-iterations")

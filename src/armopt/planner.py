@@ -215,7 +215,7 @@ class LocalSolve:
     local optimum is found, from guesses or from another structure's solution.
     It is what :func:`armopt.search.global_search` drives."""
 
-    def __init__(self, problem: Problem, structure: nlp.Structure, hold_first: bool = True):
+    def __init__(self, problem: Problem, structure: nlp.Structure, hold_first: bool = True, bounded: bool = False):
         self.problem = problem
         self.built, self.build_time_s = _built(structure, problem)
         self.lbx, self.ubx = self.built.bounds(problem)
@@ -225,13 +225,16 @@ class LocalSolve:
         #: solve's protocol). The screen goes free at once: on the bench set's
         #: free-duration problems, the same or better optima in 10% fewer iterations.
         self.hold_first = hold_first
+        #: fatrop's starts always in a worker stopped at the wall-time limit (the screen)
+        self.bounded = bounded
 
     @property
     def structure(self) -> nlp.Structure:
         return self.built.structure
 
     def solve_guesses(self, guesses, workers: int = 1, deadline: float | None = None) -> list:
-        outcomes = solve_starts(self.built, self.problem, guesses, self.lbx, self.ubx, workers, deadline=deadline, hold_first=self.hold_first)
+        outcomes = solve_starts(self.built, self.problem, guesses, self.lbx, self.ubx, workers, deadline=deadline, hold_first=self.hold_first,
+                                bounded=self.bounded)
         self.solve_time_s += sum(o.solve_time_s for o in outcomes if o is not None)
         return outcomes
 
@@ -495,7 +498,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     started = time.perf_counter()
     fine_solver = choose_solver(problem, solver, starts=1, reuse=reuse)
     fine = LocalSolve(problem, structure_of(problem, fine_solver, options, expand))
-    coarse = LocalSolve(problem, _coarse_structure(problem, fine.structure), hold_first=False)
+    coarse = LocalSolve(problem, _coarse_structure(problem, fine.structure), hold_first=False, bounded=True)
     rescue = None
     if coarse.structure.solver != "ipopt":  # the plain quintics fatrop misses, on IPOPT
         ipopt_options = tuple(sorted(search.DEFAULTS.coarse_options("ipopt").items()))

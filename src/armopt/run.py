@@ -196,22 +196,26 @@ def _stopped(job, limit_s: float | None) -> Outcome:
                    f"{structure.solver}: {said}", 0, limit_s or 0.0)
 
 
-def solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadline=None, hold_first=True):
+def solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadline=None, hold_first=True, bounded=False):
     """One outcome per guess (None for a start the ``deadline`` [time.monotonic()] cut off).
-    ``hold_first``: a free duration is first held at the guess's (see :func:`run_start`)."""
+    ``hold_first``: a free duration is first held at the guess's (see :func:`run_start`).
+    ``bounded``: fatrop's starts run in a worker stopped at the wall-time limit
+    even where one process would do (and ``FATROP_IN_CHILD`` is off, as in a
+    batch's workers): the search's wild starts, where fatrop can spin."""
     jobs = []
     for guess in guesses:
         duration = guess.duration if problem.duration.free else problem.duration.value
         p = built.pack(problem, guess.winding, duration, margins)
         held = guess.duration if problem.duration.free and hold_first else None
         jobs.append((built.structure, deadline, p, lbx, ubx, problem, guess, held))
-    if workers > 1 and len(jobs) > 1 and "fork" in multiprocessing.get_all_start_methods():
+    fatrop = built.structure.solver == "fatrop"
+    if "fork" in multiprocessing.get_all_start_methods() and ((workers > 1 and len(jobs) > 1) or (fatrop and bounded)):
         # Forked workers inherit the built solver: no construction in them, and
         # each makes its starts' initial vectors.
         # IPOPT keeps to its own wall-time limit; fatrop, which has none, is
         # bounded by the pool (its worker killed at the limit).
-        limit = wall_limit(built.structure) if built.structure.solver == "fatrop" else None
-        return fork_map(_pooled_run, jobs, workers, limit, _stopped)
+        limit = wall_limit(built.structure) if fatrop else None
+        return fork_map(_pooled_run, jobs, max(1, workers), limit, _stopped, isolate=fatrop and bounded)
     outcomes = []
     for job in jobs:
         if deadline is not None and time.monotonic() > deadline:

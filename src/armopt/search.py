@@ -55,8 +55,10 @@ class SearchDefaults:
     #: wall time allowed to one screening start [s]: a bound far above the
     #: 60 iterations' need (under 0.3 s), so that the screen, and the plan, do
     #: not depend on the machine's load (at 2 s, a loaded machine cut starts
-    #: and changed the plan of free_duration_example)
-    coarse_max_wall_s: float = 20.0
+    #: and changed the plan of free_duration_example), and what a start that
+    #: spins costs: fatrop spun past its 60 iterations on a goal of the goal
+    #: map, (-1.8, -0.4), until stopped (at 20 s, a third of that search's time)
+    coarse_max_wall_s: float = 5.0
     #: the screen's solver: ``fatrop`` (in workers that the pool stops at
     #: ``coarse_max_wall_s``) or ``ipopt``; with obstacles always IPOPT (see
     #: :func:`screen_solver`)

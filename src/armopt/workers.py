@@ -121,7 +121,7 @@ class _Worker:
             pass
 
 
-def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_out=None, until=None) -> list:
+def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_out=None, until=None, isolate: bool = False) -> list:
     """``[fn(item) for item in items]``, in up to ``workers`` forked processes
     where there are several of both (the results must pickle), else here.
 
@@ -132,14 +132,16 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
     (so is a worker's crash, as ``timed_out(item, None)``). ``until(index,
     result)``: once it is true the map stops, the items not finished are left
     ``None`` and their workers are stopped (work done on speculation).
-    Here, in one process, ``fn`` must bound itself."""
+    ``isolate``: in a worker even when there is one worker or one item, so that
+    ``limit_s`` holds. Here, in one process, ``fn`` must bound itself."""
     global _WORK
     import multiprocessing
     import select
     import time
 
     items = list(items)
-    if workers <= 1 or len(items) <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+    forking = "fork" in multiprocessing.get_all_start_methods()
+    if not items or not forking or (not isolate and (workers <= 1 or len(items) <= 1)):
         done: list = [None] * len(items)
         for index, item in enumerate(items):
             done[index] = fn(item)
@@ -152,7 +154,7 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
     pending = list(range(len(items)))[::-1]
     pool: list[_Worker] = []
     try:
-        pool = [_Worker(parent) for _ in range(min(workers, len(items)))]
+        pool = [_Worker(parent) for _ in range(max(1, min(workers, len(items))))]
         for worker in pool:
             worker.give(pending.pop())
         while any(w.index is not None for w in pool):
