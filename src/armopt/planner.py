@@ -253,9 +253,16 @@ class LocalSolve:
         processes, each solve at most :data:`POLISH_MAX_ITER` iterations."""
         options = dict(self.structure.options)
         options["max_iter"] = min(int(options.get("max_iter", POLISH_MAX_ITER)), POLISH_MAX_ITER)
+        options["max_wall_time"] = min(float(options.get("max_wall_time", POLISH_MAX_WALL_S)), POLISH_MAX_WALL_S)
         capped = LocalSolve(self.problem, replace(self.structure, options=tuple(sorted(options.items()))), self.hold_first)
         self.build_time_s += capped.build_time_s
-        outcomes = fork_map(functools.partial(_polish_one, capped, source), pairs, workers)
+        # IPOPT keeps to the wall-time limit itself; fatrop is stopped by the pool,
+        # in a worker of its own even where one process would do (a batch worker).
+        import multiprocessing
+
+        fatrop = capped.structure.solver == "fatrop" and "fork" in multiprocessing.get_all_start_methods()
+        outcomes = fork_map(functools.partial(_polish_one, capped, source, fatrop), pairs, workers,
+                            POLISH_MAX_WALL_S if fatrop else None, functools.partial(_polish_stopped, capped), isolate=fatrop)
         self.solve_time_s += sum(o.solve_time_s for o in outcomes)
         return outcomes
 
@@ -280,9 +287,21 @@ class LocalSolve:
 #: converged ones took at most 89 (from a coarse optimum or the local solve's
 #: guess); the local solve's guess of obstacle_mars_free spun 626 and failed.
 POLISH_MAX_ITER = 150
+#: ... and its wall time [s]: such a solve takes well under a second; fatrop
+#: spun on a goal of the goal map (0.6, -0.8) until the batch's 300 s
+POLISH_MAX_WALL_S = 10.0
 
 
-def _polish_one(fine: LocalSolve, source: LocalSolve, pair) -> Outcome:
+def _polish_stopped(fine: LocalSolve, pair, limit_s) -> Outcome:
+    guess, _ = pair
+    said = f"stopped after {limit_s:g} s (its wall-time limit)" if limit_s is not None else "the solve's process ended without an answer"
+    return Outcome(fine.built.guess_vector(fine.problem, guess), float("nan"), "time-limit" if limit_s is not None else "error",
+                   f"{fine.structure.solver}: {said}", 0, limit_s or 0.0)
+
+
+def _polish_one(fine: LocalSolve, source: LocalSolve, pooled: bool, pair) -> Outcome:
+    if pooled:  # in fork_map's worker, which bounds the solve: fatrop right there
+        running.FATROP_IN_CHILD = False
     guess, outcome = pair
     from_guess = lambda: solve_starts(fine.built, fine.problem, [guess], fine.lbx, fine.ubx, 1, hold_first=fine.hold_first)[0]
     if outcome is None:
