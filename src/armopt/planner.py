@@ -293,10 +293,7 @@ POLISH_MAX_WALL_S = 10.0
 
 
 def _polish_stopped(fine: LocalSolve, pair, limit_s) -> Outcome:
-    guess, _ = pair
-    said = f"stopped after {limit_s:g} s (its wall-time limit)" if limit_s is not None else "the solve's process ended without an answer"
-    return Outcome(fine.built.guess_vector(fine.problem, guess), float("nan"), "time-limit" if limit_s is not None else "error",
-                   f"{fine.structure.solver}: {said}", 0, limit_s or 0.0)
+    return running.stopped(fine.structure.solver, fine.built.guess_vector(fine.problem, pair[0]), limit_s)
 
 
 def _polish_one(fine: LocalSolve, source: LocalSolve, pooled: bool, pair) -> Outcome:

@@ -87,6 +87,14 @@ def run(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
     return run_here(built, p, lbx, ubx, x0)
 
 
+def stopped(solver: str, x0, limit_s: float | None, elapsed_s: float | None = None) -> Outcome:
+    """The outcome of a solve stopped at its wall-time limit ``limit_s`` [s]
+    (``time-limit``), or whose process ended without an answer (``None``: ``error``)."""
+    said = f"stopped after {limit_s:g} s (its wall-time limit)" if limit_s is not None else "the solve's process ended without an answer"
+    return Outcome(np.asarray(x0), float("nan"), "time-limit" if limit_s is not None else "error", f"{solver}: {said}", 0,
+                   elapsed_s if elapsed_s is not None else (limit_s or 0.0))
+
+
 def run_in_child(built: nlp.Built, p, lbx, ubx, x0, limit_s: float) -> Outcome:
     """fatrop has no wall-time limit and can spin past its iteration limit
     (measured: a goal given in degrees, still running after 300 s). So it runs
@@ -115,8 +123,7 @@ def run_in_child(built: nlp.Built, p, lbx, ubx, x0, limit_s: float) -> Outcome:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not select.select([read_end], [], [], remaining)[0]:
                 os.kill(pid, signal.SIGKILL)
-                return Outcome(np.asarray(x0), float("nan"), "time-limit",
-                                f"fatrop: stopped after {limit_s:g} s (its wall-time limit)", 0, time.perf_counter() - started)
+                return stopped("fatrop", x0, limit_s, time.perf_counter() - started)
             chunk = os.read(read_end, 1 << 20)
             if not chunk:
                 break
@@ -125,7 +132,7 @@ def run_in_child(built: nlp.Built, p, lbx, ubx, x0, limit_s: float) -> Outcome:
         os.close(read_end)
         os.waitpid(pid, 0)
     if not chunks:
-        return Outcome(np.asarray(x0), float("nan"), "error", "fatrop: the solve's process ended without an answer", 0, time.perf_counter() - started)
+        return stopped("fatrop", x0, None, time.perf_counter() - started)
     return pickle.loads(b"".join(chunks))
 
 
@@ -190,10 +197,7 @@ def wall_limit(structure: nlp.Structure) -> float:
 
 def _stopped(job, limit_s: float | None) -> Outcome:
     structure, problem, guess = job[0], job[5], job[6]
-    x0 = nlp.build(structure).guess_vector(problem, guess)
-    said = f"stopped after {limit_s:g} s (its wall-time limit)" if limit_s is not None else "the solve's process ended without an answer"
-    return Outcome(np.asarray(x0), float("nan"), "time-limit" if limit_s is not None else "error",
-                   f"{structure.solver}: {said}", 0, limit_s or 0.0)
+    return stopped(structure.solver, nlp.build(structure).guess_vector(problem, guess), limit_s)
 
 
 def solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadline=None, hold_first=True, bounded=False):
