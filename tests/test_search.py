@@ -313,14 +313,15 @@ def test_the_obstacle_guesses_are_the_smallest_clear_bumps_on_each_side():
 
 
 def test_the_screens_fatrop_starts_are_bounded_even_in_a_batch_worker(monkeypatch):
-    """A batch worker turns off FATROP_IN_CHILD and solves with one process;
-    the screen's fatrop starts still run in a worker stopped at the limit
-    (fatrop spun on a goal of the goal map until the batch's 300 s)."""
+    """A batch worker is killed at the batch's limit, so fatrop solves right
+    there (workers.BOUND_S); the screen's fatrop starts still run in a worker
+    stopped at their own limit (fatrop spun on a goal of the goal map until
+    the batch's 300 s)."""
     from dataclasses import replace
 
-    from armopt import planner, run
+    from armopt import planner, workers
 
-    monkeypatch.setattr(run, "FATROP_IN_CHILD", False)
+    monkeypatch.setattr(workers, "BOUND_S", 300.0)
     problem = make_problem(search={"mode": "global"})
     fine = planner.structure_of(problem, "ipopt")
     coarse = replace(planner._coarse_structure(problem, fine), solver="fatrop",

@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from armopt import workers
 from armopt.workers import fork_map
 
 
@@ -79,3 +80,15 @@ def test_until_stops_the_map_and_leaves_the_rest_unfinished(workers):
     assert out[0] == 0.0 and out[2:] == [None, None]
     assert time.monotonic() - started < 10.0  # the 30 s items were stopped, or never begun
     assert out[1] is None
+
+
+def _bound(_):
+    return workers.BOUND_S
+
+
+def test_a_worker_with_a_limit_says_so_and_one_without_does_not():
+    """armopt.run solves fatrop in place only where the process is killed at a limit."""
+    assert workers.BOUND_S is None
+    assert fork_map(_bound, [0, 1], 2, limit_s=7.0, timed_out=lambda item, limit: None) == [7.0, 7.0]
+    assert fork_map(_bound, [0, 1], 2) == [None, None]
+    assert workers.BOUND_S is None  # the parent's own stays unset

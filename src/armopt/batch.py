@@ -276,9 +276,9 @@ def _worker_main(conn, out: str, options: Options, parent: int, close: tuple) ->
         except OSError:
             pass
     die_with_parent(parent)
-    from . import run
+    from .workers import mark_bounded
 
-    run.FATROP_IN_CHILD = False  # this worker is killed at the batch's time limit instead
+    mark_bounded(options.time_limit_s)  # killed at the batch's time limit: fatrop solves right here
     while True:
         try:
             task = conn.recv()

@@ -258,10 +258,8 @@ class LocalSolve:
         self.build_time_s += capped.build_time_s
         # IPOPT keeps to the wall-time limit itself; fatrop is stopped by the pool,
         # in a worker of its own even where one process would do (a batch worker).
-        import multiprocessing
-
-        fatrop = capped.structure.solver == "fatrop" and "fork" in multiprocessing.get_all_start_methods()
-        outcomes = fork_map(functools.partial(_polish_one, capped, source, fatrop), pairs, workers,
+        fatrop = capped.structure.solver == "fatrop"
+        outcomes = fork_map(functools.partial(_polish_one, capped, source), pairs, workers,
                             POLISH_MAX_WALL_S if fatrop else None, functools.partial(_polish_stopped, capped), isolate=fatrop)
         self.solve_time_s += sum(o.solve_time_s for o in outcomes)
         return outcomes
@@ -274,13 +272,7 @@ class LocalSolve:
 
     def _vector_of(self, source: "LocalSolve", outcome: Outcome, guess: Guess) -> np.ndarray:
         trajectory = source.trajectory_of(outcome, guess)
-        duration = trajectory.duration
-
-        def sample(t):
-            t = np.clip(t, 0.0, duration)
-            return trajectory.state(t), trajectory.state_rate(t)[:, 2:], trajectory.torque(t)
-
-        return self.built.initial_vector(sample, duration, self.built.mesh(self.problem), self.problem)
+        return self.built.initial_vector(trajectory.motion, trajectory.duration, self.built.mesh(self.problem), self.problem)
 
 
 #: The iterations of one polishing solve: measured on bench/global, the
@@ -296,9 +288,7 @@ def _polish_stopped(fine: LocalSolve, pair, limit_s) -> Outcome:
     return running.stopped(fine.structure.solver, fine.built.guess_vector(fine.problem, pair[0]), limit_s)
 
 
-def _polish_one(fine: LocalSolve, source: LocalSolve, pooled: bool, pair) -> Outcome:
-    if pooled:  # in fork_map's worker, which bounds the solve: fatrop right there
-        running.FATROP_IN_CHILD = False
+def _polish_one(fine: LocalSolve, source: LocalSolve, pair) -> Outcome:
     guess, outcome = pair
     from_guess = lambda: solve_starts(fine.built, fine.problem, [guess], fine.lbx, fine.ubx, 1, hold_first=fine.hold_first)[0]
     if outcome is None:

@@ -71,16 +71,6 @@ def next_mesh(mesh: np.ndarray, errors: np.ndarray, tolerance: float, order: int
     return np.diff(breaks)
 
 
-def _motion(trajectory):
-    """The previous plan as a motion to sample a warm start from: states, accelerations, torques."""
-
-    def sample(t):
-        t = np.clip(t, 0.0, trajectory.duration)
-        return trajectory.state(t), trajectory.state_rate(t)[:, 2:], trajectory.torque(t)
-
-    return sample
-
-
 def _turns(plan: planner.Plan, problem: Problem) -> tuple:
     """The plan's winding class as the goal's turns per joint (``Guess.winding``)."""
     return tuple(int(a) + int(b) for a, b in zip(plan.winding, base_winding(problem)))
@@ -124,13 +114,13 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
     duration = float(previous.duration)
     margins = None if previous.obstacle_margins is None else np.array(previous.obstacle_margins)
     p = built.pack(data, winding, duration, margins)
-    x0 = built.initial_vector(_motion(previous.trajectory), duration, mesh, problem)
+    x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
     outcome = run(built, p, lbx, ubx, x0)
     if outcome.status not in SUCCESS and structure.solver == "fatrop":
         built, extra_build = planner._built(dataclasses.replace(structure, solver="ipopt"), problem)
         build_time += extra_build
         lbx, ubx = built.bounds(meshed)
-        x0 = built.initial_vector(_motion(previous.trajectory), duration, mesh, problem)
+        x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
         retry = run(built, p, lbx, ubx, x0)
         retry.solve_time_s += outcome.solve_time_s
         outcome = retry

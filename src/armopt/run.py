@@ -10,7 +10,6 @@ starts, in forked worker processes where there are several.
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 import signal
 import time
@@ -19,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import nlp, phases
+from . import workers as _workers
 from .workers import fork_map
 
 IPOPT_STATUS = {
@@ -74,15 +74,16 @@ def status_of(solver_name: str, stats: dict) -> tuple[str, str]:
 
 #: Run each fatrop solve in a forked child killed at its wall-time limit
 #: (:func:`wall_limit`: ``max_wall_time``, else ``nlp.MAX_WALL_TIME_S``)
-#: (see :func:`run_in_child`; about 5 to 50 ms a solve for the fork). armopt
-#: batch's worker processes turn it off: the batch kills a worker at its own
-#: time limit, and a batch is where fatrop's speed counts.
+#: (see :func:`run_in_child`; about 5 to 50 ms a solve for the fork), unless
+#: this process is itself killed at a limit (:data:`armopt.workers.BOUND_S`:
+#: a worker of the start pool or of a batch). Benchmarks turn it off to time
+#: fatrop's solve alone.
 FATROP_IN_CHILD = True
 
 
 def run(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
     """Solve ``built`` once with data ``p`` and bounds from ``x0``."""
-    if built.structure.solver == "fatrop" and FATROP_IN_CHILD and hasattr(os, "fork"):
+    if built.structure.solver == "fatrop" and FATROP_IN_CHILD and _workers.BOUND_S is None and hasattr(os, "fork"):
         return run_in_child(built, p, lbx, ubx, x0, wall_limit(built.structure))
     return run_here(built, p, lbx, ubx, x0)
 
@@ -180,14 +181,6 @@ def _worker_run(args):
     return run_start(built, p, lbx, ubx, built.guess_vector(problem, guess), held)
 
 
-def _pooled_run(args):
-    """A start in a :func:`armopt.workers.fork_map` worker, which bounds it in time:
-    fatrop runs right there, not in a child of its own."""
-    global FATROP_IN_CHILD
-    FATROP_IN_CHILD = False
-    return _worker_run(args)
-
-
 def wall_limit(structure: nlp.Structure) -> float:
     """The wall time [s] one solve of ``structure`` may take: its ``max_wall_time``
     option (IPOPT keeps to it; fatrop, which has none, is stopped at it), else
@@ -205,7 +198,8 @@ def solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadl
     ``hold_first``: a free duration is first held at the guess's (see :func:`run_start`).
     ``bounded``: fatrop's starts run in a worker stopped at the wall-time limit
     even where one process would do (and ``FATROP_IN_CHILD`` is off, as in a
-    batch's workers): the search's wild starts, where fatrop can spin."""
+    batch's workers): the search's wild starts, where fatrop can spin.
+    Without ``fork`` (not POSIX), everything runs here."""
     jobs = []
     for guess in guesses:
         duration = guess.duration if problem.duration.free else problem.duration.value
@@ -213,13 +207,13 @@ def solve_starts(built, problem, guesses, lbx, ubx, workers, margins=None, deadl
         held = guess.duration if problem.duration.free and hold_first else None
         jobs.append((built.structure, deadline, p, lbx, ubx, problem, guess, held))
     fatrop = built.structure.solver == "fatrop"
-    if "fork" in multiprocessing.get_all_start_methods() and ((workers > 1 and len(jobs) > 1) or (fatrop and bounded)):
+    if (workers > 1 and len(jobs) > 1) or (fatrop and bounded):
         # Forked workers inherit the built solver: no construction in them, and
         # each makes its starts' initial vectors.
         # IPOPT keeps to its own wall-time limit; fatrop, which has none, is
         # bounded by the pool (its worker killed at the limit).
         limit = wall_limit(built.structure) if fatrop else None
-        return fork_map(_pooled_run, jobs, max(1, workers), limit, _stopped, isolate=fatrop and bounded)
+        return fork_map(_worker_run, jobs, max(1, workers), limit, _stopped, isolate=fatrop and bounded)
     outcomes = []
     for job in jobs:
         if deadline is not None and time.monotonic() > deadline:

@@ -67,6 +67,13 @@ class Trajectory:
     def torque(self, t) -> np.ndarray:
         return self.torque_poly(t)
 
+    def motion(self, t):
+        """The trajectory as a motion to start another solve from (the
+        ``sample(t)`` of :func:`armopt.layout.initial_vector`): states,
+        accelerations and torques at ``t``, held at its ends outside [0, duration]."""
+        t = np.clip(t, 0.0, self.duration)
+        return self.state(t), self.state_rate(t)[:, 2:], self.torque(t)
+
     def sample(self, points_per_interval: int = 10) -> np.ndarray:
         """Times that sample every interval at ``points_per_interval`` points, ends included."""
         breaks = self.state_poly.breaks

@@ -21,6 +21,19 @@ def die_with_parent(parent: int) -> None:
         os._exit(0)
 
 
+#: In a worker process that is killed at a wall-time limit (a :func:`fork_map`
+#: worker given ``limit_s``, or a batch's worker), that limit [s]; else None.
+#: :func:`armopt.run.run` reads it: fatrop, which has no wall-time limit of its
+#: own, then solves right there instead of in a forked child of its own.
+BOUND_S: float | None = None
+
+
+def mark_bounded(limit_s: float) -> None:
+    """Say that this process is killed if it runs past ``limit_s`` [s] on one item."""
+    global BOUND_S
+    BOUND_S = float(limit_s)
+
+
 # The work of the current :func:`fork_map`, inherited by its forked workers
 # (so that neither the function nor its items, which may hold built solvers,
 # are ever pickled: only their indices go out, and the results come back).
@@ -62,7 +75,7 @@ def _write_all(fd: int, data: bytes) -> None:
 
 
 class _Worker:
-    def __init__(self, parent: int):
+    def __init__(self, parent: int, limit_s: float | None = None):
         job_read, self.jobs = os.pipe()
         self.results, result_write = os.pipe()
         self.pid = os.fork()
@@ -73,6 +86,8 @@ class _Worker:
                 os.close(self.results)
                 die_with_parent(parent)
                 signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+                if limit_s is not None:
+                    mark_bounded(limit_s)
                 _serve(job_read, result_write)
             except BaseException:  # noqa: BLE001
                 code = 1
@@ -133,7 +148,8 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
     result)``: once it is true the map stops, the items not finished are left
     ``None`` and their workers are stopped (work done on speculation).
     ``isolate``: in a worker even when there is one worker or one item, so that
-    ``limit_s`` holds. Here, in one process, ``fn`` must bound itself."""
+    ``limit_s`` holds (a worker with a limit has :data:`BOUND_S` set). Here, in
+    one process, ``fn`` must bound itself."""
     global _WORK
     import multiprocessing
     import select
@@ -154,7 +170,7 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
     pending = list(range(len(items)))[::-1]
     pool: list[_Worker] = []
     try:
-        pool = [_Worker(parent) for _ in range(max(1, min(workers, len(items))))]
+        pool = [_Worker(parent, limit_s) for _ in range(max(1, min(workers, len(items))))]
         for worker in pool:
             worker.give(pending.pop())
         while any(w.index is not None for w in pool):
@@ -175,7 +191,7 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
                         if timed_out is None:
                             raise RuntimeError("a worker process ended without an answer") from None
                         worker.stop()
-                        worker = pool[k] = _Worker(parent)
+                        worker = pool[k] = _Worker(parent, limit_s)
                         reply = ("ok", timed_out(items[index], None))
                     if reply is None:
                         continue
@@ -187,7 +203,7 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
                         return results  # the rest is not needed: the workers are stopped below
                 elif limit_s is not None and now - worker.started >= limit_s:
                     worker.stop(kill=True)
-                    worker = pool[k] = _Worker(parent)
+                    worker = pool[k] = _Worker(parent, limit_s)
                     results[index] = timed_out(items[index], limit_s)
                 else:
                     continue
