@@ -91,7 +91,7 @@ def test_compiled_functions_give_the_same_derivatives_and_solve(solver):
         limits={"torque": [60, 60]},
     )
     structure = structure_of(problem, solver)
-    interpreted = nlp.build(structure)
+    interpreted = nlp.build(dataclasses.replace(structure, jit=False))
     compiled = nlp.build(dataclasses.replace(structure, jit=True))
     guess = candidate_guesses(problem, 1)[0]
     rng = np.random.default_rng(5)

@@ -33,7 +33,7 @@ def test_a_good_file_loads_with_documented_defaults(tmp_path):
     assert problem.name == "my_reach"
     assert problem.arm.gravity == 9.81 and problem.arm.actuation == "absolute"
     assert problem.transcription.method == "hermite-simpson" and problem.transcription.intervals == 50
-    assert problem.transcription.jit is False
+    assert problem.transcription.jit == "auto"
     assert problem.cost.effort == 1.0 and problem.cost.time == 0.0
     assert problem.start.velocity == (0.0, 0.0) and problem.start.elbow == "positive"
     assert problem.arm.fk(problem.goal.q) == pytest.approx([-0.4, 1.3])
@@ -62,7 +62,7 @@ BAD = [
     (GOOD + "transcription: {method: euler}\n", "transcription.method: expected one of trapezoidal, hermite-simpson, radau"),
     (GOOD + "transcription: {intervals: 2.5}\n", "transcription.intervals: expected a whole number"),
     (GOOD + "transcription: {method: trapezoidal, degree: 3}\n", "transcription.degree: degree goes with method: radau only"),
-    (GOOD + "transcription: {jit: yes please}\n", "transcription.jit: expected true or false, got 'yes please'"),
+    (GOOD + "transcription: {jit: yes please}\n", "transcription.jit: expected true, false or auto, got 'yes please'"),
     (GOOD + "limits: {torque: [10, 0]}\n", "limits.torque[1]: must be > 0"),
     (GOOD + "limits: {elbow: [2.0, 1.0]}\n", "limits.elbow: lower bound 2 is above upper bound 1"),
     (GOOD + "limits: {elbow: [2.0, 3.0]}\n", "start.xy: elbow angle q2 - q1"),

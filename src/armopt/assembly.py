@@ -73,8 +73,30 @@ def _block_entries(sparsity: ca.Sparsity, blocks: int, row_offsets, col_offsets)
     return rows, cols
 
 
-def derivatives(x, P, P_stages, assemble_g, assemble_f, stage, final, start_rows, layout_info, form, function_options):
+def stage_derivatives(stage, form, function_options) -> list:
+    """One stage's derivative functions, in SX, not yet mapped: the rows with
+    their Jacobian, the effort with its gradient, and the Lagrangian's Hessian
+    (see :func:`derivatives` for ``form``)."""
+    s, w, s_next, p, rows_expr, effort_expr, n_rows = stage
+    whole = form == "fatrop"
+    z = ca.vertcat(s, w, s_next)
+    lam = ca.SX.sym("lam", n_rows)
+    sigma = ca.SX.sym("sigma")  # lam_f times the effort weight
+    jac_stage = ca.Function("jac_stage", [s, w, s_next, p], [rows_expr, ca.jacobian(rows_expr, z)], function_options)
+    grad_stage = ca.Function("grad_stage", [s, w, s_next, p], [effort_expr, ca.gradient(effort_expr, z)], function_options)
+    # Global indices grow with local ones, so each block's upper triangle lands
+    # in the global upper triangle: for IPOPT only that half is computed.
+    stage_hessian, stage_lag_grad = ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)
+    stage_hessian = stage_hessian if whole else ca.triu(stage_hessian)
+    hess_stage = ca.Function(
+        "hess_stage", [s, w, s_next, p, lam, sigma], [stage_hessian, stage_lag_grad if whole else ca.SX(0, 1)], function_options
+    )
+    return [jac_stage, grad_stage, hess_stage]
+
+
+def derivatives(x, P, P_stages, assemble_g, assemble_f, stage_functions, final, start_rows, layout_info, form):
     """The NLP's derivative functions, assembled from one stage's SX derivatives
+    (``stage_functions``, from :func:`stage_derivatives`, perhaps compiled)
     mapped over the stages, so construction is one stage's symbolic work rather
     than the whole NLP's, and evaluation is one mapped call per derivative.
 
@@ -85,23 +107,11 @@ def derivatives(x, P, P_stages, assemble_g, assemble_f, stage, final, start_rows
     builds each stage's quadratic model.
     """
     N, n_state, n_stage, n_rows, row_of, final_row0, free_T, weights = layout_info
-    s, w, s_next, p, rows_expr, effort_expr = stage
-    s_f, rows_final = final
+    s_f, p, rows_final = final
     whole = form == "fatrop"
-    z = ca.vertcat(s, w, s_next)
-    n_z = z.numel()
-    lam = ca.SX.sym("lam", n_rows)
-    sigma = ca.SX.sym("sigma")  # lam_f times the effort weight
-    # The rows with their Jacobian, the effort with its gradient: one mapped call each.
-    jac_stage = ca.Function("jac_stage", [s, w, s_next, p], [rows_expr, ca.jacobian(rows_expr, z)], function_options).map(N)
-    grad_stage = ca.Function("grad_stage", [s, w, s_next, p], [effort_expr, ca.gradient(effort_expr, z)], function_options).map(N)
-    # Global indices grow with local ones, so each block's upper triangle lands
-    # in the global upper triangle: for IPOPT only that half is computed.
-    stage_hessian, stage_lag_grad = ca.hessian(sigma * effort_expr + ca.dot(lam, rows_expr), z)
-    stage_hessian = stage_hessian if whole else ca.triu(stage_hessian)
-    hess_stage = ca.Function(
-        "hess_stage", [s, w, s_next, p, lam, sigma], [stage_hessian, stage_lag_grad if whole else ca.SX(0, 1)], function_options
-    ).map(N)
+    jac_one, grad_one, hess_one = stage_functions
+    n_z = jac_one.size_out(1)[1]
+    jac_stage, grad_stage, hess_stage = jac_one.map(N), grad_one.map(N), hess_one.map(N)
     lam_final = ca.SX.sym("lam_final", rows_final.numel())
     jac_final = ca.Function("jac_final", [s_f, p], [ca.jacobian(rows_final, s_f)])
     final_hessian, final_lag_grad = ca.hessian(ca.dot(lam_final, rows_final), s_f)
@@ -119,7 +129,7 @@ def derivatives(x, P, P_stages, assemble_g, assemble_f, stage, final, start_rows
     ng, nx = g.numel(), x.numel()
 
     # Jacobian: stage blocks (no overlap in rows), the final block, the constant start rows.
-    rows, cols = _block_entries(ca.jacobian(rows_expr, z).sparsity(), N, [row_of(k) for k in range(N)], col_offsets)
+    rows, cols = _block_entries(jac_one.sparsity_out(1), N, [row_of(k) for k in range(N)], col_offsets)
     J_final = jac_final(s_last, P_last)
     f_rows, f_cols = (np.asarray(v) for v in jac_final.sparsity_out(0).get_triplet())
     start_r, start_c = start_rows
@@ -152,7 +162,7 @@ def derivatives(x, P, P_stages, assemble_g, assemble_f, stage, final, start_rows
     stage_rows = np.array([row_of(k) for k in range(N)]).T  # n_rows x N global row indices
     LAM = ca.reshape(lam_g[stage_rows.T.ravel().tolist()], n_rows, N)
     H_blocks, L_blocks = hess_stage(S_k, W_k, S_next, P_stages, LAM, lam_f * w_effort)
-    h_sp = stage_hessian.sparsity()
+    h_sp = hess_one.sparsity_out(0)
     h_rows, h_cols = _block_entries(h_sp, N, [np.arange(n_z) + c for c in col_offsets], col_offsets)
     lam_last = lam_g[final_row0 : final_row0 + rows_final.numel()]
     H_final, L_final = hess_final(s_last, P_last, lam_last)
@@ -182,8 +192,14 @@ def derivatives(x, P, P_stages, assemble_g, assemble_f, stage, final, start_rows
 
 
 
-def assemble(structure, layout: Parameters, stages: StageLayout, stage: Stage, function_options: dict) -> Assembly:
-    """The NLP of ``structure`` (an :class:`armopt.nlp.Structure`) from its ``stage``."""
+def assemble(structure, layout: Parameters, stages: StageLayout, stage: Stage, function_options: dict, compile=None) -> Assembly:
+    """The NLP of ``structure`` (an :class:`armopt.nlp.Structure`) from its ``stage``.
+
+    ``compile``: called with the stage's derivative functions (where armopt
+    supplies them: the solver evaluates them at every iteration), returns the
+    functions to map instead (compiled ones, :mod:`armopt.compiled`), or None
+    to keep them. The rows and the effort stay in SX: CasADi differentiates
+    them for its own read-outs (IPOPT's multipliers of the parameters)."""
     N = structure.intervals
     free, compact = stages.free, stages.compact
     state_offsets, n_state, n_stage = stages.state_offsets, stages.n_state, stages.n_stage
@@ -196,9 +212,19 @@ def assemble(structure, layout: Parameters, stages: StageLayout, stage: Stage, f
     S_k, W_k = V[:n_state, :], V[n_state:, :]
     S_next = ca.horzcat(V[:n_state, 1:], s_last) if N > 1 else s_last
     P_stages = layout.per_stage(P)
+    n_gap, n_coll, n_ineq = gap.numel(), collocation.numel(), inequalities.numel()
+    # The derivatives are one stage's, mapped (armopt's own), except with an
+    # expanded NLP or phases, whose junction rows are not stage-wise: there CasADi differentiates.
+    mapped_derivatives = not structure.expand and not structure.phases
+    functions = []
+    if mapped_derivatives:
+        functions = stage_derivatives(
+            (s, w, s_next, p, ca.vertcat(gap, collocation, inequalities), effort_expr, n_gap + n_coll + n_ineq), structure.solver, function_options
+        )
+        if compile is not None:
+            functions = compile(functions) or functions
     gaps, colls, ineqs = stage_fn.map(N)(S_k, W_k, S_next, P_stages)
     efforts = effort_fn.map(N)(S_k, W_k, S_next, P_stages)
-    n_gap, n_coll, n_ineq = gap.numel(), collocation.numel(), inequalities.numel()
     final_eq, final_ineq, goal = final_fn(s_last, P_stages[:, N - 1])
 
     def assemble_g(rows):
@@ -257,7 +283,7 @@ def assemble(structure, layout: Parameters, stages: StageLayout, stage: Stage, f
     x = ca.vertcat(ca.vec(V), s_last)
     effort = ca.Function("effort", [x, P], [ca.sum2(efforts)]).expand()
     stage_efforts = ca.Function("stage_efforts", [x, P], [efforts]).expand() if structure.phases else None
-    if not structure.expand and not structure.phases:  # the junction rows are not stage-wise: CasADi differentiates
+    if mapped_derivatives:
         n_rows = n_gap + n_coll + n_ineq
         n_rest = n_rows - n_gap
 
@@ -275,8 +301,8 @@ def assemble(structure, layout: Parameters, stages: StageLayout, stage: Stage, f
             P_stages,
             assemble_g,
             assemble_f,
-            (s, w, s_next, p, ca.vertcat(gap, collocation, inequalities), effort_expr),
-            (s, final_rows),
+            functions,
+            (s, p, final_rows),
             (n_gap + np.arange(NX), x_offset + np.arange(NX)),
             (
                 N, n_state, n_stage, n_rows, row_of, n_gap + NX + n_rest + (N - 1) * n_rows,
@@ -284,7 +310,6 @@ def assemble(structure, layout: Parameters, stages: StageLayout, stage: Stage, f
                 (P[layout.slices["effort_weight"]][0], P[layout.slices["time_weight"]][0]),
             ),
             form=structure.solver,
-            function_options=function_options,
         )
     else:
         mapped = None

@@ -134,7 +134,8 @@ class _Working:
 
 
 REPORT_HELP = "also write report.html: the summary, audit, tracking table and figures in one self-contained page"
-JIT_HELP = "compile the NLP's functions to C with $CC (default gcc): about 1 s more to build, faster solves (as transcription.jit)"
+JIT_HELP = ("compile the NLP's derivatives to C with $CC (default gcc) even where the default, transcription.jit: auto, would not "
+            "(no cache folder: $ARMOPT_CACHE_DIR=off); auto compiles once per machine into ~/.cache/armopt")
 
 
 def _load_all(paths) -> tuple[list, int]:

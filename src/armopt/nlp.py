@@ -12,17 +12,18 @@ costs no construction at all (:func:`build` is cached).
 from __future__ import annotations
 
 import functools
-import os
-import shutil
 import tempfile
 import time
+import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from . import layout, transcription
+from . import compiled, layout, transcription
 from .assembly import assemble
+from .compiled import compiler, has_compiler
 from .errors import ArmoptError
 from .layout import OBSTACLE_PARAMETERS, Parameters, bodies, separation_layout
 from .stages import stage
@@ -86,16 +87,6 @@ class Structure:
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
 
 
-
-
-def compiler() -> str:
-    """The C compiler that ``jit`` uses: ``$CC``, else ``gcc``."""
-    return os.environ.get("CC") or "gcc"
-
-
-def has_compiler() -> bool:
-    """Whether that compiler is on this machine."""
-    return shutil.which(compiler().split()[0]) is not None
 
 
 def _compiled_options(folder: str) -> dict:
@@ -213,20 +204,41 @@ def build(structure: Structure) -> Built:
 
     One stage's equations are an SX function; the NLP maps it over the stages
     in MX, so construction and derivatives cost one stage's worth of symbolic
-    work, and the stage-major vectors keep fatrop's stage structure.
+    work, and the stage-major vectors keep fatrop's stage structure. With
+    ``jit`` the stage's functions are compiled to C, once per machine
+    (:mod:`armopt.compiled`: a later build loads the library in a millisecond).
     """
     if not structure.jit:
         return _build(structure, {"cse": True})
-    # Each compiled function is loaded as it is made, so its C source and
-    # objects are needed only during the build. They go into a folder of their
-    # own, removed when the build ends: never into the user's folder, and not
-    # left behind by batch workers, which exit without CasADi's clean-up.
+    if not has_compiler():
+        raise ArmoptError(f"transcription.jit: no C compiler {compiler()!r} on this machine (set CC, or turn jit off)")
+    if not structure.expand and not structure.phases:
+        return _build(structure, {"cse": True}, _compile_stage)
+    # Where CasADi differentiates the NLP, CasADi's own jit compiles each
+    # function as it is made: its C source and objects are needed only during
+    # the build. They go into a folder of their own, removed when the build
+    # ends: never into the user's folder, and not left behind by batch
+    # workers, which exit without CasADi's clean-up.
     with tempfile.TemporaryDirectory(prefix="armopt-jit-") as folder:
         return _build(structure, _compiled_options(folder))
 
 
+def _compile_stage(functions: list) -> list | None:
+    """The stage's functions from the compiled library of the cache, else
+    compiled into a temporary folder (the cache is off or cannot be written);
+    None if the compiler fails (a warning: the functions are then evaluated
+    in CasADi's virtual machine, the same numbers more slowly)."""
+    loaded = compiled.compiled(functions)
+    if loaded is not None:
+        return loaded
+    with tempfile.TemporaryDirectory(prefix="armopt-jit-") as folder:
+        loaded = compiled.compiled(functions, Path(folder))  # loaded before the folder goes
+    if loaded is None:
+        warnings.warn(f"armopt: the C compiler {compiler()!r} failed on the NLP's stage functions; they are not compiled", stacklevel=2)
+    return loaded
 
-def _build(structure: Structure, function_options: dict) -> Built:
+
+def _build(structure: Structure, function_options: dict, compile=None) -> Built:
     """The layout, the stage, the assembly over the mesh, then the solver."""
     started = time.perf_counter()
     # A torque-rate limit needs a torque continuous at the nodes (Radau's are not, by default).
@@ -235,7 +247,7 @@ def _build(structure: Structure, function_options: dict) -> Built:
     parameters = Parameters(structure.obstacles, N, bodies(structure), len(structure.junctions) if structure.phases else None)
     stages = layout.stage_layout(structure, scheme)
     one = stage(structure, scheme, parameters, stages, function_options)
-    nlp = assemble(structure, parameters, stages, one, function_options)
+    nlp = assemble(structure, parameters, stages, one, function_options, compile)
 
     options = _solver_options(structure, nlp.equality)
     for key, value in structure.options:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import geometry, nlp, phases
+from . import compiled, geometry, nlp, phases
 from . import run as running
 from .audit import CLEARANCE_TOLERANCE, OBSTACLE_SAMPLES, Audit, audit
 from .errors import ArmoptError, ProblemError
@@ -195,9 +195,20 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         options=options,
         expand=expand,
         dynamics=tr.dynamics,
-        jit=tr.jit,
+        jit=compiles(problem, expand or phases.active(problem)),
     )
     return phases.structure(problem, structure) if phases.active(problem) else structure
+
+
+def compiles(problem: Problem, casadi_differentiates: bool = False) -> bool:
+    """Whether the NLP's functions are compiled (``transcription.jit``): ``auto``
+    compiles where the compiled cache serves (armopt supplies the derivatives,
+    a compiler and a cache folder: :mod:`armopt.compiled`), not where CasADi
+    differentiates the NLP (an expanded one, phases), whose jit costs a second a build."""
+    jit = problem.transcription.jit
+    if jit == "auto":
+        return not casadi_differentiates and compiled.available()
+    return bool(jit)
 
 
 def _built(structure: nlp.Structure, problem: Problem) -> tuple[nlp.Built, float]:
@@ -320,7 +331,7 @@ def _coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
         dynamics="explicit",
         solver=search.screen_solver(problem),
         options=tuple(sorted(search.DEFAULTS.coarse_options(search.screen_solver(problem)).items())),
-        jit=False,
+        jit=compiles(problem),  # the screen's hundreds of solves: 25% faster compiled
         expand=False,
     )
 

@@ -280,7 +280,10 @@ class Transcription:
     degree: int | None = None  # radau only; default 3
     solver: str = "auto"  # auto | ipopt | fatrop (see armopt.planner.choose_solver)
     dynamics: str = "explicit"  # explicit (qdd = M^-1 (S tau - c - G) substituted; the default) | implicit
-    jit: bool = False  # compile the NLP's functions to C (needs a C compiler; see armopt.nlp)
+    #: compile the NLP's stage derivatives to C, kept in a cache (armopt.compiled):
+    #: ``auto`` where there is a C compiler and a cache folder, ``True`` always
+    #: (an error without a compiler), ``False`` never
+    jit: bool | str = "auto"
     tolerance: float = 1e-5  # local state error per interval [rad] (docs/accuracy.md)
     refine: bool = True  # refine the mesh until every interval meets the tolerance
     max_intervals: int | None = None  # the cap on refinement; None: max(400, intervals)
@@ -439,6 +442,14 @@ class _Reader:
         if not isinstance(value, bool):
             self.fail(f"expected true or false, got {excerpt(value)}", self.key(name))
         return value
+
+    def boolean_or_auto(self, name, default):
+        if self.raw(name) == "auto":
+            return "auto"
+        value = self.raw(name)
+        if value is not None and not isinstance(value, (bool, np.bool_)):
+            self.fail(f"expected true, false or auto, got {excerpt(value)}", self.key(name))
+        return self.boolean(name, default)
 
     def done(self):
         unknown = [k for k in self.data if k not in self.used]
@@ -810,7 +821,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
             degree=degree if degree is not None else (3 if method == "radau" else None),
             solver=r.choice("solver", SOLVERS, default="auto"),
             dynamics=r.choice("dynamics", DYNAMICS, default="explicit"),
-            jit=r.boolean("jit", False),
+            jit=r.boolean_or_auto("jit", "auto"),
         )
         r.done()
         points = transcription.intervals * (transcription.degree or 1)

@@ -31,6 +31,7 @@ TYPES = {
     "number": "number",
     "integer": "whole number",
     "boolean": "true / false",
+    "boolean-or-auto": "true / false / `auto`",
     "string": "string",
     "choice": "one of",
     "pair": "list of 2 numbers",
@@ -218,8 +219,10 @@ KEYS: tuple[Key, ...] = (
     Key("transcription.dynamics", "choice", "", "explicit", "`explicit`: the accelerations substituted by forward "
         "dynamics, qdd = M^-1 (S tau - c - G); `implicit`: the accelerations are variables.", "implicit",
         choices=("implicit", "explicit")),
-    Key("transcription.jit", "boolean", "", "false", "Compile the NLP's functions to C with `$CC` (default gcc): "
-        "about 1 s more to build, faster solves. Also `--jit`.", False),
+    Key("transcription.jit", "boolean-or-auto", "", "auto", "Compile the NLP's derivatives to C with `$CC` (default "
+        "gcc), about 25% faster solves: once per machine, about 0.3 s, kept in the cache folder (`$ARMOPT_CACHE_DIR`, "
+        "default `~/.cache/armopt`; `off` turns it off). `auto`: where there is a compiler and a cache folder; "
+        "`true`: always (an error without a compiler; also `--jit`); `false`: never.", False),
     Key("transcription.tolerance", "number", "rad", "1e-5", "Local state error allowed per interval: the plan's "
         "own torques integrated over each interval against its polynomial (docs/accuracy.md). The mesh is refined "
         "until every interval meets it; a plan that does not is `inaccurate` (exit 1).", 1e-6, minimum=0,
@@ -400,6 +403,7 @@ def _leaf(key: Key) -> dict:
         "number": number,
         "integer": {"type": "integer", **bound},
         "boolean": {"type": "boolean"},
+        "boolean-or-auto": {"oneOf": [{"type": "boolean"}, {"enum": ["auto"]}]},
         "string": {"type": "string", "minLength": 1},
         "choice": {"enum": list(key.choices)},
         "pair": pair,

@@ -1,0 +1,108 @@
+"""The compiled stage functions and their cache (armopt.compiled): the same
+numbers as CasADi's own evaluation, compiled once and loaded after, the
+policy of ``transcription.jit: auto``, and a cache that stays bounded."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+
+from armopt import compiled, nlp
+from armopt.planner import compiles, structure_of
+from armopt.search import candidate_guesses
+from conftest import make_problem
+
+needs_cc = pytest.mark.skipif(not compiled.has_compiler(), reason="no C compiler")
+
+
+def _stage_functions(problem):
+    from armopt import assembly, layout, stages, transcription
+
+    structure = structure_of(problem, "ipopt")
+    scheme = transcription.get(structure.method, structure.degree)
+    parameters = layout.Parameters(structure.obstacles, structure.intervals, nlp.bodies(structure), None)
+    blocks = layout.stage_layout(structure, scheme)
+    one = stages.stage(structure, scheme, parameters, blocks, {"cse": True})
+    rows = one.gap.numel() + one.collocation.numel() + one.inequalities.numel()
+    stage = (one.s, one.w, one.s_next, one.p, __import__("casadi").vertcat(one.gap, one.collocation, one.inequalities), one.effort, rows)
+    return assembly.stage_derivatives(stage, "ipopt", {"cse": True})
+
+
+@needs_cc
+def test_a_compiled_library_gives_casadis_numbers_bit_for_bit_and_is_compiled_once(tmp_path, monkeypatch):
+    functions = _stage_functions(make_problem(limits={"torque": [40, 40]}))
+    loaded = compiled.compiled(functions, tmp_path)
+    assert loaded is not None and [f.name() for f in loaded] == [f.name() for f in functions]
+    assert len(list(tmp_path.glob("armopt-stage-*.so"))) == 1
+    rng = np.random.default_rng(3)
+    for mine, theirs in zip(loaded, functions):
+        for _ in range(3):
+            args = [rng.normal(size=theirs.size_in(i)) for i in range(theirs.n_in())]
+            for a, b in zip(mine.call(args), theirs.call(args)):
+                assert np.array_equal(np.asarray(a), np.asarray(b)), theirs.name()  # no -ffast-math: the same operations
+    # The second time, the library is loaded: the compiler is not called.
+    monkeypatch.setattr(compiled, "_compile", lambda code, target: pytest.fail("compiled again"))
+    assert compiled.compiled(functions, tmp_path) is not None
+
+
+@needs_cc
+def test_a_changed_function_gets_a_library_of_its_own(tmp_path):
+    one = _stage_functions(make_problem())
+    other = _stage_functions(make_problem(limits={"velocity": [5, 5]}))
+    assert compiled.library_path(compiled.source(one), tmp_path) != compiled.library_path(compiled.source(other), tmp_path)
+    assert compiled.library_path(compiled.source(one), tmp_path) == compiled.library_path(compiled.source(_stage_functions(make_problem())), tmp_path)
+
+
+def test_a_failing_compiler_leaves_the_functions_as_they_are(tmp_path, monkeypatch):
+    monkeypatch.setenv("CC", "false")  # exists, and fails
+    functions = _stage_functions(make_problem())
+    assert compiled.compiled(functions, tmp_path) is None
+    assert list(tmp_path.iterdir()) == []  # nothing half-written
+
+
+@needs_cc
+def test_a_compiled_solve_is_the_interpreted_solve(tmp_path, monkeypatch):
+    """The same iterations and the same cost on the basic reach, by either solver."""
+    monkeypatch.setenv("ARMOPT_CACHE_DIR", str(tmp_path))
+    from armopt.run import run
+
+    problem = make_problem()
+    for solver in ("ipopt", "fatrop"):
+        structure = structure_of(problem, solver)
+        assert structure.jit  # auto: a compiler and a cache folder
+        outcomes = []
+        for jit in (False, True):
+            built = nlp.build(dataclasses.replace(structure, jit=jit))
+            guess = candidate_guesses(problem, 1)[0]
+            lbx, ubx = built.bounds(problem)
+            outcomes.append(run(built, built.pack(problem, guess.winding, guess.duration), lbx, ubx, built.guess_vector(problem, guess)))
+        plain, fast = outcomes
+        assert plain.status == fast.status == "optimal" and plain.iterations == fast.iterations
+        assert fast.f == pytest.approx(plain.f, rel=1e-12)
+
+
+def test_auto_compiles_only_where_the_cache_serves(tmp_path, monkeypatch):
+    problem = make_problem()
+    monkeypatch.setenv("ARMOPT_CACHE_DIR", "off")
+    assert not compiled.available() and not compiles(problem)
+    monkeypatch.setenv("ARMOPT_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CC", "no-such-cc")
+    assert not compiles(problem)  # no compiler: not compiled, and no error
+    monkeypatch.delenv("CC")
+    if compiled.has_compiler():
+        assert compiles(problem) and not compiles(problem, casadi_differentiates=True)
+    never, always = make_problem(transcription={"jit": False}), make_problem(transcription={"jit": True})
+    assert not compiles(never) and compiles(always) and compiles(always, casadi_differentiates=True)
+
+
+def test_the_cache_keeps_the_most_recently_used_libraries(tmp_path):
+    for i in range(6):
+        path = tmp_path / f"armopt-stage-{i}.so"
+        path.write_bytes(b"")
+        os.utime(path, (1000 + i, 1000 + i))
+    (tmp_path / "unrelated.txt").write_text("kept")
+    compiled._prune(tmp_path, keep=2)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["armopt-stage-4.so", "armopt-stage-5.so", "unrelated.txt"]
