@@ -106,3 +106,17 @@ def test_the_cache_keeps_the_most_recently_used_libraries(tmp_path):
     (tmp_path / "unrelated.txt").write_text("kept")
     compiled._prune(tmp_path, keep=2)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["armopt-stage-4.so", "armopt-stage-5.so", "unrelated.txt"]
+
+
+@needs_cc
+def test_the_audits_compiled_local_errors_are_the_interpreted_ones(tmp_path, monkeypatch):
+    monkeypatch.setenv("ARMOPT_CACHE_DIR", str(tmp_path))
+    from armopt import audit, solve
+
+    problem = make_problem(transcription={"intervals": 12, "refine": False}, search={"mode": "local"})
+    plan = solve(problem)
+    plain = audit.local_errors(problem.arm, plan.trajectory, compile=False)
+    fast = audit.local_errors(problem.arm, plan.trajectory, compile=True)
+    assert list(tmp_path.glob("armopt-stage-*.so"))  # it was compiled
+    for a, b in zip(plain, fast):
+        assert np.array_equal(a, b)

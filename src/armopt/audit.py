@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import dynamics, geometry
+from . import compiled, dynamics, geometry
 from .integrate import integrate_torques
 from .problem import Problem
 from .trajectory import Trajectory
@@ -221,12 +221,16 @@ def _rk4_step(actuation: str, torque_degree: int, dt: float) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=64)
-def _mapped_integrator(actuation: str, torque_degree: int, samples: int, steps: int, intervals: int) -> ca.Function:
-    # Mapping costs 0.15 ms a call: once per mesh size.
-    return _interval_integrator(actuation, torque_degree, samples, steps).map(intervals)
+def _mapped_integrator(actuation: str, torque_degree: int, samples: int, steps: int, intervals: int, compile: bool = False) -> ca.Function:
+    # Mapping costs 0.15 ms a call: once per mesh size. Compiled (armopt.compiled,
+    # the interval's function, whatever the mesh), a call costs a fifth.
+    one = _interval_integrator(actuation, torque_degree, samples, steps)
+    if compile:
+        one = (compiled.compiled([one]) or [one])[0]
+    return one.map(intervals)
 
 
-def local_errors(arm, trajectory: Trajectory, samples: int = 8) -> tuple[np.ndarray, np.ndarray]:
+def local_errors(arm, trajectory: Trajectory, samples: int = 8, compile: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Each interval's local error: (angle error [rad], rate error [rad/s]), shape (N,) each.
 
     Every interval is integrated from its own start state with its own torque
@@ -234,12 +238,15 @@ def local_errors(arm, trajectory: Trajectory, samples: int = 8) -> tuple[np.ndar
     compiled call for all intervals (RK4, :data:`RK4_STEPS` steps between
     compared points; checked against DOP853 at RTOL/ATOL in the tests), and
     compared with the state polynomial at ``samples + 1`` points of each interval.
+    ``compile``: that call compiled to C and kept in the cache (bit for bit the
+    same numbers; default: where the cache serves, :func:`armopt.compiled.available`).
     """
     state, torque = trajectory.state_poly, trajectory.torque_poly
     h = np.diff(state.breaks)
     N = len(h)
     degree = torque.coeffs.shape[1] - 1
-    integrate = _mapped_integrator(arm.actuation, degree, samples, RK4_STEPS, N)
+    compile = compiled.available() if compile is None else compile
+    integrate = _mapped_integrator(arm.actuation, degree, samples, RK4_STEPS, N, compile)
     x0 = _piece_values(state.coeffs, 0.0)
     coefficients = torque.coeffs.reshape(N, -1).T  # per interval: c_0 (2), c_1 (2), ...
     integrated = np.asarray(integrate(x0.T, coefficients, h[None, :], arm.parameters))
@@ -319,7 +326,8 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     if contact is not None:
         excess["obstacle"] = -contact.clearance
     violations = {kind: max(0.0, value) for kind, value in excess.items()}
-    angle_errors, rate_errors = local_errors(arm, trajectory)
+    # Compiled unless the problem says jit: false (nothing of it compiled).
+    angle_errors, rate_errors = local_errors(arm, trajectory, compile=plan_problem.transcription.jit is not False and compiled.available())
     local = np.maximum(angle_errors, rate_errors * np.diff(trajectory.state_poly.breaks))
     replay = Deferred(_replay, arm, trajectory, np.asarray(goal, dtype=float))
     result = Audit(

@@ -31,7 +31,9 @@ BASIC = {
 }
 
 
-def problem(method="hermite-simpson", intervals=50, degree=None, solver="ipopt", jit=False, **changes):
+def problem(method="hermite-simpson", intervals=50, degree=None, solver="ipopt", jit="auto", **changes):
+    """The basic reach at N on ``method`` and ``solver``; ``jit`` as ``transcription.jit``
+    (the default ``auto``: what a user gets, compiled where there is a compiler)."""
     data = dict(BASIC, **changes)
     # A fixed mesh: the bench measures the schemes and solvers at N, not the refinement.
     tr = {"method": method, "intervals": intervals, "solver": solver, "jit": jit, "refine": False}
@@ -465,9 +467,10 @@ def cli_breakdown(problem_file="problems/reach.yaml"):
 
 def batch_throughput(goals_per_axis=20):
     """A sweep of goals over the workspace on the basic arm, HS N = 50, no figures,
-    with 1 and 2 workers, and with 2 workers and compiled functions (if there is a
-    C compiler); the careful script's IPOPT solve (:data:`CAREFUL_SCRIPT`, median
-    of 15) measured in the same run."""
+    with 1 and 2 workers as armopt runs it by default (``transcription.jit:
+    auto``: compiled where there is a C compiler), and with 2 workers and the
+    functions interpreted (``jit: false``); the careful script's IPOPT solve
+    (:data:`CAREFUL_SCRIPT`, median of 15) measured in the same run."""
     import tempfile
 
     import yaml
@@ -477,21 +480,21 @@ def batch_throughput(goals_per_axis=20):
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
-        spec = {
-            "sweep": {
-                "base": dict(BASIC, transcription={"method": "hermite-simpson", "intervals": 50}),
-                "name": "goals",
-                "grid": {
-                    "goal.xy[0]": {"start": -1.4, "stop": 1.4, "num": goals_per_axis},
-                    "goal.xy[1]": {"start": -1.4, "stop": 1.4, "num": goals_per_axis},
-                },
-            }
-        }
-        path = folder / "goals.yaml"
-        path.write_text(yaml.safe_dump(spec))
-        runs = [(1, False), (2, False)] + ([(2, True)] if nlp.has_compiler() else [])
+        runs = [(1, "auto"), (2, "auto")] + ([(2, False)] if nlp.has_compiler() else [])
         for jobs, jit in runs:
-            result = run_batch([path], folder / f"j{jobs}{jit}", jobs=jobs, options=Options(jit=jit), progress=False, figures=False)
+            spec = {
+                "sweep": {
+                    "base": dict(BASIC, transcription={"method": "hermite-simpson", "intervals": 50, "jit": jit}),
+                    "name": "goals",
+                    "grid": {
+                        "goal.xy[0]": {"start": -1.4, "stop": 1.4, "num": goals_per_axis},
+                        "goal.xy[1]": {"start": -1.4, "stop": 1.4, "num": goals_per_axis},
+                    },
+                }
+            }
+            path = folder / f"goals-{jit}.yaml"
+            path.write_text(yaml.safe_dump(spec))
+            result = run_batch([path], folder / f"j{jobs}{jit}", jobs=jobs, options=Options(), progress=False, figures=False)
             n = result.counts["solved"] + result.counts["failed"]
             solve = sum(float(r["solve_time_s"]) for r in result.rows if r.get("solve_time_s") not in (None, "")) / max(n, 1)
             rows.append({"jobs": jobs, "jit": jit, "problems": n, "wall_s": result.wall_time_s, "rate": n / result.wall_time_s, "mean_solve_s": solve})
@@ -534,7 +537,7 @@ def run_batch_bench(out: Path) -> str:
     text = "### Batch: a sweep of 400 goals, HS N = 50, no figures (wall time includes start-up)\n\n" + _fmt_table(
         ["workers", "problems", "wall [s]", "problems/s", "wall per problem [ms]", "mean solve [ms]", "per problem / careful solve"],
         [
-            [str(r["jobs"]) + (", --jit" if r["jit"] else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] * 1e3:.1f} (x{r['jobs']} workers)" if r["jobs"] > 1 else f"{r['wall_s'] / r['problems'] * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / bare:.2f}"]
+            [str(r["jobs"]) + (", jit: false" if r["jit"] is False else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] * 1e3:.1f} (x{r['jobs']} workers)" if r["jobs"] > 1 else f"{r['wall_s'] / r['problems'] * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / bare:.2f}"]
             for r in rows
         ],
     ) + f"\n\nspeed-up from 1 to 2 workers: {rows[1]['rate'] / rows[0]['rate']:.2f}x; the careful script's IPOPT solve in the same run: {bare * 1e3:.1f} ms\n"

@@ -23,6 +23,7 @@ at every build, as CasADi's own jit does).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import shutil
@@ -49,7 +50,12 @@ def compiler() -> str:
 
 
 def has_compiler() -> bool:
-    return shutil.which(compiler().split()[0]) is not None
+    return _on_path(compiler().split()[0])
+
+
+@functools.lru_cache(maxsize=8)
+def _on_path(program: str) -> bool:  # 0.1 ms a look, asked at every solve
+    return shutil.which(program) is not None
 
 
 def available() -> bool:
