@@ -115,6 +115,7 @@ def test_the_audits_compiled_local_errors_are_the_interpreted_ones(tmp_path, mon
 
     problem = make_problem(transcription={"intervals": 12, "refine": False}, search={"mode": "local"})
     plan = solve(problem)
+    audit._mapped_integrator.cache_clear()  # compiled here, into this test's cache folder
     plain = audit.local_errors(problem.arm, plan.trajectory, compile=False)
     fast = audit.local_errors(problem.arm, plan.trajectory, compile=True)
     assert list(tmp_path.glob("armopt-stage-*.so"))  # it was compiled

@@ -8,6 +8,7 @@ explicit dynamics, one SX NLP), so the comparison is on the same machine.
 from __future__ import annotations
 
 import contextlib
+import os
 import subprocess
 import sys
 import time
@@ -216,7 +217,12 @@ def versus_careful(repeats=15):
 def fresh_processes(repeats=5, problem_file="problems/reach.yaml"):
     """Whole fresh processes, interleaved: ``import armopt``, load, build, solve
     (one local solve) against the careful script's own process (imports, build,
-    solve). Medians [s]."""
+    solve). Medians [s]. Both run as installed code does, from Python's bytecode
+    cache (``PYTHONDONTWRITEBYTECODE`` is dropped, and a first import writes it):
+    where that variable is set (this machine's environment sets it) every
+    process compiles armopt's 40 modules from source, 55 ms more."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    subprocess.run([sys.executable, "-c", "import armopt"], check=True, capture_output=True, timeout=300, env=env)
     ours_code = (
         "import time; t = time.perf_counter(); import armopt; "
         f"p = armopt.load_problem({problem_file!r}); plan = armopt.solve(p, mode='local'); "
@@ -226,7 +232,7 @@ def fresh_processes(repeats=5, problem_file="problems/reach.yaml"):
     for _ in range(repeats):
         for code, into in ((ours_code, ours), (CAREFUL_SCRIPT, theirs)):
             started = time.perf_counter()
-            subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=300)
+            subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=300, env=env)
             into.append(time.perf_counter() - started)
     return {"armopt_process_s": float(np.median(ours)), "careful_process_s": float(np.median(theirs))}
 
@@ -447,17 +453,21 @@ def _scaling_table(rows):
 
 
 def cli_breakdown(problem_file="problems/reach.yaml"):
-    """Wall time of ``armopt solve`` and its phases, each in a fresh process."""
+    """Wall time of ``armopt solve --local`` (one local solve: a global search's
+    build and solve times are summed over its processes) and its phases, in a
+    fresh process run from Python's bytecode cache (see :func:`fresh_processes`)."""
     code = (
         "import time; t0 = time.perf_counter(); import armopt, armopt.results, armopt.plots; t1 = time.perf_counter();"
         f"p = armopt.load_problem({problem_file!r}); t2 = time.perf_counter();"
-        "plan = armopt.solve(p); t3 = time.perf_counter();"
+        "plan = armopt.solve(p, mode='local'); t3 = time.perf_counter();"
         "import tempfile, pathlib; d = pathlib.Path(tempfile.mkdtemp());"
         "armopt.results.write_plan(plan, d); t4 = time.perf_counter(); armopt.plots.plot_plan(plan, d); t5 = time.perf_counter();"
         "print(t1 - t0, t2 - t1, plan.build_time_s, plan.solve_time_s, t3 - t2 - plan.build_time_s - plan.solve_time_s, t4 - t3, t5 - t4)"
     )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    subprocess.run([sys.executable, "-c", "import armopt, armopt.results, armopt.plots"], check=True, capture_output=True, timeout=300, env=env)
     started = time.perf_counter()
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300, env=env)
     total = time.perf_counter() - started
     names = ("imports", "load", "build", "solve", "guess+audit", "write", "figures")
     values = dict(zip(names, map(float, result.stdout.split())))
@@ -640,7 +650,7 @@ def run(out: Path, quick: bool = False) -> str:
     columns = [k for k in breakdowns[0][1] if k != "iterations"]
     sections.append(_fmt_table(["functions"] + columns, [[label] + [f"{b[k] * 1e3:.1f}" for k in columns] for label, b in breakdowns]))
     b = cli_breakdown()
-    sections.append("\n### `armopt solve problems/reach.yaml`, phase by phase [ms]\n")
+    sections.append("\n### `armopt solve problems/reach.yaml --local`, phase by phase [ms]\n")
     sections.append(_fmt_table(list(b), [[f"{v * 1e3:.0f}" for v in b.values()]]))
     text = "\n".join(sections) + "\n"
     out.mkdir(parents=True, exist_ok=True)

@@ -27,8 +27,6 @@ import functools
 import hashlib
 import os
 import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
 import casadi as ca
@@ -87,16 +85,22 @@ def library_path(code: str, folder: Path) -> Path:
 
 def _compile(code: str, target: Path) -> None:
     """Compile ``code`` into ``target``: written under a temporary name in the
-    same folder, then renamed into place. Raises OSError or CalledProcessError."""
+    same folder, then renamed into place. Raises OSError if that fails."""
+    import subprocess  # here: 5 ms of import that a build from the cache does not need
+    import tempfile
+
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="armopt-cc-", dir=target.parent) as work:
         c_file = Path(work) / "stage.c"
         c_file.write_text(code)
         built = Path(work) / target.name
-        subprocess.run(
-            [*compiler().split(), *FLAGS, str(c_file), "-o", str(built), "-lm"],
-            check=True, capture_output=True, timeout=COMPILE_TIMEOUT_S,
-        )
+        try:
+            subprocess.run(
+                [*compiler().split(), *FLAGS, str(c_file), "-o", str(built), "-lm"],
+                check=True, capture_output=True, timeout=COMPILE_TIMEOUT_S,
+            )
+        except subprocess.SubprocessError as error:  # failed, or past its time limit
+            raise OSError(f"{compiler()}: {error}") from None
         os.replace(built, target)
 
 
@@ -117,7 +121,7 @@ def compiled(functions: list[ca.Function], folder: Path | None = None) -> list[c
             _compile(code, target)
             _prune(folder)
         return [ca.external(f.name(), str(target)) for f in functions]
-    except (OSError, subprocess.SubprocessError, RuntimeError):
+    except (OSError, RuntimeError):  # _compile says a failed compiler with OSError
         return None
 
 
