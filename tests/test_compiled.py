@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from armopt import compiled, nlp
-from armopt.planner import compiles, structure_of
+from armopt.localsolve import compiles, structure_of
 from armopt.search import candidate_guesses
 from conftest import make_problem
 
@@ -121,3 +121,19 @@ def test_the_audits_compiled_local_errors_are_the_interpreted_ones(tmp_path, mon
     assert list(tmp_path.glob("armopt-stage-*.so"))  # it was compiled
     for a, b in zip(plain, fast):
         assert np.array_equal(a, b)
+
+
+@needs_cc
+def test_the_compiled_replay_is_the_interpreted_one(tmp_path, monkeypatch):
+    monkeypatch.setenv("ARMOPT_CACHE_DIR", str(tmp_path))
+    from armopt import integrate, solve
+
+    problem = make_problem(transcription={"intervals": 12, "refine": False}, search={"mode": "local"})
+    plan = solve(problem)
+    times = np.linspace(0.0, plan.duration, 201)
+    x0 = plan.trajectory.state(np.array([0.0]))[0]
+    integrate._rollout.cache_clear()
+    plain = integrate.integrate_torques(problem.arm, x0, times, plan.trajectory.torque, compile=False)
+    fast = integrate.integrate_torques(problem.arm, x0, times, plan.trajectory.torque, compile=True)
+    assert list(tmp_path.glob("armopt-stage-*.so"))
+    assert np.array_equal(plain, fast)

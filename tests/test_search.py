@@ -255,10 +255,10 @@ def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):
 
 def test_a_second_refinement_reuses_the_screen(horizontal):
     # The planner's fallback from fatrop to IPOPT refines the same coarse optima.
-    from armopt import planner
+    from armopt import localsolve
 
-    fine = planner.LocalSolve(horizontal, planner.structure_of(horizontal, "ipopt"))
-    coarse = planner.LocalSolve(horizontal, planner._coarse_structure(horizontal, fine.structure), hold_first=False)
+    fine = localsolve.LocalSolve(horizontal, localsolve.structure_of(horizontal, "ipopt"))
+    coarse = localsolve.LocalSolve(horizontal, localsolve.coarse_structure(horizontal, fine.structure), hold_first=False)
     first = search.global_search(horizontal, coarse, fine, 30, seed=1)
     screened_time = coarse.solve_time_s
     again = search.global_search(horizontal, coarse, fine, 30, seed=1, screened=first)
@@ -319,16 +319,16 @@ def test_the_screens_fatrop_starts_are_bounded_even_in_a_batch_worker(monkeypatc
     the batch's 300 s)."""
     from dataclasses import replace
 
-    from armopt import planner, workers
+    from armopt import localsolve, workers
 
     monkeypatch.setattr(workers, "BOUND_S", 300.0)
     problem = make_problem(search={"mode": "global"})
-    fine = planner.structure_of(problem, "ipopt")
-    coarse = replace(planner._coarse_structure(problem, fine), solver="fatrop",
+    fine = localsolve.structure_of(problem, "ipopt")
+    coarse = replace(localsolve.coarse_structure(problem, fine), solver="fatrop",
                      options=(("max_iter", 60), ("max_wall_time", 1e-4), ("tol", 1e-4)))
-    bounded = planner.LocalSolve(problem, coarse, hold_first=False, bounded=True)
+    bounded = localsolve.LocalSolve(problem, coarse, hold_first=False, bounded=True)
     guesses = search.global_starts(problem, 3, 0)
     outcomes = bounded.solve_guesses(guesses, workers=1)
     assert [o.status for o in outcomes] == ["time-limit"] * 3  # each stopped at 0.1 ms
-    free = planner.LocalSolve(problem, coarse, hold_first=False)  # not bounded: it runs to the end here
+    free = localsolve.LocalSolve(problem, coarse, hold_first=False)  # not bounded: it runs to the end here
     assert free.solve_guesses(guesses[:1], workers=1)[0].status in ("optimal", "acceptable", "max-iterations")

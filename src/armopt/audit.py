@@ -327,9 +327,10 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
         excess["obstacle"] = -contact.clearance
     violations = {kind: max(0.0, value) for kind, value in excess.items()}
     # Compiled unless the problem says jit: false (nothing of it compiled).
-    angle_errors, rate_errors = local_errors(arm, trajectory, compile=plan_problem.transcription.jit is not False and compiled.available())
+    compile = plan_problem.transcription.jit is not False and compiled.available()
+    angle_errors, rate_errors = local_errors(arm, trajectory, compile=compile)
     local = np.maximum(angle_errors, rate_errors * np.diff(trajectory.state_poly.breaks))
-    replay = Deferred(_replay, arm, trajectory, np.asarray(goal, dtype=float))
+    replay = Deferred(_replay, arm, trajectory, np.asarray(goal, dtype=float), compile)
     result = Audit(
         max_defect=Deferred(_max_defect, arm, x, xdot, tau),
         violations=violations,
@@ -352,14 +353,14 @@ def _max_defect(arm, x, xdot, tau) -> float:
     return float(np.abs(xdot - f).max())
 
 
-def _replay(arm, trajectory: Trajectory, goal: np.ndarray) -> np.ndarray:
+def _replay(arm, trajectory: Trajectory, goal: np.ndarray, compile: bool = False) -> np.ndarray:
     """The state error at the goal when the plan's torques are replayed open loop
     from its start, through RK4 at a step far below the mesh's."""
     N = len(trajectory.state_poly.breaks) - 1
     steps = max(400, 8 * N)
     times = np.linspace(0.0, trajectory.duration, steps + 1)
     x0 = trajectory.state(np.array([0.0]))[0]
-    end = integrate_torques(arm, x0, times, trajectory.torque, substeps=1)[-1]
+    end = integrate_torques(arm, x0, times, trajectory.torque, substeps=1, compile=compile)[-1]
     return np.abs(end - goal)
 
 

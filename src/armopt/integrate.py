@@ -13,7 +13,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from . import dynamics
+from . import compiled, dynamics
 
 
 @functools.lru_cache(maxsize=8)
@@ -52,15 +52,19 @@ def rk4_step(actuation: str, substeps: int = 1) -> ca.Function:
     return ca.Function("rk4_step", [x, t0, tm, t1, extra, dt, p], [xk], {"cse": True})
 
 
-@functools.lru_cache(maxsize=8)
-def _rollout(actuation: str, steps: int, substeps: int) -> ca.Function:
-    return rk4_step(actuation, substeps).mapaccum("rollout", steps, [0], [0])
+@functools.lru_cache(maxsize=16)
+def _rollout(actuation: str, steps: int, substeps: int, compile: bool = False) -> ca.Function:
+    step = rk4_step(actuation, substeps)
+    if compile:  # the step compiled to C and kept (armopt.compiled): the same numbers, bit for bit
+        step = (compiled.compiled([step]) or [step])[0]
+    return step.mapaccum("rollout", steps, [0], [0])
 
 
-def integrate_torques(arm, x0, times, torque_of_t, substeps: int = 1) -> np.ndarray:
+def integrate_torques(arm, x0, times, torque_of_t, substeps: int = 1, compile: bool = False) -> np.ndarray:
     """States at ``times`` (shape (n, 4)) from ``x0`` under motor torques ``torque_of_t``.
 
     ``torque_of_t(t)`` takes an array of times and returns shape (len(t), 2).
+    ``compile``: the RK4 step compiled (:mod:`armopt.compiled`, where it can be).
     """
     times = np.asarray(times, dtype=float)
     steps = len(times) - 1
@@ -69,6 +73,6 @@ def integrate_torques(arm, x0, times, torque_of_t, substeps: int = 1) -> np.ndar
         raise ValueError("integrate_torques needs uniformly spaced times")
     middle = times[:-1] + dt / 2
     tau0, tau_mid, tau1 = (np.asarray(torque_of_t(t), dtype=float).T for t in (times[:-1], middle, times[1:]))
-    rollout = _rollout(arm.actuation, steps, substeps)
+    rollout = _rollout(arm.actuation, steps, substeps, bool(compile and compiled.available()))
     states = rollout(np.asarray(x0, dtype=float), tau0, tau_mid, tau1, np.zeros((2, steps)), dt[0], arm.parameters)
     return np.vstack([np.asarray(x0, dtype=float), np.asarray(states).T])

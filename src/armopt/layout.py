@@ -326,7 +326,7 @@ def obstacle_parameters(obstacle) -> list[float]:
 
 def pack(built: "nlp.Built", problem: Problem, winding: int, duration: float, margins=None) -> np.ndarray:
     """The NLP's data. ``margins`` [m], shape (bodies, obstacles), inflate each
-    body's required clearance from each obstacle (see :func:`armopt.planner._clear_obstacles_densely`)."""
+    body's required clearance from each obstacle (see :func:`armopt.clearance.clear_densely`)."""
     margins = np.zeros((bodies(built.structure), len(problem.obstacles))) if margins is None else np.asarray(margins, dtype=float)
     obstacles = [v for o in problem.obstacles for v in obstacle_parameters(o)]
     p = built.parameters.pack(

@@ -455,7 +455,9 @@ def refine(problem: Problem, plan, rounds: int = 4):
     errors, so the junctions stay nodes. Returns the last converged plan."""
     import time
 
-    from . import planner
+    from .clearance import clear_densely
+    from .localsolve import built_for, structure_of
+    from .plan import make_plan
     from .run import SUCCESS, run
     from .refine import _turns, local_order, next_mesh
     from .search import Guess
@@ -484,9 +486,9 @@ def refine(problem: Problem, plan, rounds: int = 4):
         meshed_tr = replace(tr, intervals=int(sum(len(m) for m in meshes)), mesh=tuple(float(f) for m in meshes for f in m),
                             phase_intervals=tuple(len(m) for m in meshes))
         meshed = problem.with_changes(transcription=meshed_tr)
-        fresh = planner.structure_of(meshed)
+        fresh = structure_of(meshed)
         structure = replace(current.structure, intervals=fresh.intervals, junctions=fresh.junctions)  # phases stays on
-        built, build_time = planner._built(structure, problem)
+        built, build_time = built_for(structure, problem)
         lbx, ubx = built.bounds(meshed)
         winding = _turns(current, problem)
         margins = None if current.obstacle_margins is None else np.array(current.obstacle_margins)
@@ -495,10 +497,10 @@ def refine(problem: Problem, plan, rounds: int = 4):
         guess = Guess(current.best_start, current.duration, winding)
         solve_time = outcome.solve_time_s
         if problem.obstacles and outcome.status in SUCCESS:
-            outcome, margins, extra = planner._clear_obstacles_densely(built, meshed, guess, outcome, lbx, ubx)
+            outcome, margins, extra = clear_densely(built, meshed, guess, outcome, lbx, ubx)
             solve_time += extra
         raw_starts = [replace(s, cost=s.cost - rest_cost(problem)) for s in current.starts]  # finish adds it again
-        candidate = planner._plan(built, meshed, outcome, guess, build_time, solve_time, raw_starts, current.fallback)
+        candidate = make_plan(built, meshed, outcome, guess, build_time, solve_time, raw_starts, current.fallback)
         candidate.obstacle_margins = None if margins is None else np.asarray(margins).tolist()
         candidate.search = current.search
         history.append({"intervals": candidate.intervals, "local_error": candidate.audit.local_error if candidate.audit else None,

@@ -19,7 +19,7 @@ from matplotlib.patches import Circle, Patch
 
 from . import plotgeometry
 from .audit import torque_rates
-from .planner import Plan
+from .plan import Plan
 
 COLOURS = tuple(f"tab:{c}" for c in ("blue", "orange", "green", "red", "purple", "brown", "pink", "gray", "olive", "cyan"))
 JOINT_STYLES = ("--", ":")

@@ -24,7 +24,9 @@ import time
 
 import numpy as np
 
-from . import planner
+from .clearance import clear_densely
+from .localsolve import FATROP_MAX_INTERVALS, built_for
+from .plan import Plan, make_plan
 from .layout import node_fractions
 from .run import SUCCESS, run
 from .problem import Problem
@@ -71,7 +73,7 @@ def next_mesh(mesh: np.ndarray, errors: np.ndarray, tolerance: float, order: int
     return np.diff(breaks)
 
 
-def _turns(plan: planner.Plan, problem: Problem) -> tuple:
+def _turns(plan: Plan, problem: Problem) -> tuple:
     """The plan's winding class as the goal's turns per joint (``Guess.winding``)."""
     return tuple(int(a) + int(b) for a, b in zip(plan.winding, base_winding(problem)))
 
@@ -87,10 +89,10 @@ def elbow_cuts(problem: Problem, trajectory, samples: int = 20) -> np.ndarray:
     return np.maximum(0.0, [float((low - theta).max()), float((theta - high).max())])
 
 
-def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_margin=None) -> planner.Plan:
+def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=None) -> Plan:
     """Solve ``problem`` on ``mesh`` (fractions), warm started from ``previous``.
 
-    Keeps the previous plan's solver (IPOPT above ``planner.FATROP_MAX_INTERVALS``
+    Keeps the previous plan's solver (IPOPT above ``FATROP_MAX_INTERVALS``
     when the choice was automatic), turn and obstacle margins; limits stay dense
     and obstacles are cleared densely again on the new mesh. ``elbow_margin``
     [rad] (lower, upper) tightens the elbow limits at the collocation points,
@@ -106,9 +108,9 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
         tightened = (min(middle, low + elbow_margin[0]), max(middle, high - elbow_margin[1]))
         data = meshed.with_changes(limits=dataclasses.replace(meshed.limits, elbow=tightened))
     structure = dataclasses.replace(previous.structure, intervals=N)
-    if structure.solver == "fatrop" and problem.transcription.solver == "auto" and N > planner.FATROP_MAX_INTERVALS:
+    if structure.solver == "fatrop" and problem.transcription.solver == "auto" and N > FATROP_MAX_INTERVALS:
         structure = dataclasses.replace(structure, solver="ipopt")
-    built, build_time = planner._built(structure, problem)
+    built, build_time = built_for(structure, problem)
     lbx, ubx = built.bounds(meshed)
     winding = _turns(previous, problem)
     duration = float(previous.duration)
@@ -117,7 +119,7 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
     x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
     outcome = run(built, p, lbx, ubx, x0)
     if outcome.status not in SUCCESS and structure.solver == "fatrop":
-        built, extra_build = planner._built(dataclasses.replace(structure, solver="ipopt"), problem)
+        built, extra_build = built_for(dataclasses.replace(structure, solver="ipopt"), problem)
         build_time += extra_build
         lbx, ubx = built.bounds(meshed)
         x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
@@ -127,9 +129,9 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
     guess = Guess(previous.best_start, duration, winding)
     solve_time = outcome.solve_time_s
     if problem.obstacles and outcome.status in SUCCESS:
-        outcome, margins, extra = planner._clear_obstacles_densely(built, data, guess, outcome, lbx, ubx)
+        outcome, margins, extra = clear_densely(built, data, guess, outcome, lbx, ubx)
         solve_time += extra
-    plan = planner._plan(built, meshed, outcome, guess, build_time, solve_time, previous.starts, previous.fallback)
+    plan = make_plan(built, meshed, outcome, guess, build_time, solve_time, previous.starts, previous.fallback)
     plan.obstacle_margins = None if margins is None else np.asarray(margins).tolist()
     plan.search = previous.search
     return plan
@@ -137,12 +139,12 @@ def resolve(problem: Problem, previous: planner.Plan, mesh: np.ndarray, elbow_ma
 
 def refine(
     problem: Problem,
-    plan: planner.Plan,
+    plan: Plan,
     *,
     tolerance: float | None = None,
     max_intervals: int | None = None,
     rounds: int = 6,
-) -> planner.Plan:
+) -> Plan:
     """Refine ``plan`` (a solution of ``problem``) until every interval's local
     error is within ``tolerance`` [rad] (default ``transcription.tolerance``),
     on at most ``max_intervals`` intervals (default ``transcription.max_intervals``,
@@ -227,7 +229,7 @@ def refine(
     return current
 
 
-def _rejudged(plan: planner.Plan, problem: Problem) -> planner.Plan:
+def _rejudged(plan: Plan, problem: Problem) -> Plan:
     """``plan`` audited again against ``problem``'s tolerance."""
     from .audit import audit
     from .search import _goal_state

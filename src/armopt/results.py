@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .audit import UNITS, torque_rates
-from .planner import Plan
+from .plan import Plan
 
 
 def _clean(value):
@@ -303,7 +303,7 @@ def read_plan(folder: Path) -> Plan:
     its problem loaded again from the source file; raises ``ProblemError``."""
     from .errors import ProblemError
     from .audit import Audit
-    from .planner import StartOutcome
+    from .plan import StartOutcome
     from .trajectory import PiecewisePolynomial, Trajectory
 
     folder = Path(folder)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import controllers as ctl
-from .planner import Plan
+from .plan import Plan
 from .simulate import ENGINES, Run, simulate
 
 #: An end-effector error below this [m] counts as settled.
