@@ -56,11 +56,16 @@ def test_a_changed_function_gets_a_library_of_its_own(tmp_path):
     assert compiled.library_path(compiled.source(one), tmp_path) == compiled.library_path(compiled.source(_stage_functions(make_problem())), tmp_path)
 
 
-def test_a_failing_compiler_leaves_the_functions_as_they_are(tmp_path, monkeypatch):
+def test_a_failing_compiler_leaves_the_functions_as_they_are_and_is_not_asked_again(tmp_path, monkeypatch):
+    monkeypatch.setattr(compiled, "_FAILED", {})
     monkeypatch.setenv("CC", "false")  # exists, and fails
     functions = _stage_functions(make_problem())
-    assert compiled.compiled(functions, tmp_path) is None
+    with pytest.warns(UserWarning, match="false failed"):
+        assert compiled.compiled(functions, tmp_path) is None
     assert list(tmp_path.iterdir()) == []  # nothing half-written
+    assert compiled.failed() and not compiled.available()
+    monkeypatch.setattr(compiled, "_compile", lambda code, target: pytest.fail("asked again"))
+    assert compiled.compiled(functions, tmp_path) is None
 
 
 @needs_cc
@@ -76,6 +81,7 @@ def test_a_compiled_solve_is_the_interpreted_solve(tmp_path, monkeypatch):
         outcomes = []
         for jit in (False, True):
             built = nlp.build(dataclasses.replace(structure, jit=jit))
+            assert built.compiled == jit  # the derivatives really are the compiled ones
             guess = candidate_guesses(problem, 1)[0]
             lbx, ubx = built.bounds(problem)
             outcomes.append(run(built, built.pack(problem, guess.winding, guess.duration), lbx, ubx, built.guess_vector(problem, guess)))
@@ -104,8 +110,12 @@ def test_the_cache_keeps_the_most_recently_used_libraries(tmp_path):
         path.write_bytes(b"")
         os.utime(path, (1000 + i, 1000 + i))
     (tmp_path / "unrelated.txt").write_text("kept")
+    stale, fresh = tmp_path / "armopt-cc-old", tmp_path / "armopt-cc-new"  # a killed compile's, a running one's
+    for work in (stale, fresh):
+        work.mkdir()
+    os.utime(stale, (1000, 1000))
     compiled._prune(tmp_path, keep=2)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["armopt-stage-4.so", "armopt-stage-5.so", "unrelated.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["armopt-cc-new", "armopt-stage-4.so", "armopt-stage-5.so", "unrelated.txt"]
 
 
 @needs_cc
@@ -113,12 +123,14 @@ def test_the_audits_compiled_local_errors_are_the_interpreted_ones(tmp_path, mon
     monkeypatch.setenv("ARMOPT_CACHE_DIR", str(tmp_path))
     from armopt import audit, solve
 
-    problem = make_problem(transcription={"intervals": 12, "refine": False}, search={"mode": "local"})
-    plan = solve(problem)
+    problem = make_problem(transcription={"intervals": 12, "refine": False, "jit": False}, search={"mode": "local"})
+    plan = solve(problem)  # nothing compiled: jit false
+    assert not plan.jit and not list(tmp_path.glob("armopt-stage-*.so"))
     audit._mapped_integrator.cache_clear()  # compiled here, into this test's cache folder
+    before = set(tmp_path.glob("armopt-stage-*.so"))
     plain = audit.local_errors(problem.arm, plan.trajectory, compile=False)
     fast = audit.local_errors(problem.arm, plan.trajectory, compile=True)
-    assert list(tmp_path.glob("armopt-stage-*.so"))  # it was compiled
+    assert len(set(tmp_path.glob("armopt-stage-*.so")) - before) == 1  # the integrator's own library
     for a, b in zip(plain, fast):
         assert np.array_equal(a, b)
 
@@ -128,12 +140,55 @@ def test_the_compiled_replay_is_the_interpreted_one(tmp_path, monkeypatch):
     monkeypatch.setenv("ARMOPT_CACHE_DIR", str(tmp_path))
     from armopt import integrate, solve
 
-    problem = make_problem(transcription={"intervals": 12, "refine": False}, search={"mode": "local"})
+    problem = make_problem(transcription={"intervals": 12, "refine": False, "jit": False}, search={"mode": "local"})
     plan = solve(problem)
     times = np.linspace(0.0, plan.duration, 201)
     x0 = plan.trajectory.state(np.array([0.0]))[0]
     integrate._rollout.cache_clear()
+    before = set(tmp_path.glob("armopt-stage-*.so"))
     plain = integrate.integrate_torques(problem.arm, x0, times, plan.trajectory.torque, compile=False)
     fast = integrate.integrate_torques(problem.arm, x0, times, plan.trajectory.torque, compile=True)
-    assert list(tmp_path.glob("armopt-stage-*.so"))
+    assert len(set(tmp_path.glob("armopt-stage-*.so")) - before) == 1
     assert np.array_equal(plain, fast)
+
+
+@needs_cc
+@pytest.mark.parametrize("damage", ["truncated", "no record"])
+def test_a_damaged_library_is_compiled_again_never_loaded(tmp_path, monkeypatch, damage):
+    """A library cut short (a full disk, a crash mid-write) would crash the
+    process that maps it: its record does not match, so it is compiled again."""
+    functions = _stage_functions(make_problem(limits={"angles": [[-4, 4], [-5, 5]]}))
+    code = compiled.source(functions)
+    target = compiled.library_path(code, tmp_path)
+    compiled._compile(code, target)  # compiled, not loaded by this process
+    assert compiled._intact(target)
+    if damage == "truncated":
+        with open(target, "r+b") as library:
+            library.truncate(4096)
+    else:
+        compiled._record(target).unlink()
+    assert not compiled._intact(target)
+    calls = []
+    real = compiled._compile
+    monkeypatch.setattr(compiled, "_compile", lambda code, target: calls.append(target) or real(code, target))
+    loaded = compiled.compiled(functions, tmp_path)
+    assert calls == [target] and loaded is not None and compiled._intact(target)
+    args = [np.ones(functions[0].size_in(i)) for i in range(functions[0].n_in())]
+    assert np.array_equal(np.asarray(loaded[0].call(args)[1]), np.asarray(functions[0].call(args)[1]))
+
+
+def test_a_cache_folder_that_cannot_be_named_is_none(monkeypatch):
+    monkeypatch.delenv("ARMOPT_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/cache")  # no home folder to anchor it
+    assert compiled.cache_dir() is None and not compiled.available()
+    monkeypatch.setenv("XDG_CACHE_HOME", "/somewhere/cache")
+    assert compiled.cache_dir() == __import__("pathlib").Path("/somewhere/cache/armopt")
+
+
+@needs_cc
+def test_a_read_only_cache_is_read(tmp_path, monkeypatch):
+    functions = _stage_functions(make_problem())
+    assert compiled.compiled(functions, tmp_path) is not None
+    monkeypatch.setattr(os, "utime", lambda *a, **k: (_ for _ in ()).throw(PermissionError("read-only")))
+    monkeypatch.setattr(compiled, "_compile", lambda code, target: pytest.fail("compiled again"))
+    assert compiled.compiled(functions, tmp_path) is not None

@@ -41,6 +41,8 @@ class Assembly:
     #: the mapped derivative functions for the solver (see :func:`derivatives`), or None
     #: where CasADi differentiates (``expand``, or phases)
     derivatives: dict | None
+    #: whether ``compile`` gave the stage's derivatives compiled
+    compiled: bool = False
 
 
 def _assemble(shape, rows, cols, values, upper_only=False):
@@ -216,13 +218,14 @@ def assemble(structure, layout: Parameters, stages: StageLayout, stage: Stage, f
     # The derivatives are one stage's, mapped (armopt's own), except with an
     # expanded NLP or phases, whose junction rows are not stage-wise: there CasADi differentiates.
     mapped_derivatives = not structure.expand and not structure.phases
-    functions = []
+    functions, was_compiled = [], False
     if mapped_derivatives:
         functions = stage_derivatives(
             (s, w, s_next, p, ca.vertcat(gap, collocation, inequalities), effort_expr, n_gap + n_coll + n_ineq), structure.solver, function_options
         )
         if compile is not None:
-            functions = compile(functions) or functions
+            loaded = compile(functions)
+            functions, was_compiled = (loaded, True) if loaded else (functions, False)
     gaps, colls, ineqs = stage_fn.map(N)(S_k, W_k, S_next, P_stages)
     efforts = effort_fn.map(N)(S_k, W_k, S_next, P_stages)
     final_eq, final_ineq, goal = final_fn(s_last, P_stages[:, N - 1])
@@ -315,5 +318,5 @@ def assemble(structure, layout: Parameters, stages: StageLayout, stage: Stage, f
         mapped = None
     return Assembly(
         x=x, P=P, objective=objective, g=g, lbg=lower, ubg=upper, equality=equality, effort=effort,
-        stage_efforts=stage_efforts, coefficients=coefficients_fn, derivatives=mapped,
+        stage_efforts=stage_efforts, coefficients=coefficients_fn, derivatives=mapped, compiled=was_compiled,
     )

@@ -134,8 +134,10 @@ class _Working:
 
 
 REPORT_HELP = "also write report.html: the summary, audit, tracking table and figures in one self-contained page"
-JIT_HELP = ("compile the NLP's derivatives to C with $CC (default gcc) even where the default, transcription.jit: auto, would not "
-            "(no cache folder: $ARMOPT_CACHE_DIR=off); auto compiles once per machine into ~/.cache/armopt")
+JIT_HELP = ("compile the NLP's functions to C with $CC (default gcc) whatever transcription.jit says: also without a cache "
+            "folder ($ARMOPT_CACHE_DIR=off: compiled again at every build), and with CasADi's own jit, about 1 s a build, "
+            "where CasADi differentiates (via points, goal sequences); the default, auto, compiles once per machine into "
+            "$ARMOPT_CACHE_DIR, else $XDG_CACHE_HOME/armopt, else ~/.cache/armopt")
 
 
 def _load_all(paths) -> tuple[list, int]:

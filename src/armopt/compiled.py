@@ -3,22 +3,28 @@
 The functions the solver evaluates at every iteration are one stage's SX
 functions mapped over the mesh (:mod:`armopt.assembly`). Compiled to C they
 evaluate about 30% faster than in CasADi's virtual machine (measured on the
-search's screens: 0.49 against 0.35 ms an iteration), but gcc takes about a
-second. A stage's code does not depend on the number of intervals, so a few
+search's screens: 0.49 against 0.35 ms an iteration), but gcc takes 0.2 to
+0.3 s. A stage's code does not depend on the number of intervals, so a few
 libraries serve every problem: each is compiled once, into a cache folder,
 and loaded (under a millisecond) by every later build, in this process or any
 other.
 
-The library's name is a hash of its C source, the compiler, its flags and the
-CasADi version, so a changed model or transcription gets a library of its own
-and a stale one is never loaded. It is written under a temporary name and
-renamed into place, so processes compiling the same library at once (a
-batch's workers) do not see each other's half-written files.
+The library's name is a hash of its C source, the compiler, its flags, the
+machine and the CasADi version, so a changed model or transcription gets a
+library of its own and a stale one is never loaded. It is written under a
+temporary name, flushed to disk and renamed into place, with a record of its
+own hash beside it, so processes compiling the same library at once (a
+batch's workers) do not see each other's half-written files, and a library
+that does not match its record (cut short by a full disk or a crash) is
+compiled again, never loaded: a truncated shared library can crash the
+process that maps it.
 
 The folder: ``$ARMOPT_CACHE_DIR``, else ``$XDG_CACHE_HOME/armopt``, else
-``~/.cache/armopt``; ``ARMOPT_CACHE_DIR=off`` turns the cache off (and with it
-the compiled screen; ``transcription.jit`` then compiles in a temporary folder
-at every build, as CasADi's own jit does).
+``~/.cache/armopt`` (an absolute path, else no cache); ``ARMOPT_CACHE_DIR=off``
+turns the cache off (and with it the compiled default; ``transcription.jit:
+true`` then compiles in a temporary folder at every build). A read-only cache
+is read. A compiler that fails or runs past :data:`COMPILE_TIMEOUT_S` is not
+asked again by the same process (one warning says why).
 """
 
 from __future__ import annotations
@@ -26,20 +32,33 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import platform
 import shutil
+import time
+import warnings
 from pathlib import Path
 
 import casadi as ca
 
 #: gcc's flags: -O1 compiles the Hessian's long straight-line code several
 #: times faster than -O2 for the same evaluation speed (measured by CasADi's
-#: jit defaults); no -ffast-math, so the results are CasADi's own, bit for bit.
-FLAGS = ("-O1", "-shared", "-fPIC")
+#: jit defaults); no -ffast-math and no fused multiply-adds, so the results are
+#: CasADi's own, bit for bit, on any machine.
+FLAGS = ("-O1", "-ffp-contract=off", "-shared", "-fPIC")
 #: gcc's time limit for one library [s]: a bound on every step of a build
 COMPILE_TIMEOUT_S = 120.0
 #: libraries kept in the cache folder; past this the least recently used go
 #: (each is 40 to 200 kB; a changed armopt or CasADi makes new ones)
 MAX_LIBRARIES = 200
+#: a compile's working folder left this long [s] is a killed process's: removed
+STALE_WORK_S = 3600.0
+
+#: compilers that failed in this process, and why (not asked again)
+_FAILED: dict[str, str] = {}
+
+
+class CompileError(Exception):
+    """The compiler failed or ran past its time limit (a filesystem error is an OSError)."""
 
 
 def compiler() -> str:
@@ -56,18 +75,28 @@ def _on_path(program: str) -> bool:  # 0.1 ms a look, asked at every solve
     return shutil.which(program) is not None
 
 
+def failed() -> bool:
+    """Whether this process's compiler failed (it is not asked again)."""
+    return compiler() in _FAILED
+
+
 def available() -> bool:
-    """Whether compiled libraries can be made and kept here (``jit: auto``)."""
-    return cache_dir() is not None and has_compiler()
+    """Whether compiled libraries can be made or read here (``jit: auto``)."""
+    return cache_dir() is not None and has_compiler() and compiler() not in _FAILED
 
 
 def cache_dir() -> Path | None:
-    """The cache folder (see the module's text), or None when it is turned off."""
+    """The cache folder (see the module's text), or None when it is turned off
+    or cannot be named (no home folder: a relative path)."""
     given = os.environ.get("ARMOPT_CACHE_DIR")
     if given is not None:
-        return None if given.strip().lower() in ("", "off", "0", "none") else Path(given).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "armopt"
+        if given.strip().lower() in ("", "off", "0", "none"):
+            return None
+        folder = Path(given).expanduser()
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        folder = Path(base) / "armopt"
+    return folder if folder.is_absolute() else None
 
 
 def source(functions: list[ca.Function]) -> str:
@@ -79,13 +108,37 @@ def source(functions: list[ca.Function]) -> str:
 
 
 def library_path(code: str, folder: Path) -> Path:
-    key = "\0".join([code, compiler(), " ".join(FLAGS), ca.__version__])
+    key = "\0".join([code, compiler(), " ".join(FLAGS), platform.system(), platform.machine(), ca.__version__])
     return folder / f"armopt-stage-{hashlib.sha256(key.encode()).hexdigest()[:24]}.so"
 
 
+def _record(library: Path) -> Path:
+    return library.with_suffix(".sha256")
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _intact(library: Path) -> bool:
+    """Whether ``library`` is whole: its bytes match the record written beside it."""
+    try:
+        return _record(library).read_text().strip() == _digest(library)
+    except OSError:
+        return False
+
+
+def _write_synced(path: Path, data: bytes) -> None:
+    with open(path, "wb") as stream:
+        stream.write(data)
+        stream.flush()
+        os.fsync(stream.fileno())
+
+
 def _compile(code: str, target: Path) -> None:
-    """Compile ``code`` into ``target``: written under a temporary name in the
-    same folder, then renamed into place. Raises OSError if that fails."""
+    """Compile ``code`` into ``target`` and its record: built in a working
+    folder beside it, flushed to disk, then renamed into place. Raises
+    CompileError if the compiler fails, OSError if the folder does."""
     import subprocess  # here: 5 ms of import that a build from the cache does not need
     import tempfile
 
@@ -97,38 +150,57 @@ def _compile(code: str, target: Path) -> None:
         try:
             subprocess.run(
                 [*compiler().split(), *FLAGS, str(c_file), "-o", str(built), "-lm"],
-                check=True, capture_output=True, timeout=COMPILE_TIMEOUT_S,
+                check=True, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S,
             )
-        except subprocess.SubprocessError as error:  # failed, or past its time limit
-            raise OSError(f"{compiler()}: {error}") from None
+        except subprocess.TimeoutExpired:
+            raise CompileError(f"{compiler()} ran past {COMPILE_TIMEOUT_S:g} s") from None
+        except subprocess.CalledProcessError as error:
+            said = (error.stderr or "").strip().splitlines()
+            raise CompileError(f"{compiler()} failed (exit {error.returncode}){': ' + said[-1] if said else ''}") from None
+        except OSError as error:  # the compiler could not be run at all
+            raise CompileError(f"{compiler()}: {error}") from None
+        data = built.read_bytes()
+        _write_synced(built, data)
+        record = Path(work) / _record(target).name
+        _write_synced(record, hashlib.sha256(data).hexdigest().encode())
         os.replace(built, target)
+        os.replace(record, _record(target))
 
 
 def compiled(functions: list[ca.Function], folder: Path | None = None) -> list[ca.Function] | None:
     """``functions`` (SX functions with distinct names) loaded from their
-    compiled library, compiling it first if the cache has none; None if that
-    cannot be done here (no compiler, no cache folder, a failed compile): the
-    caller then evaluates them as they are."""
+    compiled library, compiling it first if the cache has none whole; None if
+    that cannot be done here (no compiler, no cache folder, a compiler that
+    failed, a folder that cannot be written): the caller then evaluates them
+    as they are."""
     folder = cache_dir() if folder is None else folder
-    if folder is None or not has_compiler():
+    if folder is None or not has_compiler() or compiler() in _FAILED:
         return None
     code = source(functions)
     target = library_path(code, folder)
     try:
-        if target.exists():
-            os.utime(target)  # recently used: kept by _prune
+        if _intact(target):
+            try:
+                os.utime(target)  # recently used: kept by _prune (a read-only cache is read all the same)
+            except OSError:
+                pass
         else:
             _compile(code, target)
             _prune(folder)
         return [ca.external(f.name(), str(target)) for f in functions]
-    except (OSError, RuntimeError):  # _compile says a failed compiler with OSError
+    except CompileError as error:
+        _FAILED[compiler()] = str(error)
+        warnings.warn(f"armopt: {error}; the NLP's functions are not compiled in this process (transcription.jit)", stacklevel=2)
+        return None
+    except (OSError, RuntimeError):  # the folder cannot be written, or the library not loaded
         return None
 
 
 def _prune(folder: Path, keep: int | None = None) -> None:
     """Remove all but the ``keep`` (default :data:`MAX_LIBRARIES`) most recently
-    used libraries of ``folder``. Another process may be loading one of them: a
-    loaded library stays mapped, and a removed one is compiled again when asked."""
+    used libraries of ``folder`` (with their records), and the working folders
+    of compiles killed midway. Another process may be loading a library: a
+    loaded one stays mapped, and a removed one is compiled again when asked."""
     keep = MAX_LIBRARIES if keep is None else keep
     used = []
     for library in folder.glob("armopt-stage-*.so"):
@@ -137,7 +209,15 @@ def _prune(folder: Path, keep: int | None = None) -> None:
         except OSError:  # removed meanwhile by another process
             pass
     for _, old in sorted(used, reverse=True)[keep:]:
+        for path in (old, _record(old)):
+            try:
+                path.unlink()
+            except OSError:
+                pass
+    now = time.time()
+    for work in folder.glob("armopt-cc-*"):
         try:
-            old.unlink()
+            if now - work.stat().st_mtime > STALE_WORK_S:
+                shutil.rmtree(work, ignore_errors=True)
         except OSError:
             pass

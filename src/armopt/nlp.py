@@ -14,7 +14,6 @@ from __future__ import annotations
 import functools
 import tempfile
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -133,6 +132,8 @@ class Built:
     nx: int
     #: each interval's effort quadrature of a solution: stage_efforts(x, p) -> (1, N)
     stage_efforts: ca.Function | None = None
+    #: whether its functions are compiled to C (``structure.jit`` asks; a failed compiler leaves them not)
+    compiled: bool = False
 
     # The decision vector's layout, for a problem (armopt.layout): callers never index it.
     def pack(self, problem, winding, duration: float, margins=None) -> np.ndarray:
@@ -225,16 +226,14 @@ def build(structure: Structure) -> Built:
 
 def _compile_stage(functions: list) -> list | None:
     """The stage's functions from the compiled library of the cache, else
-    compiled into a temporary folder (the cache is off or cannot be written);
-    None if the compiler fails (a warning: the functions are then evaluated
-    in CasADi's virtual machine, the same numbers more slowly)."""
+    compiled into a temporary folder (the cache is off, or cannot be
+    written); None if the compiler fails (:func:`armopt.compiled.compiled`
+    warns once): the functions are then evaluated in CasADi's virtual
+    machine, the same numbers more slowly."""
     loaded = compiled.compiled(functions)
-    if loaded is not None:
-        return loaded
-    with tempfile.TemporaryDirectory(prefix="armopt-jit-") as folder:
-        loaded = compiled.compiled(functions, Path(folder))  # loaded before the folder goes
-    if loaded is None:
-        warnings.warn(f"armopt: the C compiler {compiler()!r} failed on the NLP's stage functions; they are not compiled", stacklevel=2)
+    if loaded is None and not compiled.failed():
+        with tempfile.TemporaryDirectory(prefix="armopt-jit-") as folder:
+            loaded = compiled.compiled(functions, Path(folder))  # loaded before the folder goes
     return loaded
 
 
@@ -282,4 +281,5 @@ def _build(structure: Structure, function_options: dict, compile=None) -> Built:
         n_state=stages.n_state,
         n_stage=stages.n_stage,
         stage_efforts=nlp.stage_efforts,
+        compiled=nlp.compiled or (structure.jit and nlp.derivatives is None),
     )

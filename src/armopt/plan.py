@@ -91,6 +91,8 @@ class Plan:
     refinement: dict | None = None
     #: with via points or goals: where each was passed, and the segments (armopt.phases.finish)
     phases: dict | None = None
+    #: whether the NLP's functions were compiled to C (see :attr:`jit`)
+    compiled: bool = False
 
     @property
     def converged(self) -> bool:
@@ -105,7 +107,7 @@ class Plan:
     @property
     def jit(self) -> bool:
         """Whether the NLP's functions were compiled to C."""
-        return bool(self.structure is not None and self.structure.jit)
+        return self.compiled
 
     @property
     def max_defect(self) -> float:
@@ -168,6 +170,7 @@ def make_plan(built, problem, outcome, guess, build_time, solve_time, starts, fa
         solution=x,
         structure=built.structure,
         solver_status=outcome.status,
+        compiled=built.compiled,
     )
     if built.structure.phases:
         phases.finish(plan, built, x, p)

@@ -338,6 +338,7 @@ def read_plan(folder: Path) -> Plan:
         fallback=data.get("fallback"), winding=_winding(data.get("turn")),
         # via points or goals: where each was passed, for the figures
         phases={k: data[k] for k in ("via", "goals", "segments") if data.get(k) is not None} or None,
+        compiled=bool(data.get("jit", False)),
     )
 
 
