@@ -5,8 +5,10 @@ crashed worker replaced, and nothing left running."""
 from __future__ import annotations
 
 import os
+import signal
 import time
 
+import numpy as np
 import pytest
 
 from armopt import workers
@@ -92,3 +94,50 @@ def test_a_worker_with_a_limit_says_so_and_one_without_does_not():
     assert fork_map(_bound, [0, 1], 2, limit_s=7.0, timed_out=lambda item, limit: None) == [7.0, 7.0]
     assert fork_map(_bound, [0, 1], 2) == [None, None]
     assert workers.BOUND_S is None  # the parent's own stays unset
+
+
+# ---------------------------------------------------------------------- the fatrop servers (armopt.run)
+def _fatrop_built(**options):
+    from dataclasses import replace
+
+    from armopt import nlp
+    from armopt.localsolve import structure_of
+    from conftest import make_problem
+
+    problem = make_problem(transcription={"intervals": 10, "refine": False}, search={"mode": "local"})
+    structure = replace(structure_of(problem, "fatrop"), options=tuple(sorted(options.items())))
+    built = nlp.build(structure)
+    guess = __import__("armopt.search", fromlist=["x"]).candidate_guesses(problem, 1)[0]
+    lbx, ubx = built.bounds(problem)
+    return built, built.pack(problem, guess.winding, guess.duration), lbx, ubx, built.guess_vector(problem, guess)
+
+
+def test_a_fatrop_solve_runs_in_a_kept_server_and_gives_the_solve_here():
+    from armopt import run
+
+    built, p, lbx, ubx, x0 = _fatrop_built()
+    here = run.run_here(built, p, lbx, ubx, x0)
+    first = run.run(built, p, lbx, ubx, x0)
+    pid = run._SERVERS[id(built)].pid
+    second = run.run(built, p, lbx, ubx, x0)
+    assert run._SERVERS[id(built)].pid == pid and pid != os.getpid()  # the same server, not this process
+    for outcome in (first, second):
+        assert outcome.status == here.status == "optimal" and outcome.iterations == here.iterations
+        assert outcome.f == here.f and np.array_equal(outcome.x, here.x)
+
+
+def test_a_fatrop_solve_past_its_limit_is_stopped_and_a_dead_server_replaced():
+    from armopt import run
+
+    built, p, lbx, ubx, x0 = _fatrop_built(max_wall_time=1e-4)
+    outcome = run.run(built, p, lbx, ubx, x0)
+    assert outcome.status == "time-limit" and id(built) not in run._SERVERS  # killed with its solve
+    built, p, lbx, ubx, x0 = _fatrop_built()
+    assert run.run(built, p, lbx, ubx, x0).status == "optimal"
+    server = run._SERVERS[id(built)]
+    os.kill(server.pid, signal.SIGKILL)  # a crash in the solver
+    os.waitpid(server.pid, 0)
+    lost = run.run(built, p, lbx, ubx, x0)
+    assert lost.status == "error" and "without an answer" in lost.message
+    assert run.run(built, p, lbx, ubx, x0).status == "optimal"  # a new server
+    assert run._SERVERS[id(built)].pid != server.pid

@@ -190,19 +190,26 @@ def _careful_namespace() -> dict:
 def versus_careful(repeats=15):
     """A repeated ``armopt.solve`` of the basic reach (one local solve, audit
     included, as a user calls it) against the careful script's IPOPT solve, the
-    repeats interleaved in one process; medians [s], costs and iterations."""
+    repeats interleaved in one process; medians [s], costs and iterations. Also
+    the same solve with ``reuse=True`` (the caller says the structure is solved
+    again and again: ``auto`` takes fatrop, in a kept server bounded in time)."""
     careful = _careful_namespace()
     solver, x0, careful_build = careful["build"](50, 1.0)
     pr = problem()
+    reused = problem(solver="auto")
     nlp.build.cache_clear()
     started = time.perf_counter()
     first = solve(pr)
     first_s = time.perf_counter() - started
-    ours, theirs = [], []
+    again = solve(reused, reuse=True)
+    ours, theirs, reusing = [], [], []
     for _ in range(repeats):
         started = time.perf_counter()
         plan = solve(pr)
         ours.append(time.perf_counter() - started)
+        started = time.perf_counter()
+        again = solve(reused, reuse=True)
+        reusing.append(time.perf_counter() - started)
         elapsed, careful_cost, careful_iterations = careful["solve"](solver, x0)
         theirs.append(elapsed)
     return {
@@ -211,6 +218,8 @@ def versus_careful(repeats=15):
         "armopt_cost": plan.cost, "careful_cost": careful_cost,
         "armopt_iterations": plan.iterations, "careful_iterations": careful_iterations,
         "armopt_build_s": first.build_time_s, "armopt_first_s": first_s, "careful_build_s": careful_build,
+        "reuse_s": float(np.median(reusing)), "reuse_cost": again.cost, "reuse_iterations": again.iterations,
+        "reuse_solver": again.solver, "reuse_build_s": again.build_time_s,
     }
 
 
@@ -582,13 +591,16 @@ def run(out: Path, quick: bool = False) -> str:
             [
                 ["armopt.solve", f"{v['armopt_s'] * 1e3:.1f}", str(v["armopt_iterations"]), f"{v['armopt_cost']:.10f}",
                  f"{v['armopt_build_s'] * 1e3:.0f}", f"{f['armopt_process_s'] * 1e3:.0f}"],
+                [f"armopt.solve(..., reuse=True) ({v['reuse_solver']})", f"{v['reuse_s'] * 1e3:.1f}", str(v["reuse_iterations"]),
+                 f"{v['reuse_cost']:.10f}", "", ""],
                 ["careful script (IPOPT solve)", f"{v['careful_s'] * 1e3:.1f}", str(v["careful_iterations"]), f"{v['careful_cost']:.10f}",
                  f"{v['careful_build_s'] * 1e3:.0f}", f"{f['careful_process_s'] * 1e3:.0f}"],
             ],
         )
     )
     sections.append(
-        f"\nRatios: a repeated solve {v['armopt_s'] / v['careful_s']:.2f}x the careful script's solve; a fresh process "
+        f"\nRatios: a repeated solve {v['armopt_s'] / v['careful_s']:.2f}x the careful script's solve "
+        f"({v['reuse_s'] / v['careful_s']:.2f}x with reuse=True); a fresh process "
         f"{f['armopt_process_s'] / f['careful_process_s']:.2f}x; costs differ by "
         f"{abs(v['armopt_cost'] - v['careful_cost']) / abs(v['careful_cost']):.1e} relative."
     )

@@ -34,8 +34,9 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
     ``armopt bench``: up to ``FATROP_MAX_INTERVALS`` intervals, when its longer
     construction (at N = 50 about 55 to 65 ms against IPOPT's 35 to 40, at
     N = 100 about 110 against 50) is repaid, that is, for several starts or a structure
-    solved again and again (``reuse``, as in a batch). A single one-off solve
-    goes to IPOPT. So do free-duration
+    solved again and again (``reuse``: a batch says so, and so can a caller
+    solving it in a loop; measured on the basic reach, 6.7 against 8.0 ms a
+    call). A single one-off solve goes to IPOPT. So do free-duration
     problems: their multi-start first holds each duration fixed, which IPOPT
     does with equal bounds and fatrop cannot (it then starts free, and finds
     the better optima less often).

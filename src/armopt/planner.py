@@ -77,7 +77,8 @@ def solve(
     own). With fatrop, a start that fails is solved again with IPOPT, and
     ``plan.fallback`` says so. ``expand``: build the whole NLP in SX and let
     CasADi differentiate it. ``reuse``: this structure will be solved many
-    times (``armopt batch`` says so), which lets ``auto`` pick fatrop.
+    times (``armopt batch`` says so; so can a loop of calls), which lets ``auto``
+    pick fatrop (in a server process kept for the next call, bounded in time).
     ``warm_start``: a plan of a neighbouring problem of the same structure whose
     solution is tried first; in a local solve it is kept if it converges, in a
     global search it competes with the search's optima.

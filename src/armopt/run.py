@@ -2,7 +2,8 @@
 
 :func:`run` solves a built NLP (:class:`armopt.nlp.Built`) once from a given
 vector and returns an :class:`Outcome` with the solver's status in armopt's
-words; fatrop runs in a forked child bounded in time. :func:`run_start` is one
+words; fatrop runs in a forked server process, kept for the next solve of the
+same NLP and killed at a solve's wall-time limit. :func:`run_start` is one
 start of a local solve (a free duration held first), :func:`solve_starts` many
 starts, in forked worker processes where there are several.
 """
@@ -72,13 +73,14 @@ def status_of(solver_name: str, stats: dict) -> tuple[str, str]:
     return status, f"{solver_name}: {raw}"
 
 
-#: Run each fatrop solve in a forked child killed at its wall-time limit
-#: (:func:`wall_limit`: ``max_wall_time``, else ``nlp.MAX_WALL_TIME_S``)
-#: (see :func:`run_in_child`; about 5 to 50 ms a solve for the fork), unless
-#: this process is itself killed at a limit (:data:`armopt.workers.BOUND_S`:
-#: a worker of the start pool or of a batch). Benchmarks turn it off to time
-#: fatrop's solve alone.
+#: Run each fatrop solve in a forked process killed at its wall-time limit
+#: (:func:`wall_limit`: ``max_wall_time``, else ``nlp.MAX_WALL_TIME_S``; see
+#: :class:`_Server`), unless this process is itself killed at a limit
+#: (:data:`armopt.workers.BOUND_S`: a worker of the start pool or of a batch).
+#: Benchmarks turn it off to time fatrop's solve alone.
 FATROP_IN_CHILD = True
+#: fatrop servers kept at once (one per built NLP, the least recently used stopped)
+MAX_SERVERS = 4
 
 
 def run(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
@@ -96,45 +98,122 @@ def stopped(solver: str, x0, limit_s: float | None, elapsed_s: float | None = No
                    elapsed_s if elapsed_s is not None else (limit_s or 0.0))
 
 
+class _Server:
+    """A forked process that keeps one built NLP (inherited: nothing is built or
+    pickled but the data) and solves it on request, so that a fatrop solve is
+    bounded in time without a fork per solve (5 to 50 ms each). The parent
+    kills it at a solve's limit; it dies with the parent, and ends when its
+    job pipe closes."""
+
+    def __init__(self, built: nlp.Built):
+        self.built = built  # kept: the server's key is id(built)
+        job_read, self.jobs = os.pipe()
+        self.results, result_write = os.pipe()
+        parent = os.getpid()
+        self.pid = os.fork()
+        if self.pid == 0:
+            code = 0
+            try:
+                os.close(self.jobs)
+                os.close(self.results)
+                _workers.die_with_parent(parent)
+                signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+                self._serve(job_read, result_write)
+            except BaseException:  # noqa: BLE001
+                code = 1
+            finally:
+                os._exit(code)
+        os.close(job_read)
+        os.close(result_write)
+
+    def _serve(self, jobs: int, results: int) -> None:
+        import pickle
+
+        while True:
+            size = _workers._read_exactly(jobs, 8)
+            if size is None:
+                return
+            p, lbx, ubx, x0 = pickle.loads(_workers._read_exactly(jobs, int.from_bytes(size, "little")))
+            data = pickle.dumps(run_here(self.built, p, lbx, ubx, x0))
+            _workers._write_all(results, len(data).to_bytes(8, "little") + data)
+
+    def solve(self, p, lbx, ubx, x0, limit_s: float) -> tuple[str, Outcome | None]:
+        """``("ok", outcome)``; ``("limit", None)`` past ``limit_s`` [s]; ``("died", None)``
+        if the server ended without an answer (a crash in the solver)."""
+        import pickle
+        import select
+
+        data = pickle.dumps((p, lbx, ubx, x0))
+        try:
+            _workers._write_all(self.jobs, len(data).to_bytes(8, "little") + data)
+        except OSError:
+            return "died", None
+        buffer, deadline = b"", time.monotonic() + limit_s
+        while len(buffer) < 8 or len(buffer) - 8 < int.from_bytes(buffer[:8], "little"):
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not select.select([self.results], [], [], remaining)[0]:
+                return "limit", None
+            chunk = os.read(self.results, 1 << 20)
+            if not chunk:
+                return "died", None
+            buffer += chunk
+        return "ok", pickle.loads(buffer[8:])
+
+    def stop(self) -> None:
+        for fd in (self.jobs, self.results):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        try:
+            os.kill(self.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        try:
+            os.waitpid(self.pid, 0)
+        except ChildProcessError:
+            pass
+
+
+#: this process's fatrop servers, by id of their built NLP, the most recently used last
+_SERVERS: dict = {}
+
+
+def _server(built: nlp.Built) -> _Server:
+    server = _SERVERS.pop(id(built), None)
+    if server is None or server.built is not built:
+        server = _Server(built)
+    _SERVERS[id(built)] = server
+    while len(_SERVERS) > MAX_SERVERS:
+        _SERVERS.pop(next(iter(_SERVERS))).stop()
+    return server
+
+
+def _forget(built: nlp.Built) -> None:
+    server = _SERVERS.pop(id(built), None)
+    if server is not None:
+        server.stop()
+
+
 def run_in_child(built: nlp.Built, p, lbx, ubx, x0, limit_s: float) -> Outcome:
     """fatrop has no wall-time limit and can spin past its iteration limit
     (measured: a goal given in degrees, still running after 300 s). So it runs
-    in a forked child (which inherits the built solver) that is killed at
-    ``limit_s``; the outcome then says ``time-limit`` and the caller falls back
-    on IPOPT as for any failed fatrop solve."""
-    import pickle
-    import select
-
+    in a forked process of its own (:class:`_Server`, kept for the next solve
+    of the same NLP) that is killed at ``limit_s``; the outcome then says
+    ``time-limit`` and the caller falls back on IPOPT as for any failed fatrop
+    solve. The servers a forked process inherits are its parent's: it starts its own."""
     started = time.perf_counter()
-    read_end, write_end = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: solve, send the outcome, leave without clean-up
-        os.close(read_end)
-        try:
-            data = pickle.dumps(run_here(built, p, lbx, ubx, x0))
-            view = memoryview(data)
-            while view:
-                view = view[os.write(write_end, view):]
-        finally:
-            os._exit(0)
-    os.close(write_end)
-    chunks, deadline = [], time.monotonic() + limit_s
-    try:
-        while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0 or not select.select([read_end], [], [], remaining)[0]:
-                os.kill(pid, signal.SIGKILL)
-                return stopped("fatrop", x0, limit_s, time.perf_counter() - started)
-            chunk = os.read(read_end, 1 << 20)
-            if not chunk:
-                break
-            chunks.append(chunk)
-    finally:
-        os.close(read_end)
-        os.waitpid(pid, 0)
-    if not chunks:
-        return stopped("fatrop", x0, None, time.perf_counter() - started)
-    return pickle.loads(b"".join(chunks))
+    if os.getpid() != _OWNER[0]:  # forked: the inherited servers belong to the parent
+        _SERVERS.clear()
+        _OWNER[0] = os.getpid()
+    said, outcome = _server(built).solve(p, lbx, ubx, x0, limit_s)
+    if said != "ok":
+        _forget(built)  # killed, or dead: the next solve gets a new one
+        return stopped("fatrop", x0, limit_s if said == "limit" else None, time.perf_counter() - started)
+    return outcome
+
+
+_OWNER = [os.getpid()]
 
 
 def run_here(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
