@@ -192,3 +192,14 @@ def test_a_read_only_cache_is_read(tmp_path, monkeypatch):
     monkeypatch.setattr(os, "utime", lambda *a, **k: (_ for _ in ()).throw(PermissionError("read-only")))
     monkeypatch.setattr(compiled, "_compile", lambda code, target: pytest.fail("compiled again"))
     assert compiled.compiled(functions, tmp_path) is not None
+
+
+def test_auto_does_not_compile_where_the_cache_cannot_be_written(tmp_path, monkeypatch):
+    """Else every build would compile into a temporary folder (0.3 s each)."""
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    monkeypatch.setenv("ARMOPT_CACHE_DIR", str(locked / "armopt"))
+    compiled._writable.cache_clear()
+    monkeypatch.setattr(os, "access", lambda path, mode: not str(path).startswith(str(locked)))
+    assert not compiled.available() and not compiles(make_problem())
+    compiled._writable.cache_clear()

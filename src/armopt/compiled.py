@@ -23,7 +23,8 @@ The folder: ``$ARMOPT_CACHE_DIR``, else ``$XDG_CACHE_HOME/armopt``, else
 ``~/.cache/armopt`` (an absolute path, else no cache); ``ARMOPT_CACHE_DIR=off``
 turns the cache off (and with it the compiled default; ``transcription.jit:
 true`` then compiles in a temporary folder at every build). A read-only cache
-is read. A compiler that fails or runs past :data:`COMPILE_TIMEOUT_S` is not
+is read with ``jit: true`` (``auto`` leaves a cache it cannot write: it would compile at
+every build). A compiler that fails or runs past :data:`COMPILE_TIMEOUT_S` is not
 asked again by the same process (one warning says why).
 """
 
@@ -81,8 +82,20 @@ def failed() -> bool:
 
 
 def available() -> bool:
-    """Whether compiled libraries can be made or read here (``jit: auto``)."""
-    return cache_dir() is not None and has_compiler() and compiler() not in _FAILED
+    """Whether compiled libraries can be made and kept here (``jit: auto``): a
+    compiler that has not failed, and a cache folder that can be written (else
+    ``auto`` would compile in a temporary folder at every build)."""
+    folder = cache_dir()
+    return folder is not None and has_compiler() and compiler() not in _FAILED and _writable(str(folder))
+
+
+@functools.lru_cache(maxsize=8)
+def _writable(folder: str) -> bool:
+    """Whether ``folder``, or the nearest folder above it that exists, can be written."""
+    path = Path(folder)
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return os.access(path, os.W_OK | os.X_OK)
 
 
 def cache_dir() -> Path | None:

@@ -221,7 +221,7 @@ KEYS: tuple[Key, ...] = (
         choices=("implicit", "explicit")),
     Key("transcription.jit", "boolean-or-auto", "", "auto", "Compile the NLP's derivatives to C with `$CC` (default "
         "gcc), about 25% faster solves: once per machine, about 0.3 s, kept in the cache folder (`$ARMOPT_CACHE_DIR`, "
-        "default `~/.cache/armopt`; `off` turns it off). `auto`: where there is a compiler and a cache folder; "
+        "default `~/.cache/armopt`; `off` turns it off). `auto`: where there is a compiler and a cache folder it can write; "
         "`true`: always (an error without a compiler; also `--jit`); `false`: never.", False),
     Key("transcription.tolerance", "number", "rad", "1e-5", "Local state error allowed per interval: the plan's "
         "own torques integrated over each interval against its polynomial (docs/accuracy.md). The mesh is refined "
