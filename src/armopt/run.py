@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import time
 from dataclasses import dataclass
 
@@ -107,24 +106,7 @@ class _Server:
 
     def __init__(self, built: nlp.Built):
         self.built = built  # kept: the server's key is id(built)
-        job_read, self.jobs = os.pipe()
-        self.results, result_write = os.pipe()
-        parent = os.getpid()
-        self.pid = os.fork()
-        if self.pid == 0:
-            code = 0
-            try:
-                os.close(self.jobs)
-                os.close(self.results)
-                _workers.die_with_parent(parent)
-                signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-                self._serve(job_read, result_write)
-            except BaseException:  # noqa: BLE001
-                code = 1
-            finally:
-                os._exit(code)
-        os.close(job_read)
-        os.close(result_write)
+        self.pid, self.jobs, self.results = _workers.start_server(self._serve)
 
     def _serve(self, jobs: int, results: int) -> None:
         import pickle
@@ -160,19 +142,7 @@ class _Server:
         return "ok", pickle.loads(buffer[8:])
 
     def stop(self) -> None:
-        for fd in (self.jobs, self.results):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
-        try:
-            os.kill(self.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        try:
-            os.waitpid(self.pid, 0)
-        except ChildProcessError:
-            pass
+        _workers.end_process(self.pid, (self.jobs, self.results), kill=True)
 
 
 #: this process's fatrop servers, by id of their built NLP, the most recently used last

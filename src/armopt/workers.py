@@ -74,27 +74,39 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[os.write(fd, view):]
 
 
+def start_server(serve, setup=None) -> tuple[int, int, int]:
+    """Fork a process that runs ``serve(jobs, results)`` on two pipes and then
+    exits (it dies with this process, and leaves Ctrl-C to it); ``setup()``
+    runs in it first. Returns its pid, the job pipe's write end and the
+    result pipe's read end (closing the job pipe ends a ``serve`` that reads to EOF)."""
+    parent = os.getpid()
+    job_read, jobs = os.pipe()
+    results, result_write = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        code = 0
+        try:
+            os.close(jobs)
+            os.close(results)
+            die_with_parent(parent)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+            if setup is not None:
+                setup()
+            serve(job_read, result_write)
+        except BaseException:  # noqa: BLE001
+            code = 1
+        finally:
+            os._exit(code)
+    os.close(job_read)
+    os.close(result_write)
+    return pid, jobs, results
+
+
 class _Worker:
-    def __init__(self, parent: int, limit_s: float | None = None):
-        job_read, self.jobs = os.pipe()
-        self.results, result_write = os.pipe()
-        self.pid = os.fork()
-        if self.pid == 0:  # the worker: serve until the parent closes the job pipe
-            code = 0
-            try:
-                os.close(self.jobs)
-                os.close(self.results)
-                die_with_parent(parent)
-                signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-                if limit_s is not None:
-                    mark_bounded(limit_s)
-                _serve(job_read, result_write)
-            except BaseException:  # noqa: BLE001
-                code = 1
-            finally:
-                os._exit(code)
-        os.close(job_read)
-        os.close(result_write)
+    def __init__(self, limit_s: float | None = None):
+        # the worker serves until the parent closes the job pipe
+        setup = None if limit_s is None else (lambda: mark_bounded(limit_s))
+        self.pid, self.jobs, self.results = start_server(_serve, setup)
         self.index, self.started, self.buffer = None, 0.0, b""
 
     def give(self, index: int) -> None:
@@ -120,20 +132,26 @@ class _Worker:
         return None
 
     def stop(self, kill: bool = False) -> None:
-        for fd in (self.jobs, self.results):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
-        if kill:
-            try:
-                os.kill(self.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+        end_process(self.pid, (self.jobs, self.results), kill)
+
+
+def end_process(pid: int, fds, kill: bool) -> None:
+    """Close a worker's pipe ends ``fds`` (it ends at EOF), kill it first if
+    ``kill``, and reap it."""
+    for fd in fds:
         try:
-            os.waitpid(self.pid, 0)
-        except ChildProcessError:
+            os.close(fd)
+        except OSError:
             pass
+    if kill:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    try:
+        os.waitpid(pid, 0)
+    except ChildProcessError:
+        pass
 
 
 def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_out=None, until=None, isolate: bool = False) -> list:
@@ -165,12 +183,11 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
                 break
         return done
     _WORK = (fn, items)
-    parent = os.getpid()
     results: list = [None] * len(items)
     pending = list(range(len(items)))[::-1]
     pool: list[_Worker] = []
     try:
-        pool = [_Worker(parent, limit_s) for _ in range(max(1, min(workers, len(items))))]
+        pool = [_Worker(limit_s) for _ in range(max(1, min(workers, len(items))))]
         for worker in pool:
             worker.give(pending.pop())
         while any(w.index is not None for w in pool):
@@ -191,7 +208,7 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
                         if timed_out is None:
                             raise RuntimeError("a worker process ended without an answer") from None
                         worker.stop()
-                        worker = pool[k] = _Worker(parent, limit_s)
+                        worker = pool[k] = _Worker(limit_s)
                         reply = ("ok", timed_out(items[index], None))
                     if reply is None:
                         continue
@@ -203,7 +220,7 @@ def fork_map(fn, items: list, workers: int, limit_s: float | None = None, timed_
                         return results  # the rest is not needed: the workers are stopped below
                 elif limit_s is not None and now - worker.started >= limit_s:
                     worker.stop(kill=True)
-                    worker = pool[k] = _Worker(parent, limit_s)
+                    worker = pool[k] = _Worker(limit_s)
                     results[index] = timed_out(items[index], limit_s)
                 else:
                     continue
