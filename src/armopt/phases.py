@@ -664,6 +664,9 @@ def replay(plan) -> None:
 
     if plan.audit is None:
         return
+    from . import compiled
+
+    compile = plan.problem.transcription.jit is not False and compiled.available()  # as the audit's own replay
     _, spans = junction_breaks(plan)
     angle = velocity = 0.0
     for first, last in spans:
@@ -671,7 +674,7 @@ def replay(plan) -> None:
         # steps well inside the shortest interval: refinement packs a hold's steep torque into a few short ones
         shortest = float(np.diff(plan.t[first : last + 1]).min())
         times = np.linspace(a, b, int(min(MAX_REPLAY_STEPS, max(400, 8 * (last - first), np.ceil(4 * (b - a) / shortest)))) + 1)
-        end = integrate_torques(plan.problem.arm, plan.trajectory.state([a])[0], times, plan.trajectory.torque, substeps=1)[-1]
+        end = integrate_torques(plan.problem.arm, plan.trajectory.state([a])[0], times, plan.trajectory.torque, substeps=1, compile=compile)[-1]
         target = plan.trajectory.state([b])[0]
         angle = max(angle, float(np.abs(end[:2] - target[:2]).max()))
         velocity = max(velocity, float(np.abs(end[2:] - target[2:]).max()))
