@@ -48,6 +48,22 @@ def test_fatrop_failure_falls_back_to_ipopt():
     assert plan.cost == pytest.approx(reference.cost, rel=1e-9)
 
 
+def test_a_fatrop_plan_that_fails_its_audit_is_solved_again_with_ipopt():
+    """In a batch (reuse), auto takes fatrop; on the goal map's goal (-0.8, 0.6)
+    with the elbow negative it lands where no mesh makes the plan accurate (a
+    cost of 5298, audit: inaccurate); IPOPT, from the same guess, finds the
+    plan a one-off solve finds."""
+    from conftest import make_problem
+
+    problem = make_problem(goal={"xy": [-0.8, 0.6], "elbow": "negative"}, search={"mode": "local"})
+    alone = solve(problem)
+    batch = solve(problem, reuse=True)
+    assert alone.success and alone.solver == "ipopt"
+    assert batch.success and batch.cost == pytest.approx(alone.cost, rel=1e-9)
+    assert batch.fallback.startswith("fatrop's plan failed (inaccurate")
+    assert not solve(problem, reuse=True, solver="fatrop").success  # asked for by name: fatrop's answer stands
+
+
 def test_auto_picks_the_solver_measured_faster():
     from armopt.planner import choose_solver
 

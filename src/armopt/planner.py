@@ -140,14 +140,28 @@ def _solve_mesh(problem: Problem, request: _Request) -> Plan:
         mode = "local"  # the search's coarse mesh would not keep the phases (docs/phases.md)
     reason = None if (r.guess is not None or mode == "local") else search.has_alternatives(problem)
     if reason is None:
-        plan = _solve_local(problem, r.solver, starts if mode == "local" else None, workers, r.guess, options, r.warm_start, r.expand, r.reuse)
-        plan.search = search.SearchReport(
-            mode=mode if r.guess is None else "guess",
-            reason=None if mode == "local" or r.guess is not None else "nothing to search: no other class or shape is competitive to follow (a guess-based judgement; docs/search.md, Known limits)",
-            starts_run=len(plan.starts), converged=sum(s.status in SUCCESS for s in plan.starts),
-            optima=[], coarse_intervals=plan.intervals, time_s=plan.solve_time_s, seed=seed,
-        )
-        return _refined(problem, plan)  # accuracy (issue 13): refine the plan's mesh to the tolerance
+        def local(solver, warm_start):
+            plan = _solve_local(problem, solver, starts if mode == "local" else None, workers, r.guess, options, warm_start, r.expand, r.reuse)
+            plan.search = search.SearchReport(
+                mode=mode if r.guess is None else "guess",
+                reason=None if mode == "local" or r.guess is not None else "nothing to search: no other class or shape is competitive to follow (a guess-based judgement; docs/search.md, Known limits)",
+                starts_run=len(plan.starts), converged=sum(s.status in SUCCESS for s in plan.starts),
+                optima=[], coarse_intervals=plan.intervals, time_s=plan.solve_time_s, seed=seed,
+            )
+            return plan, _refined(problem, plan)  # accuracy (issue 13): refine the plan's mesh to the tolerance
+
+        first, plan = local(r.solver, r.warm_start)
+        if not plan.success and first.solver == "fatrop" and (r.solver or problem.transcription.solver) == "auto":
+            # fatrop, auto's choice for a batch, can land where no mesh makes the
+            # plan accurate (measured on the goal map: a cost of 5298 against
+            # IPOPT's 550, and 216336 against 400): IPOPT solves it again.
+            _, again = local("ipopt", None)
+            if again.success or (again.converged and not plan.converged):
+                again.fallback = f"fatrop's plan failed ({plan.status}, cost {plan.cost:.6g}); solved again with ipopt"
+                again.solve_time_s += plan.solve_time_s
+                again.build_time_s += plan.build_time_s
+                plan = again
+        return plan
     plan, rivals = _solve_global(problem, r.solver, starts, workers, options, r.warm_start, r.expand, r.reuse, seed, budget, reason)
     return _refined_best(problem, plan, rivals, workers)
 
