@@ -183,7 +183,7 @@ def test_jit_without_a_compiler_is_one_line_naming_file_and_key(tmp_path):
                             capture_output=True, text=True, env=env, timeout=600)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
-    assert lines == [f"armopt: error: {path}: transcription.jit: no C compiler 'no-such-cc' on this machine (set CC, or turn jit off)"]
+    assert lines == [f"armopt: error: {path}: transcription.jit: true (or --jit) needs a C compiler: no 'no-such-cc' on this machine (set CC, or turn jit off)"]
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
     other = write(tmp_path, GOOD.replace("duration: 1.0", "duration: 1.1") + "transcription: {intervals: 6}\n", "other.yaml")
     result = subprocess.run([sys.executable, "-m", "armopt", "batch", path, other, "--out", tmp_path / "b", "--no-progress", "-j", "1"],

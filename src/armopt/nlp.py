@@ -93,7 +93,7 @@ def _compiled_options(folder: str) -> dict:
     writing its source and objects into ``folder`` and leaving their removal to us."""
     cc = compiler()
     if not has_compiler():
-        raise ArmoptError(f"transcription.jit: no C compiler {cc!r} on this machine (set CC, or turn jit off)")
+        raise ArmoptError(f"transcription.jit: true (or --jit) needs a C compiler: no {cc!r} on this machine (set CC, or turn jit off)")
     return {
         "cse": True,
         "jit": True,
@@ -212,7 +212,7 @@ def build(structure: Structure) -> Built:
     if not structure.jit:
         return _build(structure, {"cse": True})
     if not has_compiler():
-        raise ArmoptError(f"transcription.jit: no C compiler {compiler()!r} on this machine (set CC, or turn jit off)")
+        raise ArmoptError(f"transcription.jit: true (or --jit) needs a C compiler: no {compiler()!r} on this machine (set CC, or turn jit off)")
     if not structure.expand and not structure.phases:
         return _build(structure, {"cse": True}, _compile_stage)
     # Where CasADi differentiates the NLP, CasADi's own jit compiles each
