@@ -527,7 +527,7 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None) -> Figure:
     grids, states = {}, {}
     for elbow in elbows:
         grid = np.full((len(ys), len(xs)), np.nan)
-        state = np.zeros((len(ys), len(xs)))  # 0 solved, 1 unreachable, 2 not converged or other error
+        state = np.zeros((len(ys), len(xs)))  # 0 solved, 1 unreachable, 2 failed (not converged, or its audit failed)
         for r in rows:
             if (r.get("goal.elbow") or "positive") != elbow:
                 continue
@@ -582,7 +582,7 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None) -> Figure:
             ax.plot(*summary["start_xy"], "o", color="tab:red", ms=7, mec="w", label="start")
     handles = [Patch(color="0.88", label="unreachable goal")]
     if any((s == 2).any() for _, _, s in panels):
-        handles.append(axes[0].plot([], [], "x", color="tab:red", mew=1.5, label="not converged")[0])
+        handles.append(axes[0].plot([], [], "x", color="tab:red", mew=1.5, label="failed (status in batch.csv)")[0])
     if summary is not None:
         handles.append(axes[0].plot([], [], "o", color="tab:red", mec="w", label="start")[0])
     axes[0].legend(handles=handles, loc="lower left", fontsize=7)
@@ -593,7 +593,7 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None) -> Figure:
     note = f"\ncolour scale: 2nd to 98th percentile (arrows: beyond it; {finite.min():.4g} to {finite.max():.4g} in all)" if finite.size else ""
     fig.suptitle(
         f"Minimum effort to reach each goal: {solved} solved, {unreachable} unreachable, "
-        f"{len(rows) - solved - unreachable} not converged{note}",
+        f"{len(rows) - solved - unreachable} failed{note}",
         fontsize=10,
     )
     return fig
