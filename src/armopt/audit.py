@@ -326,8 +326,7 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     if contact is not None:
         excess["obstacle"] = -contact.clearance
     violations = {kind: max(0.0, value) for kind, value in excess.items()}
-    # Compiled unless the problem says jit: false (nothing of it compiled).
-    compile = plan_problem.transcription.jit is not False and compiled.available()
+    compile = compiled.serves(plan_problem.transcription.jit)
     angle_errors, rate_errors = local_errors(arm, trajectory, compile=compile)
     local = np.maximum(angle_errors, rate_errors * np.diff(trajectory.state_poly.breaks))
     replay = Deferred(_replay, arm, trajectory, np.asarray(goal, dtype=float), compile)

@@ -86,7 +86,7 @@ def available() -> bool:
     compiler that has not failed, and a cache folder that can be written (else
     ``auto`` would compile in a temporary folder at every build)."""
     folder = cache_dir()
-    return folder is not None and has_compiler() and compiler() not in _FAILED and _writable(str(folder))
+    return folder is not None and has_compiler() and not failed() and _writable(str(folder))
 
 
 @functools.lru_cache(maxsize=8)
@@ -96,6 +96,12 @@ def _writable(folder: str) -> bool:
     while not path.exists() and path != path.parent:
         path = path.parent
     return os.access(path, os.W_OK | os.X_OK)
+
+
+def serves(jit) -> bool:
+    """Whether the audit's integrations of a problem whose ``transcription.jit``
+    is ``jit`` are compiled: unless it says false, where the cache serves."""
+    return jit is not False and available()
 
 
 def cache_dir() -> Path | None:
@@ -187,7 +193,7 @@ def compiled(functions: list[ca.Function], folder: Path | None = None) -> list[c
     failed, a folder that cannot be written): the caller then evaluates them
     as they are."""
     folder = cache_dir() if folder is None else folder
-    if folder is None or not has_compiler() or compiler() in _FAILED:
+    if folder is None or not has_compiler() or failed():
         return None
     code = source(functions)
     target = library_path(code, folder)

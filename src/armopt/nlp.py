@@ -90,10 +90,9 @@ class Structure:
 
 def _compiled_options(folder: str) -> dict:
     """Options that compile a per-stage SX function with CasADi's shell compiler,
-    writing its source and objects into ``folder`` and leaving their removal to us."""
+    writing its source and objects into ``folder`` and leaving their removal to
+    us (:func:`build` has checked that there is a compiler)."""
     cc = compiler()
-    if not has_compiler():
-        raise ArmoptError(f"transcription.jit: true (or --jit) needs a C compiler: no {cc!r} on this machine (set CC, or turn jit off)")
     return {
         "cse": True,
         "jit": True,

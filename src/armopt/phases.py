@@ -666,7 +666,7 @@ def replay(plan) -> None:
         return
     from . import compiled
 
-    compile = plan.problem.transcription.jit is not False and compiled.available()  # as the audit's own replay
+    compile = compiled.serves(plan.problem.transcription.jit)  # as the audit's own replay
     _, spans = junction_breaks(plan)
     angle = velocity = 0.0
     for first, last in spans:

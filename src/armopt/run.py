@@ -109,29 +109,24 @@ class _Server:
         self.pid, self.jobs, self.results = _workers.start_server(self._serve)
 
     def _serve(self, jobs: int, results: int) -> None:
-        import pickle
-
         while True:
-            size = _workers._read_exactly(jobs, 8)
-            if size is None:
+            try:
+                p, lbx, ubx, x0 = _workers.receive(jobs)
+            except EOFError:  # the parent closed the pipe, or ended
                 return
-            p, lbx, ubx, x0 = pickle.loads(_workers._read_exactly(jobs, int.from_bytes(size, "little")))
-            data = pickle.dumps(run_here(self.built, p, lbx, ubx, x0))
-            _workers._write_all(results, len(data).to_bytes(8, "little") + data)
+            _workers.send(results, run_here(self.built, p, lbx, ubx, x0))
 
     def solve(self, p, lbx, ubx, x0, limit_s: float) -> tuple[str, Outcome | None]:
         """``("ok", outcome)``; ``("limit", None)`` past ``limit_s`` [s]; ``("died", None)``
         if the server ended without an answer (a crash in the solver)."""
-        import pickle
         import select
 
-        data = pickle.dumps((p, lbx, ubx, x0))
         try:
-            _workers._write_all(self.jobs, len(data).to_bytes(8, "little") + data)
+            _workers.send(self.jobs, (p, lbx, ubx, x0))
         except OSError:
             return "died", None
         buffer, deadline = b"", time.monotonic() + limit_s
-        while len(buffer) < 8 or len(buffer) - 8 < int.from_bytes(buffer[:8], "little"):
+        while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not select.select([self.results], [], [], remaining)[0]:
                 return "limit", None
@@ -139,7 +134,9 @@ class _Server:
             if not chunk:
                 return "died", None
             buffer += chunk
-        return "ok", pickle.loads(buffer[8:])
+            whole, outcome = _workers.unpack(buffer)
+            if whole:
+                return "ok", outcome
 
     def stop(self) -> None:
         _workers.end_process(self.pid, (self.jobs, self.results), kill=True)
@@ -147,6 +144,8 @@ class _Server:
 
 #: this process's fatrop servers, by id of their built NLP, the most recently used last
 _SERVERS: dict = {}
+if hasattr(os, "register_at_fork"):  # a forked process starts its own: the inherited ones are its parent's
+    os.register_at_fork(after_in_child=_SERVERS.clear)
 
 
 def _server(built: nlp.Built) -> _Server:
@@ -171,19 +170,13 @@ def run_in_child(built: nlp.Built, p, lbx, ubx, x0, limit_s: float) -> Outcome:
     in a forked process of its own (:class:`_Server`, kept for the next solve
     of the same NLP) that is killed at ``limit_s``; the outcome then says
     ``time-limit`` and the caller falls back on IPOPT as for any failed fatrop
-    solve. The servers a forked process inherits are its parent's: it starts its own."""
+    solve."""
     started = time.perf_counter()
-    if os.getpid() != _OWNER[0]:  # forked: the inherited servers belong to the parent
-        _SERVERS.clear()
-        _OWNER[0] = os.getpid()
     said, outcome = _server(built).solve(p, lbx, ubx, x0, limit_s)
     if said != "ok":
         _forget(built)  # killed, or dead: the next solve gets a new one
         return stopped("fatrop", x0, limit_s if said == "limit" else None, time.perf_counter() - started)
     return outcome
-
-
-_OWNER = [os.getpid()]
 
 
 def run_here(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:

@@ -42,8 +42,6 @@ _WORK: tuple | None = None
 
 def _serve(jobs: int, results: int) -> None:
     """A worker's loop: read an item's index, send back its pickled result; stop at EOF."""
-    import pickle
-
     fn, items = _WORK
     while True:
         index = _read_exactly(jobs, 4)
@@ -53,8 +51,36 @@ def _serve(jobs: int, results: int) -> None:
             reply = ("ok", fn(items[int.from_bytes(index, "little")]))
         except BaseException as error:  # noqa: BLE001 - said to the parent, which raises it
             reply = ("error", f"{type(error).__name__}: {error}")
-        data = pickle.dumps(reply)
-        _write_all(results, len(data).to_bytes(8, "little") + data)
+        send(results, reply)
+
+
+def send(fd: int, value) -> None:
+    """Write ``value`` to ``fd``, pickled, behind its length (8 bytes)."""
+    import pickle
+
+    data = pickle.dumps(value)
+    _write_all(fd, len(data).to_bytes(8, "little") + data)
+
+
+def receive(fd: int):
+    """Read one value that :func:`send` wrote to ``fd``, waiting for it whole.
+    Raises EOFError if the pipe closes first."""
+    import pickle
+
+    size = _read_exactly(fd, 8)
+    data = None if size is None else _read_exactly(fd, int.from_bytes(size, "little"))
+    if data is None:
+        raise EOFError
+    return pickle.loads(data)
+
+
+def unpack(buffer: bytes):
+    """``(True, value)`` once ``buffer`` holds one whole :func:`send`, else ``(False, None)``."""
+    import pickle
+
+    if len(buffer) >= 8 and len(buffer) - 8 >= int.from_bytes(buffer[:8], "little"):
+        return True, pickle.loads(buffer[8 : 8 + int.from_bytes(buffer[:8], "little")])
+    return False, None
 
 
 def _read_exactly(fd: int, n: int) -> bytes | None:
@@ -118,16 +144,13 @@ class _Worker:
     def reply(self):
         """Read what is there; the (status, value) reply once whole, else None.
         Raises EOFError if the worker died."""
-        import pickle
-
         chunk = os.read(self.results, 1 << 20)
         if not chunk:
             raise EOFError
         self.buffer += chunk
-        if len(self.buffer) >= 8 and len(self.buffer) - 8 >= int.from_bytes(self.buffer[:8], "little"):
-            size = int.from_bytes(self.buffer[:8], "little")
-            reply, self.buffer = pickle.loads(self.buffer[8 : 8 + size]), b""
-            self.index = None
+        whole, reply = unpack(self.buffer)
+        if whole:
+            self.buffer, self.index = b"", None
             return reply
         return None
 
