@@ -1,4 +1,4 @@
-"""The NLP's hand-assembled derivatives against CasADi's own differentiation,
+"""The NLP's hand-assembled derivatives (and rows and objective) against CasADi's own differentiation,
 in both solvers' forms (IPOPT: upper-triangle Hessian; fatrop: the whole Hessian
 beside the Lagrangian's gradient, on the stage-wise layout)."""
 
@@ -70,7 +70,8 @@ def test_assembled_derivatives_equal_casadis(case, solver):
     x = ours.guess_vector(problem, guess) + 0.1 * rng.normal(size=ours.nx)
     p = ours.pack(problem, guess.winding, guess.duration)
     lam_g = rng.normal(size=len(ours.lbg))
-    for name, args in (("nlp_grad_f", (x, p)), ("nlp_jac_g", (x, p)), ("nlp_hess_l", (x, p, 0.7, lam_g))):
+    # nlp_f and nlp_g: the rows and the objective armopt puts in the solver's function cache
+    for name, args in (("nlp_f", (x, p)), ("nlp_g", (x, p)), ("nlp_grad_f", (x, p)), ("nlp_jac_g", (x, p)), ("nlp_hess_l", (x, p, 0.7, lam_g))):
         mine = [np.asarray(v.full()) for v in ours.solver.get_function(name).call(list(args))]
         theirs = [np.asarray(v.full()) for v in reference.solver.get_function(name).call(list(args))]
         for a, b in zip(mine, theirs):

@@ -305,10 +305,12 @@ def obstacle_contact(problem: Problem, trajectory: Trajectory, samples_per_inter
 def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, samples_per_interval: int = 10) -> Audit:
     """Check a trajectory densely between the nodes and replay its torques (see :class:`Audit`)."""
     arm = plan_problem.arm
-    t = trajectory.sample(samples_per_interval)
-    x, xdot, tau = trajectory.state(t), trajectory.state_rate(t), trajectory.torque(t)
     limits = plan_problem.limits
     excess = {}
+    sampled = None
+    if any(getattr(limits, kind) is not None for kind in ("torque", "velocity", "elbow", "angles")):
+        sampled = _samples(trajectory, samples_per_interval)
+        x, _, tau = sampled
     if limits.torque is not None:
         excess["torque"] = float((np.abs(tau) - np.array(limits.torque)).max())
     if limits.velocity is not None:
@@ -331,7 +333,7 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     local = np.maximum(angle_errors, rate_errors * np.diff(trajectory.state_poly.breaks))
     replay = Deferred(_replay, arm, trajectory, np.asarray(goal, dtype=float), compile)
     result = Audit(
-        max_defect=Deferred(_max_defect, arm, x, xdot, tau),
+        max_defect=Deferred(_max_defect, arm, trajectory, samples_per_interval, sampled),
         violations=violations,
         replay_error=Deferred(_replay_error, replay, slice(0, 2)),
         replay_velocity_error=Deferred(_replay_error, replay, slice(2, 4)),
@@ -345,8 +347,16 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     return result
 
 
-def _max_defect(arm, x, xdot, tau) -> float:
-    """The largest ``|xdot_interp - f(x, tau)|`` over the samples."""
+def _samples(trajectory: Trajectory, samples_per_interval: int) -> tuple:
+    """States, their rates and the torques at the audit's samples."""
+    t = trajectory.sample(samples_per_interval)
+    return trajectory.state(t), trajectory.state_rate(t), trajectory.torque(t)
+
+
+def _max_defect(arm, trajectory: Trajectory, samples_per_interval: int, sampled: tuple | None = None) -> float:
+    """The largest ``|xdot_interp - f(x, tau)|`` over the samples (``sampled``
+    where the limits' check made them already)."""
+    x, xdot, tau = sampled if sampled is not None else _samples(trajectory, samples_per_interval)
     u = tau @ arm.actuation_matrix.T
     f = np.asarray(dynamics.ode(x.T, u.T, arm.parameters)).T  # column-wise over the samples
     return float(np.abs(xdot - f).max())

@@ -107,13 +107,18 @@ def serves(jit) -> bool:
 def cache_dir() -> Path | None:
     """The cache folder (see the module's text), or None when it is turned off
     or cannot be named (no home folder: a relative path)."""
-    given = os.environ.get("ARMOPT_CACHE_DIR")
+    environ = os.environ
+    return _cache_dir(environ.get("ARMOPT_CACHE_DIR"), environ.get("XDG_CACHE_HOME"), environ.get("HOME"))
+
+
+@functools.lru_cache(maxsize=8)
+def _cache_dir(given: str | None, xdg: str | None, home: str | None) -> Path | None:  # asked at every solve
     if given is not None:
         if given.strip().lower() in ("", "off", "0", "none"):
             return None
         folder = Path(given).expanduser()
     else:
-        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        base = xdg or os.path.join(os.path.expanduser("~"), ".cache")
         folder = Path(base) / "armopt"
     return folder if folder.is_absolute() else None
 

@@ -170,6 +170,8 @@ def _solver_options(structure: Structure, equality: list[bool]) -> dict:
         return {
             "print_time": False,
             "expand": True,
+            # armopt reads no multipliers of the parameters: 0.2 ms a solve at N = 50
+            "calc_lam_p": False,
             "ipopt": {
                 "print_level": 0,
                 "sb": "yes",
@@ -191,6 +193,7 @@ def _solver_options(structure: Structure, equality: list[bool]) -> dict:
             "expand": True,
             "structure_detection": "auto",
             "equality": equality,
+            "calc_lam_p": False,
             # fatrop stalls short of 1e-10 on problems with active bounds.
             "fatrop": {"print_level": 0, "tol": 1e-8, "max_iter": 500},
         }
@@ -253,12 +256,14 @@ def _build(structure: Structure, function_options: dict, compile=None) -> Built:
             continue  # fatrop has no such option: armopt.run bounds it (run.wall_limit)
         options[structure.solver][key] = value
     if nlp.derivatives is not None:
+        derivatives, values_of = nlp.derivatives
+        # Both solvers' interfaces look their functions up in the function
+        # cache before they make their own (fatrop takes no derivative options).
         if structure.solver == "fatrop":
-            # fatrop's interface takes no derivative options, but looks its
-            # functions up in the function cache before it differentiates.
-            options["cache"] = nlp.derivatives
+            options["cache"] = {**derivatives, **values_of}
         else:
-            options.update(nlp.derivatives)
+            options.update(derivatives)
+            options["cache"] = values_of
         options["expand"] = False  # the derivatives are mapped SX functions already
     solver = ca.nlpsol("armopt", structure.solver, {"x": nlp.x, "p": nlp.P, "f": nlp.objective, "g": nlp.g}, options)
 
