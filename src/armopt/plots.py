@@ -174,7 +174,11 @@ def draw_phase_marks(ax, plan: Plan, labels: bool = True):
                 text += f" at {mark['time_s']:.2f} s"
             if mark["dwell_s"]:
                 text += f", rests {mark['dwell_s']:g} s"
-            ax.annotate(text, mark["xy"], textcoords="offset points", xytext=(8, -12), fontsize=7.5, color=colour, zorder=7)
+            # Outward from the base, as the snapshots' times, on a light box: the arm may pass behind.
+            direction = np.asarray(mark["xy"], dtype=float) / max(float(np.hypot(*mark["xy"])), 1e-9)
+            ax.annotate(text, mark["xy"], textcoords="offset points", xytext=tuple(11 * direction), fontsize=7.5, color=colour, zorder=7,
+                        ha="left" if direction[0] >= 0 else "right", va="bottom" if direction[1] >= 0 else "top",
+                        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.75})
 
 
 def draw_workspace(ax, problem, extra_margin: float = 0.1):
@@ -206,10 +210,11 @@ def requested_point(problem, which: str) -> np.ndarray:
     return np.array(endpoint.xy) if endpoint.xy is not None else problem.arm.fk(endpoint.q)
 
 
-def _time_labels(ax, tips, times, spacing: float):
+def _time_labels(ax, tips, times, spacing: float, taken=()):
     """Label the snapshots' tips with their time, outward from the base, skipping any
-    that would sit within ``spacing`` [m] of a label already drawn."""
-    placed = []
+    that would sit within ``spacing`` [m] of a label already drawn or of the
+    points of ``taken`` (labelled already: the goals of a sequence)."""
+    placed = [np.asarray(p, dtype=float) for p in taken]
     for tip, ti in zip(tips, times):
         if any(np.hypot(*(tip - p)) < spacing for p in placed):
             continue
@@ -241,10 +246,11 @@ def plot_workspace(plan: Plan, ax=None, snapshots: int = 6) -> Figure:
         tips_array = np.array(tips)
         label = f"payload {mass:g} kg" + (f", {inertia:g} kg m^2" if inertia > 0 else "")
         ax.plot(tips_array[:, 0], tips_array[:, 1], "o", ms=9, mfc="0.45", mec="k", zorder=3.5, label=label)
-    _time_labels(ax, tips, times, spacing=0.12 * sum(problem.arm.lengths))
+    _time_labels(ax, tips, times, spacing=0.12 * sum(problem.arm.lengths), taken=[m["xy"] for m in phase_marks(plan)])
     ax.plot(tip[:, 0], tip[:, 1], color="tab:blue", lw=1.8, label="end-effector path", zorder=3)
     start, goal = requested_point(problem, "start"), requested_point(problem, "goal")
-    ax.plot(*start, "o", color="tab:green", ms=8, label="start", zorder=4)
+    # Above the goals' stars: a cycle's last goal is its start.
+    ax.plot(*start, "o", color="tab:green", ms=7, label="start", zorder=6.5)
     if not problem.goals:
         ax.plot(*goal, "*", color="tab:red", ms=14, label="goal (requested)", zorder=5)
     draw_phase_marks(ax, plan)
