@@ -68,6 +68,21 @@ def test_a_failing_compiler_leaves_the_functions_as_they_are_and_is_not_asked_ag
     assert compiled.compiled(functions, tmp_path) is None
 
 
+def test_the_command_line_says_a_failing_compiler_in_one_line_and_solves_all_the_same(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    reach = Path(__file__).resolve().parents[1] / "problems" / "reach.yaml"
+    env = dict(os.environ, CC="false", ARMOPT_CACHE_DIR=str(tmp_path / "cache"))
+    done = subprocess.run([sys.executable, "-m", "armopt", "solve", str(reach), "--local", "--no-figures", "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    said = [line for line in done.stderr.splitlines() if line.strip()]
+    assert said == [said[0]] and said[0].startswith("armopt: warning: false failed"), done.stderr  # one line, no source quoted
+    assert "optimal" in done.stdout
+
+
 @needs_cc
 def test_a_compiled_solve_is_the_interpreted_solve(tmp_path, monkeypatch):
     """The same iterations and the same cost on the basic reach, by either solver."""

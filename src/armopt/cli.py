@@ -6,6 +6,7 @@ import argparse
 import math
 import signal
 import sys
+import warnings
 from pathlib import Path
 
 from . import __version__
@@ -577,6 +578,11 @@ def _terminate(number, frame):
     raise _Terminated
 
 
+def _one_line(message, category, filename, lineno, line=None) -> str:
+    """A warning as the command line says everything: one line, no source quoted."""
+    return f"armopt: warning: {message}\n"
+
+
 def main(argv=None) -> int:
     for stream in (sys.stdout, sys.stderr):  # a file name that is not UTF-8 must not crash a print
         try:
@@ -592,6 +598,7 @@ def main(argv=None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_INPUT
     signal.signal(signal.SIGTERM, _terminate)
+    warnings.formatwarning = _one_line
     try:
         return args.func(args)
     except (ArmoptError, ValueError) as error:

@@ -214,7 +214,7 @@ def compiled(functions: list[ca.Function], folder: Path | None = None) -> list[c
         return [ca.external(f.name(), str(target)) for f in functions]
     except CompileError as error:
         _FAILED[compiler()] = str(error)
-        warnings.warn(f"armopt: {error}; the NLP's functions are not compiled in this process (transcription.jit)", stacklevel=2)
+        warnings.warn(f"{error}; the NLP's functions are not compiled in this process (transcription.jit)", stacklevel=2)
         return None
     except (OSError, RuntimeError):  # the folder cannot be written, or the library not loaded
         return None
