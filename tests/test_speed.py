@@ -99,3 +99,22 @@ def test_the_compiled_local_error_agrees_with_dop853(transcription):
     # 9e-11 absolute on the bundled problems' meshes).
     np.testing.assert_allclose(fast[0], reference[0], rtol=1e-5, atol=1e-10)
     np.testing.assert_allclose(fast[1], reference[1], rtol=1e-5, atol=1e-10)
+
+
+@pytest.mark.parametrize("transcription", [{"method": "hermite-simpson", "intervals": 12}, {"method": "trapezoidal", "intervals": 9},
+                                           {"method": "radau", "intervals": 8, "degree": 3}])
+def test_the_defect_in_one_call_is_the_defect_sample_by_sample(transcription):
+    """``max_defect`` (one mapped call over the intervals) against the definition:
+    ``|x'(t) - f(x(t), S tau(t))|`` at every sampled time, by the model's ODE."""
+    from armopt import audit, dynamics
+
+    problem = make_problem(transcription=dict(transcription, refine=False), duration=1.4, arm={"actuation": "relative"})
+    plan = solve(problem, mode="local")
+    t = plan.trajectory.sample(10)
+    x, xdot, tau = plan.trajectory.state(t), plan.trajectory.state_rate(t), plan.trajectory.torque(t)
+    f = np.asarray(dynamics.ode(x.T, (tau @ problem.arm.actuation_matrix.T).T, problem.arm.parameters)).T
+    reference = float(np.abs(xdot - f).max())
+    assert reference > 1e-6  # a coarse mesh: a defect to find
+    for compile in (False, True):
+        assert audit._max_defect(problem.arm, plan.trajectory, 10, compile) == pytest.approx(reference, rel=1e-10)
+    assert plan.audit.max_defect == pytest.approx(reference, rel=1e-10)

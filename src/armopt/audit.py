@@ -2,9 +2,9 @@
 thresholds and a verdict (docs/accuracy.md).
 
 - **Local error** [rad], the accuracy criterion: on each interval, the plan's own
-  torques are integrated from the interval's start state by SciPy's DOP853 at
-  tight tolerances, and compared with the collocation polynomial over the
-  interval. Per interval it is the larger of the worst angle error [rad] and
+  torques are integrated from the interval's start state by RK4 at a step far
+  below the mesh's (checked against SciPy's DOP853 at tight tolerances in the
+  tests), and compared with the collocation polynomial over the interval. Per interval it is the larger of the worst angle error [rad] and
   the worst rate error [rad/s] times the interval's length [s] (the angle
   error that rate error makes over one interval). The plan meets its
   tolerance when every interval's local error is at most
@@ -307,10 +307,8 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     arm = plan_problem.arm
     limits = plan_problem.limits
     excess = {}
-    sampled = None
     if any(getattr(limits, kind) is not None for kind in ("torque", "velocity", "elbow", "angles")):
-        sampled = _samples(trajectory, samples_per_interval)
-        x, _, tau = sampled
+        x, _, tau = _samples(trajectory, samples_per_interval)
     if limits.torque is not None:
         excess["torque"] = float((np.abs(tau) - np.array(limits.torque)).max())
     if limits.velocity is not None:
@@ -333,7 +331,7 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     local = np.maximum(angle_errors, rate_errors * np.diff(trajectory.state_poly.breaks))
     replay = Deferred(_replay, arm, trajectory, np.asarray(goal, dtype=float), compile)
     result = Audit(
-        max_defect=Deferred(_max_defect, arm, trajectory, samples_per_interval, sampled),
+        max_defect=Deferred(_max_defect, arm, trajectory, samples_per_interval, compile),
         violations=violations,
         replay_error=Deferred(_replay_error, replay, slice(0, 2)),
         replay_velocity_error=Deferred(_replay_error, replay, slice(2, 4)),
@@ -353,13 +351,50 @@ def _samples(trajectory: Trajectory, samples_per_interval: int) -> tuple:
     return trajectory.state(t), trajectory.state_rate(t), trajectory.torque(t)
 
 
-def _max_defect(arm, trajectory: Trajectory, samples_per_interval: int, sampled: tuple | None = None) -> float:
-    """The largest ``|xdot_interp - f(x, tau)|`` over the samples (``sampled``
-    where the limits' check made them already)."""
-    x, xdot, tau = sampled if sampled is not None else _samples(trajectory, samples_per_interval)
-    u = tau @ arm.actuation_matrix.T
-    f = np.asarray(dynamics.ode(x.T, u.T, arm.parameters)).T  # column-wise over the samples
-    return float(np.abs(xdot - f).max())
+def _max_defect(arm, trajectory: Trajectory, samples_per_interval: int, compile: bool = False) -> float:
+    """The largest ``|xdot_interp - f(x, tau)|`` over the audit's samples
+    (:meth:`Trajectory.sample`: each interval's ``samples_per_interval`` points
+    from its start, and the plan's end), one call for all intervals
+    (:func:`_defect_kernel`)."""
+    state, torque = trajectory.state_poly, trajectory.torque_poly
+    N = len(state.breaks) - 1
+    kernel = _mapped_defect(arm.actuation, state.coeffs.shape[1] - 1, torque.coeffs.shape[1] - 1, samples_per_interval, N, compile)
+    h = np.diff(state.breaks)
+    worst = np.asarray(kernel(state.coeffs.reshape(N, -1).T, torque.coeffs.reshape(N, -1).T, h[None, :], arm.parameters))
+    return float(max(worst[0].max(), worst[1, -1]))
+
+
+@functools.lru_cache(maxsize=32)
+def _defect_kernel(actuation: str, state_degree: int, torque_degree: int, samples: int) -> ca.Function:
+    """One interval's largest ``|xdot_interp - f(x_interp, S tau_interp)|`` at
+    ``s = 0, 1/samples, ..., (samples - 1)/samples``, and the same at ``s = 1``
+    (the plan's end, for the last interval): (state coefficients (4 (degree + 1)),
+    torque coefficients (2 (degree + 1)), h, p) -> (2,)."""
+    cx = ca.SX.sym("cx", 4 * (state_degree + 1))
+    cu = ca.SX.sym("cu", 2 * (torque_degree + 1))
+    h = ca.SX.sym("h")
+    p = ca.SX.sym("p", len(dynamics.PARAMETER_NAMES))
+    S = ca.DM(dynamics.actuation_matrix(actuation))
+
+    def defect(s: float):
+        x = sum(cx[4 * i : 4 * i + 4] * s**i for i in range(state_degree + 1))
+        xdot = sum(i * cx[4 * i : 4 * i + 4] * s ** (i - 1) for i in range(1, state_degree + 1)) / h
+        tau = sum(cu[2 * i : 2 * i + 2] * s**i for i in range(torque_degree + 1))
+        return ca.mmax(ca.fabs(xdot - dynamics.ode(x, ca.mtimes(S, tau), p)))
+
+    inside = [defect(k / samples) for k in range(samples)]
+    worst = inside[0]
+    for value in inside[1:]:
+        worst = ca.fmax(worst, value)
+    return ca.Function("interval_defect", [cx, cu, h, p], [ca.vertcat(worst, defect(1.0))], {"cse": True})
+
+
+@functools.lru_cache(maxsize=64)
+def _mapped_defect(actuation: str, state_degree: int, torque_degree: int, samples: int, intervals: int, compile: bool = False) -> ca.Function:
+    one = _defect_kernel(actuation, state_degree, torque_degree, samples)
+    if compile:
+        one = (compiled.compiled([one]) or [one])[0]
+    return one.map(intervals)
 
 
 def _replay(arm, trajectory: Trajectory, goal: np.ndarray, compile: bool = False) -> np.ndarray:
