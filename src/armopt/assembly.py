@@ -41,7 +41,7 @@ class Assembly:
     #: the mapped derivative functions for the solver, and its ``nlp_g`` and
     #: ``nlp_f`` for the function cache (see :func:`derivatives`), or None
     #: where CasADi differentiates (``expand``, or phases)
-    derivatives: dict | None
+    derivatives: tuple[dict, dict] | None
     #: whether ``compile`` gave the stage's derivatives compiled
     compiled: bool = False
 
@@ -214,8 +214,10 @@ def assemble(structure, layout: Parameters, stages: StageLayout, stage: Stage, f
     ``compile``: called with the stage's derivative functions (where armopt
     supplies them: the solver evaluates them at every iteration), returns the
     functions to map instead (compiled ones, :mod:`armopt.compiled`), or None
-    to keep them. The rows and the effort stay in SX: CasADi differentiates
-    them for its own read-outs (IPOPT's multipliers of the parameters)."""
+    to keep them. The NLP's own expressions of the rows and the effort stay in
+    SX (CasADi's interfaces build their read-outs from them; compiled in their
+    place, IPOPT's fails at init); the solvers evaluate them through ``nlp_g``
+    and ``nlp_f``, mapped from the stage's functions like the derivatives."""
     N = structure.intervals
     free, compact = stages.free, stages.compact
     state_offsets, n_state, n_stage = stages.state_offsets, stages.n_state, stages.n_stage
