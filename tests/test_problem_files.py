@@ -59,6 +59,11 @@ BAD = [
     (GOOD.replace("masses: [1.0, 1.0]", "masses: [1.0, one]"), "arm.masses[1]: expected a number, got a string 'one'"),
     (GOOD.replace("duration: 1.0", "duration: -1"), "duration: must be > 0"),
     (GOOD.replace("duration: 1.0", ""), "duration: missing required key"),
+    # A misspelt required key is named as the file spells it, with the key it lacks.
+    (GOOD.replace("duration: 1.0", "duraton: 1.0"), "duraton: unknown key (did you mean duration, which is required?)"),
+    (GOOD.replace("lengths: [1.0, 1.0]", "lenghts: [1.0, 1.0]"), "arm.lenghts: unknown key (did you mean lengths, which is required?)"),
+    (GOOD + "obstacles: [{centre: [0, 1], radius: 0.1}]\n", "obstacles[0].centre: unknown key (did you mean center, which is required?)"),
+    (GOOD.replace("masses: [1.0, 1.0]", "masses: [1.0, 1.0], gravty: 3"), "arm.gravty: unknown key (did you mean gravity? expected one of"),
     (GOOD + "transcription: {method: euler}\n", "transcription.method: expected one of trapezoidal, hermite-simpson, radau"),
     (GOOD + "transcription: {intervals: 2.5}\n", "transcription.intervals: expected a whole number"),
     (GOOD + "transcription: {method: trapezoidal, degree: 3}\n", "transcription.degree: degree goes with method: radau only"),

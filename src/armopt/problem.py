@@ -396,6 +396,9 @@ class _Reader:
     def raw(self, name: str, required: bool = False):
         if name not in self.data:
             if required:
+                misspelt = self._spelt_like(name)
+                if misspelt is not None:  # name the key the file has, not only the one it lacks
+                    self.fail(f"unknown key (did you mean {name}, which is required?)", self.key(misspelt))
                 self.fail("missing required key", self.key(name))
             return None
         self.used.add(name)
@@ -451,12 +454,22 @@ class _Reader:
             self.fail(f"expected true, false or auto, got {excerpt(value)}", self.key(name))
         return self.boolean(name, default)
 
+    def _spelt_like(self, name: str) -> str | None:
+        """A key of the file that is not a known one and looks like ``name`` (a misspelling), or None."""
+        import difflib
+
+        strangers = [k for k in self.data if isinstance(k, str) and k not in self.known and k != name and len(k) <= EXCERPT_CHARS]
+        close = difflib.get_close_matches(name, strangers, n=1, cutoff=0.75)
+        return close[0] if close else None
+
     def done(self):
         unknown = [k for k in self.data if k not in self.used]
         if unknown:
             key = unknown[0]
             label = key if isinstance(key, str) and len(key) <= EXCERPT_CHARS and key.isprintable() else excerpt(key)
-            self.fail(f"unknown key (expected one of: {', '.join(sorted(self.known))})", self.key(str(label)))
+            close = __import__("difflib").get_close_matches(label, [str(k) for k in self.known], n=1, cutoff=0.75)
+            hint = f"did you mean {close[0]}? " if close else ""
+            self.fail(f"unknown key ({hint}expected one of: {', '.join(sorted(self.known))})", self.key(str(label)))
 
     known: tuple = ()
 
@@ -756,9 +769,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
         endpoints["goal"] = stops[-1].endpoint
         duration = sequence_duration(stops)
     else:
-        if not top.has("duration"):
-            top.fail("missing required key", "duration")
-        duration = _duration(source, top.raw("duration"))
+        duration = _duration(source, top.raw("duration", required=True))
     via = ()
     if top.has("via"):
         if sequence:
