@@ -434,13 +434,13 @@ def _add_search_options(parser, batch: bool = False):
     parser.add_argument(
         "--starts", type=_whole(1, MAX_STARTS), metavar="K",
         help="starts the search runs (exactly K; default: its own count, see docs/search.md); "
-        "with --local, the nearest class's guesses to try",
+        "with --local, the guesses to try (the base class and one turn of both joints the other way)",
     )
     parser.add_argument("--seed", type=_whole(0, 2**32 - 1), metavar="S", help="seed of the search's random starts (default: search.seed, else 0)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument(
         "--local", action="store_true",
-        help="one local solve from the nearest class's guesses instead of the global search (as search.mode: local)",
+        help="a local multi-start instead of the global search: a few guesses in the base class and one turn of both joints the other way (as search.mode: local)",
     )
     mode.add_argument(
         "--global", dest="global_search", action="store_true",
@@ -454,7 +454,7 @@ def _add_plan_options(parser):
     parser.add_argument("--out", type=_folder, default="results", metavar="DIR", help="output folder (default: results)")
     parser.add_argument(
         "--solver", choices=["auto", "ipopt", "fatrop"],
-        help="NLP solver (default: the problem's, else auto: fatrop for several starts up to N = 100, else ipopt)",
+        help="NLP solver of the plan (default: the problem's, else auto: fatrop for a local multi-start of a fixed duration up to N = 100, else ipopt; the global search screens its starts on fatrop, on ipopt with obstacles)",
     )
     _add_search_options(parser)
     parser.add_argument("--jit", action="store_true", help=JIT_HELP)
@@ -519,7 +519,7 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument("-j", "--jobs", type=_whole(1, MAX_JOBS), metavar="N", help="worker processes (default: the number of cores)")
     batch.add_argument(
         "--solver", choices=["auto", "ipopt", "fatrop"],
-        help="NLP solver (default: each problem's, else auto: fatrop up to N = 100, else ipopt)",
+        help="NLP solver (default: each problem's, else auto: fatrop for a fixed duration up to N = 100, as a batch solves each structure many times, else ipopt)",
     )
     _add_search_options(batch, batch=True)
     batch.add_argument(

@@ -67,8 +67,8 @@ def solve(
     own ``search.starts``, ``seed`` and ``budget_s`` apply unless given here.
     A problem with nothing to search (a plain fixed-duration reach whose other
     classes are clearly costlier) gets one local solve. ``plan.search`` reports
-    what ran. The local mode tries ``starts`` guesses of the nearest class
-    (default :func:`armopt.search.default_starts`).
+    what ran. The local mode tries ``starts`` guesses, the base class's and
+    one turn of both joints the other way (default :func:`armopt.search.default_starts`).
 
     ``solver``: ``ipopt``, ``fatrop`` or ``auto`` (default: the problem's; see
     :func:`choose_solver`). ``workers``: processes for the starts (default: the
@@ -283,7 +283,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
 
 
 def _solve_local(problem, solver, starts, workers, guess, options, warm_start, expand, reuse) -> Plan:
-    """The nearest class's few guesses (or one given guess), solved on the problem's mesh."""
+    """The local multi-start's few guesses (:func:`armopt.search.candidate_guesses`), or one given guess, solved on the problem's mesh."""
     candidates = phases.candidate_guesses if phases.active(problem) else candidate_guesses
     guesses = [guess] if guess is not None else search.passable(problem, candidates(problem, starts), winding=lambda g: g.winding)
     solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)

@@ -303,7 +303,7 @@ class Search:
     """How hard to look for the best local optimum (see armopt.search).
 
     ``mode``: ``global`` (the default: screen many starts, refine the best) or
-    ``local`` (the nearest class's few guesses only); ``starts``: starts actually
+    ``local`` (a few guesses: the base class and one turn of both joints the other way); ``starts``: starts actually
     run (default: the search's own count); ``seed`` for the random starts;
     ``budget_s``: wall-time budget of the search [s] (default 30).
     """

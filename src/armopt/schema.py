@@ -214,8 +214,9 @@ KEYS: tuple[Key, ...] = (
         maximum=5000),
     Key("transcription.degree", "integer", "", "3 (radau)", "Collocation points per interval, with `method: radau` "
         "only.", 4, minimum=1, maximum=9, context=(("transcription.method", "radau"),)),
-    Key("transcription.solver", "choice", "", "auto", "NLP solver; `auto` takes fatrop for several starts or a batch "
-        "up to N = 100 with a fixed duration, IPOPT otherwise.", "ipopt", choices=("auto", "ipopt", "fatrop")),
+    Key("transcription.solver", "choice", "", "auto", "NLP solver of the plan; `auto` takes fatrop for a local "
+        "multi-start or a batch up to N = 100 with a fixed duration, IPOPT otherwise (a one-off solve, and the global "
+        "search's solves on the problem's mesh). The global search screens its starts on fatrop (IPOPT with obstacles).", "ipopt", choices=("auto", "ipopt", "fatrop")),
     Key("transcription.dynamics", "choice", "", "explicit", "`explicit`: the accelerations substituted by forward "
         "dynamics, qdd = M^-1 (S tau - c - G); `implicit`: the accelerations are variables.", "implicit",
         choices=("implicit", "explicit")),
@@ -285,7 +286,7 @@ KEYS: tuple[Key, ...] = (
     Key("search", "mapping", description="How hard to look for the best local optimum: docs/search.md."),
     Key("search.mode", "choice", "", "global", "`global`: screen starts across winding classes, swing shapes and "
         "durations on a coarse mesh, hop around the best, refine the best few on the problem's mesh (a plain reach "
-        "with nothing to search gets one local solve); `local`: the nearest class's few guesses only. "
+        "with nothing to search gets one local solve); `local`: a few guesses only, in the base class and one turn of both joints the other way. "
         "Also `--global` / `--local`. With `via` or `goals` always local (docs/phases.md).", "local",
         choices=("global", "local")),
     Key("search.starts", "integer", "", "the search's own count", "Starts actually run, hops included (with `mode: "
