@@ -1,7 +1,7 @@
 # A swing from right to left under the base, above a floor, past a box.
 # Without the floor the arm hangs straight down as it swings (effort 6.15).
 # The floor (a wall: the half-plane below y = -1.2) makes it fold: the
-# forearm turns over the top (class -1,+1 of the global search) so that both
+# forearm turns over the top (class +0,+1 of the global search) so that both
 # link capsules stay above the floor. On the way out the forearm would sweep
 # through the box on the right; it touches the box and goes round it instead
 # (67.04 against 65.49 without the box).

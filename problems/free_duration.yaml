@@ -1,8 +1,7 @@
 # Free duration: effort plus a price on time. The global search finds a swing
-# with the elbow link one more turn round (class +0,+1, cost 60.3) where the
-# nearest class's local optimum costs 78.1. That swing needs a fine mesh: at
-# 100 intervals its torques replayed open loop miss the goal by 0.13 rad, at
-# 200 by 1.5e-4 rad.
+# with the elbow link one more turn clockwise (class +0,-1, cost 57.1; the turn
+# anticlockwise, class +0,+1, costs 60.3) where the local multi-start's best
+# costs 78.1. The swing needs a fine mesh: the file asks for 200 intervals.
 name: free_duration
 arm: {lengths: [1.0, 1.0], masses: [1.0, 1.0], gravity: 9.81}
 start: {xy: [1.2, -0.6]}

@@ -264,7 +264,7 @@ def _cmd_track(args) -> int:
             results = track(plan, rate_hz=args.rate, engine=args.engine)
         for r in results:
             for warning in r.warnings:
-                print(f"  warning: {r.label}: {warning}", file=sys.stderr)
+                print(f"armopt: warning: {problem.name}: {r.label}: {warning}", file=sys.stderr)
             if not r.passed:
                 code = max(code, EXIT_FAILED)
         write_json(folder / "tracking.json", [r.to_dict() for r in results])

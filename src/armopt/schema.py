@@ -511,7 +511,7 @@ start:
 goal:
   xy: [-0.4, 1.3]
   elbow: positive
-duration: 1.0              # [s]; or free: {{free: true, min: 0.3, max: 4.0}} with cost.time > 0
+duration: 1.0              # [s]; or free in a window: {{free: true, min: 0.3, max: 4.0}}, priced by cost.time
 # via:                     # points passed on the way, in order (docs/phases.md)
 #   - {{xy: [1.3, 0.7], time: 0.4}}            # [m], at a given time [s] ...
 #   - {{xy: [0.5, 1.5]}}                       # ... or at one the planner chooses
