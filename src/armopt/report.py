@@ -64,6 +64,10 @@ def describe_plan(plan, folder=None) -> str:
             f"{report.distinct} distinct optima refined, {report.time_s:.2f} s"
             + (" (budget spent: not every start ran)" if report.budget_exhausted else "")
         )
+        shown = min(4, len(report.optima))
+        meshes = [len(o.trajectory.state_poly.breaks) - 1 for o in report.optima[:4] if getattr(o, "trajectory", None) is not None]
+        mesh = f"the search's {meshes[0]}-interval mesh" if meshes else "the search's mesh"
+        lines.append(f"  the best {shown} on {mesh} (the plan's cost above: after its mesh refinement):" if shown > 1 else f"  the best on {mesh}:")
         for o in report.optima[:4]:
             lines.append(f"    cost {_g(o.cost, 8)}  T {_g(o.duration)} s  class {o.winding[0]:+d},{o.winding[1]:+d}  from '{o.start}'")
     elif report is not None and report.mode == "global":
