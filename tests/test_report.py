@@ -264,3 +264,25 @@ def test_effort_map_marks_clipped_values_and_tells_unreachable_from_failed():
     assert np.isfinite(unreachable).sum() == 1  # the grey layer: the unreachable cell only
     crosses = [l for l in ax.get_lines() if l.get_marker() == "x" and len(l.get_xdata())]
     assert len(crosses) == 1 and np.allclose(crosses[0].get_xydata(), [[-1.0, 1.0]])
+
+
+def test_a_plan_page_lists_the_searchs_optima_and_a_folder_of_plans_gets_an_index(tmp_path):
+    """The global search's distinct optima (each cost on the search's mesh) and the
+    local error against its tolerance are on the plan's page; ``armopt report`` on a
+    folder of plan folders links each page from ``index.html``."""
+    problem = SMALL.replace("search: {mode: local}", "search: {starts: 24}").replace("limits: {torque: [20, 20]}\n", "")
+    (tmp_path / "small.yaml").write_text(problem)
+    (tmp_path / "other.yaml").write_text(SMALL.replace("name: small", "name: other"))
+    for name in ("small", "other"):
+        assert armopt("solve", tmp_path / f"{name}.yaml", "--out", tmp_path / "out", "--no-figures").returncode in (0, 1)
+    done = armopt("report", tmp_path / "out")
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "out" / "small" / "summary.json").read_text())
+    assert summary["search"]["mode"] == "global" and len(summary["search"]["optima"]) >= 2
+    page = (tmp_path / "out" / "small" / "report.html").read_text()
+    assert "<h2>Search</h2>" in page
+    for optimum in summary["search"]["optima"]:
+        assert f"{optimum['cost']:.8g}" in page and optimum["start"].replace("'", "&#x27;") in page
+    assert "local error (the accuracy criterion)" in page and f"{summary['tolerance']:.3g} rad" in page
+    index = (tmp_path / "out" / "index.html").read_text()
+    assert 'href="small/report.html"' in index and 'href="other/report.html"' in index

@@ -387,7 +387,7 @@ def _cmd_report(args) -> int:
     except FileNotFoundError as error:
         print(f"armopt: error: {error}", file=sys.stderr)
         return EXIT_INPUT
-    shown = pages if len(pages) <= 3 else [pages[-1], f"{len(pages) - 1} more pages in its folders"]
+    shown = pages if len(pages) <= 3 else [pages[-1], f"{len(pages) - 1} more pages in {args.folder}'s folders"]
     print("wrote " + ", ".join(map(str, shown)))
     return EXIT_OK
 

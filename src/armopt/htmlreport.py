@@ -274,26 +274,36 @@ def problem_page(folder: Path) -> Path:
         ("transcription", f"{_e(summary.get('method'))}, N = {_e(summary.get('intervals'))}"
          + (f", degree {_e(summary['degree'])}" if summary.get("degree") else "")),
         ("solver", f"{_e(summary.get('solver'))}{' (compiled functions)' if summary.get('jit') else ''}: "
-         f"{_e(summary.get('iterations'))} iterations, solve {_num((summary.get('solve_time_s') or 0) * 1e3, 3)} ms, "
-         f"build {_num((summary.get('build_time_s') or 0) * 1e3, 3)} ms"),
+         f"{_e(summary.get('iterations'))} iterations, solve {_num((summary.get('solve_time_s') or 0) * 1e3, 3)} ms"
+         + (" (summed over every start of the search and its workers)" if (summary.get("search") or {}).get("mode") == "global" else "")
+         + f", build {_num((summary.get('build_time_s') or 0) * 1e3, 3)} ms"),
         ("start, goal (end effector)", f"{_e(_pair(summary.get('start_xy')))} m to {_e(_pair(summary.get('goal_xy')))} m"),
         ("peak motor torques", f"{_e(_pair(summary.get('peak_torque')))} N m"),
         ("source", _e(summary.get("source") or "")),
     ]
+    local, tolerance = summary.get("local_error"), summary.get("tolerance")
+    accurate = local is not None and tolerance is not None and local <= tolerance
     audit = [
         ("verdict", f'<span class="{"ok" if held else "bad"}">{_e(verdict)}</span>'),
+        ("local error (the accuracy criterion)",
+         f'<span class="{"ok" if accurate else "bad"}">{_num(local, 3)} rad</span>, '
+         f"{'within' if accurate else 'above'} the tolerance {_num(tolerance, 3)} rad (each interval integrated from its own "
+         "start with the plan's torques, against the plan's polynomial; docs/accuracy.md)"),
         ("max defect", f"{_num(summary.get('max_defect'), 3)} (largest |x'_interpolant - f(x, tau)| between the nodes; "
-         "rad/s and rad/s^2)"),
+         "rad/s and rad/s^2; a diagnostic, not judged)"),
         ("replay error at the goal", f"{_num(summary.get('replay_error'), 3)} rad (the plan's torques replayed open "
-         "loop through RK4)"),
+         "loop through RK4 from the start; reported, not judged: an unstable swing magnifies any error)"),
     ]
     for name, value in (summary.get("violations") or {}).items():
-        audit.append((f"worst {name} excess", f"{_num(value, 3)} {UNITS.get(name, '')} (&lt;= 0: held)"))
+        audit.append((f"worst {name} excess", f"{_num(value, 3)} {UNITS.get(name, '')} (0: held)"))
     parts = [
         f"<h1>armopt: {_e(summary.get('name'))}</h1>",
         "<h2>Summary</h2><table>" + _rows(facts) + "</table>",
         "<h2>Audit</h2><table>" + _rows(audit) + "</table>",
     ]
+    search = _search_section(summary.get("search"))
+    if search:
+        parts.append(search)
     scripts = ""
     tracking_path = folder / "tracking.json"
     if tracking_path.is_file():
@@ -309,6 +319,27 @@ def problem_page(folder: Path) -> Path:
     path = folder / "report.html"
     write_text_atomic(path, _page(f"armopt: {summary.get('name')}", "\n".join(parts), scripts))
     return path
+
+
+def _search_section(search: dict | None) -> str:
+    """The search: what ran and the distinct optima it found (class, duration,
+    cost on the search's mesh, the start that found each, its audit's verdict there)."""
+    if not search:
+        return ""
+    if search.get("mode") != "global":
+        return f"<h2>Search</h2><p>{_e(search.get('mode'))}: {_e(search.get('starts'))} guesses, {_e(search.get('converged'))} converged.</p>"
+    if not search.get("optima"):
+        return f"<h2>Search</h2><p>global search: {_e(search.get('reason') or 'no optimum found')}</p>"
+    head = (f"<h2>Search</h2><p>global search: {_e(search.get('starts'))} starts ran on a {_e(search.get('coarse_intervals'))}-interval mesh, "
+            f"{_e(search.get('converged'))} converged, {_e(search.get('distinct'))} distinct optima, each refined on the problem's mesh "
+            f"(costs there; the plan's own cost is after its mesh refinement), best first.</p>")
+    rows = "".join(
+        f"<tr><td>{_e(','.join(f'{v:+d}' for v in o.get('class') or []))}</td><td>{_num(o.get('duration'))}</td><td>{_num(o.get('cost'), 8)}</td>"
+        f"<td>{_e(o.get('status'))}</td><td>{_e(o.get('verdict') or '')}</td><td>{_e(o.get('start'))}</td></tr>"
+        for o in search["optima"]
+    )
+    return (head + "<table><tr><th>class</th><th>duration [s]</th><th>cost</th><th>status</th><th>audit on that mesh</th>"
+            "<th>found by</th></tr>" + rows + "</table>")
 
 
 def _pair(values) -> str:
@@ -401,4 +432,15 @@ def report(folder: Path) -> list[Path]:
             pages.extend(report(batch))
     if not pages:
         raise FileNotFoundError(f"{folder}: no summary.json or batch.csv here, nor in its folders")
+    if not (folder / "batch.csv").is_file():  # a folder of plans and batches: an index of its pages
+        pages.append(index_page(folder, pages))
     return pages
+
+
+def index_page(folder: Path, pages: list[Path]) -> Path:
+    """``folder/index.html``: a link to each of ``pages`` (the reports in its folders)."""
+    items = "".join(f'<li><a href="{_e(p.relative_to(folder).as_posix())}">{_e(p.parent.relative_to(folder).as_posix())}</a></li>'
+                    for p in pages)
+    path = folder / "index.html"
+    write_text_atomic(path, _page(f"armopt: {folder.name or folder}", f"<h1>armopt: the reports in {_e(folder.name or str(folder))}</h1><ul>{items}</ul>"))
+    return path
