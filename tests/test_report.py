@@ -264,6 +264,10 @@ def test_effort_map_marks_clipped_values_and_tells_unreachable_from_failed():
     assert np.isfinite(unreachable).sum() == 1  # the grey layer: the unreachable cell only
     crosses = [l for l in ax.get_lines() if l.get_marker() == "x" and len(l.get_xdata())]
     assert len(crosses) == 1 and np.allclose(crosses[0].get_xydata(), [[-1.0, 1.0]])
+    assert fig._suptitle.get_text().startswith("Minimum effort to reach each goal")
+    # A --local batch's map does not claim the minimum: each goal's local optimum.
+    local = plot_effort_map(rows, local=True)
+    assert local._suptitle.get_text().startswith("Effort of each goal's local solve")
 
 
 def test_a_plan_page_lists_the_searchs_optima_and_a_folder_of_plans_gets_an_index(tmp_path):

@@ -343,7 +343,8 @@ def plot_tracking_paths(plan: Plan, results, axes=None) -> Figure:
             colour = COLOURS[i % len(COLOURS)]
             ok = np.isfinite(r.actual_xy).all(axis=1)
             if magnified:
-                if not math.isfinite(r.max_error_m) or scale * r.max_error_m > 0.3 * reach:
+                # (at x1 the panel is the left one: nothing to leave out)
+                if not math.isfinite(r.max_error_m) or (scale > 1 and scale * r.max_error_m > 0.3 * reach):
                     left_out.append((colour, r))
                     continue
                 shown = r.desired_xy + scale * (r.actual_xy - r.desired_xy)
@@ -357,7 +358,8 @@ def plot_tracking_paths(plan: Plan, results, axes=None) -> Figure:
     for ax in axes:
         ax.legend(loc="lower left", fontsize=7)
     axes[0].set_title(f"{problem.name}: end-effector paths in closed loop (to scale)", fontsize=10)
-    axes[1].set_title(f"errors magnified x{scale:g}: plan + {scale:g} x (actual - plan)", fontsize=10)
+    axes[1].set_title(f"errors magnified x{scale:g}: plan + {scale:g} x (actual - plan)" if scale > 1 else
+                      "errors to scale (x1: the median controller's error is already large)", fontsize=10)
     return fig
 
 
@@ -511,19 +513,22 @@ def plot_batch(folder: Path) -> list[Path]:
     import json
 
     try:
-        swept = list(json.loads((folder / "batch.json").read_text()).get("swept", []))
+        written = json.loads((folder / "batch.json").read_text())
+        swept = list(written.get("swept", []))
     except (OSError, ValueError):
-        swept = list(rows[0].keys())
+        written, swept = {}, list(rows[0].keys())
+    local = (written.get("options") or {}).get("mode") == "local"  # --local: each goal's local optimum, not the minimum
     paths = []
     if {"goal.xy[0]", "goal.xy[1]"} <= set(swept):
-        paths.append(save(plot_effort_map(rows, folder), folder / "effort_map.png"))
+        paths.append(save(plot_effort_map(rows, folder, local=local), folder / "effort_map.png"))
     if "duration" in swept:
         paths.append(save(plot_effort_duration(rows, [k for k in swept if k != "duration"]), folder / "effort_duration.png"))
     return paths
 
 
-def plot_effort_map(rows, folder: Path | None = None, axes=None) -> Figure:
-    """Minimum effort per goal cell, per goal elbow and the better of the two. The colour
+def plot_effort_map(rows, folder: Path | None = None, axes=None, local: bool = False) -> Figure:
+    """Minimum effort per goal cell (``local``: each goal's local solve's, as a
+    ``--local`` batch found it), per goal elbow and the better of the two. The colour
     scale spans the 2nd to 98th percentile, with arrows where values lie beyond it;
     unreachable cells are light grey, cells that did not converge are marked red."""
     rows = [r for r in rows if np.isfinite(_float(r.get("goal.xy[0]"))) and np.isfinite(_float(r.get("goal.xy[1]")))]
@@ -580,7 +585,7 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None) -> Figure:
         ax.set_xlabel("goal x [m]")
         ax.set_ylabel("goal y [m]")
         ax.set_aspect("equal")
-        ax.plot(0, 0, "ks", ms=5)
+        ax.plot(0, 0, "k+", ms=7, mew=1.2)  # the base, a cross: the goal at the base is a cell too
         if summary is not None and summary.get("arm"):
             l1, l2 = summary["arm"]["lengths"]
             for radius in {abs(l1 - l2), l1 + l2} - {0.0}:
@@ -593,12 +598,13 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None) -> Figure:
         handles.append(axes[0].plot([], [], "o", color="tab:red", mec="w", label="start")[0])
     axes[0].legend(handles=handles, loc="lower left", fontsize=7)
     if image is not None:
-        fig.colorbar(image, ax=list(axes), label="minimum effort  [N^2 m^2 s]", shrink=0.8, extend=extend)
+        fig.colorbar(image, ax=list(axes), label=("effort" if local else "minimum effort") + "  [N^2 m^2 s]", shrink=0.8, extend=extend)
     solved = sum(r.get("success") == "True" for r in rows)
     unreachable = sum(is_unreachable(r) for r in rows)
     note = f"\ncolour scale: 2nd to 98th percentile (arrows: beyond it; {finite.min():.4g} to {finite.max():.4g} in all)" if finite.size else ""
+    what = "Effort of each goal's local solve (a local optimum each: docs/search.md)" if local else "Minimum effort to reach each goal"
     fig.suptitle(
-        f"Minimum effort to reach each goal: {solved} solved, {unreachable} unreachable, "
+        f"{what}: {solved} solved, {unreachable} unreachable, "
         f"{len(rows) - solved - unreachable} failed{note}",
         fontsize=10,
     )
