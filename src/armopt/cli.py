@@ -541,7 +541,8 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument("--report", action="store_true", help="also write report.html: a sortable table and the maps")
     batch.set_defaults(func=_cmd_batch)
 
-    plot = commands.add_parser("plot", help="redraw a plan folder's figures, or a batch folder's maps")
+    plot = commands.add_parser("plot", help="redraw a plan folder's figures (joints, workspace, tracking; "
+                               "alternatives.png needs the search's optima, drawn by solve only), or a batch folder's maps")
     plot.add_argument("folder", metavar="DIR", help="a plan folder (summary.json, plan.npz) or a batch folder (batch.csv)")
     plot.set_defaults(func=_cmd_plot)
 
