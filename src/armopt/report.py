@@ -61,7 +61,9 @@ def describe_plan(plan, folder=None) -> str:
     if report is not None and report.mode == "global" and report.optima:
         lines.append(
             f"  global search: {report.starts_run} starts ran on a {report.coarse_intervals}-interval mesh, {report.converged} converged, "
-            f"{report.distinct} distinct optima refined, {report.time_s:.2f} s"
+            f"{report.distinct} distinct optima refined"
+            + (f" ({len(report.optima) - report.distinct} refinements failed)" if len(report.optima) > report.distinct else "")
+            + f", {report.time_s:.2f} s"
             + (" (budget spent: not every start ran)" if report.budget_exhausted else "")
         )
         shown = min(4, len(report.optima))

@@ -660,7 +660,9 @@ class SearchReport:
 
     @property
     def distinct(self) -> int:
-        return len(self.optima)
+        """The distinct optima found (converged on the problem's mesh; ``optima``
+        also lists the refinements that failed, after them)."""
+        return sum(o.status in SUCCESS for o in self.optima)
 
     def to_dict(self) -> dict:
         return {
