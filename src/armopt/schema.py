@@ -122,7 +122,8 @@ KEYS: tuple[Key, ...] = (
                 "IK branch, the sign of q2 - q1 (with `xy` only).", "negative", choices=ELBOWS),
             Key(f"{which}.velocity", "pair", "rad/s", "[0, 0]", "Absolute angular velocities (qd1, qd2).", [0.1, 0.0]),
             Key(f"{which}.hold", "boolean", "", "false", "At rest with zero acceleration here, so the torque is the "
-                "holding torque G(q) and a controller meets no torque step (docs/accuracy.md). Needs zero velocity"
+                "holding torque G(q) there and a controller meets no torque step at rest; the ramp to it is steep "
+                "unless `limits.torque_rate` bounds it (docs/accuracy.md). Needs zero velocity"
                 + ("; not with radau." if which == "start" else "."), True),
         )
     ),
@@ -178,7 +179,7 @@ KEYS: tuple[Key, ...] = (
     Key("goals[].elbow", "choice", "", "positive", "IK branch, the sign of q2 - q1.", "negative", choices=ELBOWS,
         context=SEQUENCE),
     Key("goals[].hold", "boolean", "", "false (true with a dwell)", "Arrive with zero acceleration: the torque is the "
-        "holding torque G(q) on both sides (docs/accuracy.md).", True, context=SEQUENCE),
+        "holding torque G(q) on both sides; the ramp to it is steep unless `limits.torque_rate` bounds it (docs/accuracy.md).", True, context=SEQUENCE),
     Key("goals[].dwell", "number", "s", "0", "How long the arm rests at the goal before the next segment; a dwell "
         "implies `hold`.", 0.3, minimum=0, context=SEQUENCE),
     Key("goals[].duration", "number-or-mapping", "s", None, "The duration of the segment that ends at this goal: "
