@@ -207,3 +207,14 @@ def test_cli_jit_flag_compiles_and_says_so(tmp_path):
     assert "(compiled functions)" in result.stdout
     summary = json.loads((tmp_path / "out" / "p" / "summary.json").read_text())
     assert summary["jit"] is True and summary["success"]
+
+
+def test_a_bad_grid_key_is_said_once_for_the_whole_sweep(tmp_path):
+    (tmp_path / "base.yaml").write_text(GOOD)
+    sweep = tmp_path / "s.yaml"
+    sweep.write_text("sweep:\n  base: base.yaml\n  name: s\n  grid:\n    goal.xyz[0]: [0.1, 0.2, 0.3]\n")
+    for command in (("check", sweep), ("batch", sweep, "--out", tmp_path / "out", "--no-progress")):
+        done = run_cli(*command)
+        assert done.returncode == 2
+        lines = [line for line in done.stderr.splitlines() if line.strip()]
+        assert lines == [f"armopt: error: {sweep}: sweep.goal.xyz[0]: the base problem has no xyz[0]"], done.stderr

@@ -528,6 +528,8 @@ def _run_locked(paths, out, jobs, options, progress, scheduler, dask, figures, m
         _close_quietly(locals().get("stream"))
         raise OSError(error.errno, error.strerror, str(csv_path)) from None
 
+    said: set = set()
+
     def record(row):
         clean = {k: ("" if isinstance(v, float) and v != v else v) for k, v in row.items()}
         try:
@@ -539,7 +541,9 @@ def _run_locked(paths, out, jobs, options, progress, scheduler, dask, figures, m
         if row["status"] == "unreachable":  # expected in a goal grid: counted, summarised once
             result.counts["unreachable"] += 1
         elif row["status"] == "input-error":
-            print(f"armopt: error: {row['error']}", file=sys.stderr)
+            if row["error"] not in said:  # a sweep's points share a bad grid key's message: said once, each in batch.csv
+                print(f"armopt: error: {row['error']}", file=sys.stderr)
+                said.add(row["error"])
             result.counts["input_error"] += 1
         elif row.get("success") in (True, "True"):
             result.counts["solved"] += 1

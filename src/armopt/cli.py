@@ -401,9 +401,12 @@ def _cmd_check(args) -> int:
         points = load_points(path)
         bad = [p for p in points if p.problem is None]
         skipped = [p for p in bad if len(points) > 1 and is_unreachable({"error": p.error})]
+        said = set()
         for point in bad:
             if point not in skipped:
-                print(f"armopt: error: {point.error}", file=sys.stderr)
+                if point.error not in said:  # a sweep's points share a bad grid key's message: said once
+                    print(f"armopt: error: {point.error}", file=sys.stderr)
+                    said.add(point.error)
                 code = EXIT_INPUT
         if len(bad) == len(skipped):
             if len(points) == 1:
