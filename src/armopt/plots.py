@@ -128,7 +128,7 @@ def _holding_steps(ax, plan: Plan):
     G(q), not the plan's end torque: draw the step, dotted, just outside the plan."""
     problem = plan.problem
     span = 0.06 * plan.duration
-    label = "holding torque at rest (step: no hold)"
+    label = "torque that holds the arm at rest there (no hold asked: the plan ends with a step to it)"
     for endpoint, index, side in ((problem.start, 0, -1.0), (problem.goal, -1, 1.0)):
         if endpoint.hold or np.any(endpoint.velocity):
             continue
