@@ -220,14 +220,18 @@ def _rk4_step(actuation: str, torque_degree: int, dt: float) -> ca.Function:
     return ca.Function("interval_rk4_step", [x, s, c, h, p], [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], {"cse": True})
 
 
-@functools.lru_cache(maxsize=64)
-def _mapped_integrator(actuation: str, torque_degree: int, samples: int, steps: int, intervals: int, compile: bool = False) -> ca.Function:
-    # Mapping costs 0.15 ms a call: once per mesh size. Compiled (armopt.compiled,
-    # the interval's function, whatever the mesh), a call costs a fifth.
-    one = _interval_integrator(actuation, torque_degree, samples, steps)
+def _mapped(one: ca.Function, intervals: int, compile: bool) -> ca.Function:
+    """One interval's function mapped over the mesh (mapping costs 0.15 ms a call:
+    once per mesh size); with ``compile`` the interval's function, whatever the
+    mesh, is compiled first (:mod:`armopt.compiled`): a call then costs a fifth."""
     if compile:
         one = (compiled.compiled([one]) or [one])[0]
     return one.map(intervals)
+
+
+@functools.lru_cache(maxsize=64)
+def _mapped_integrator(actuation: str, torque_degree: int, samples: int, steps: int, intervals: int, compile: bool = False) -> ca.Function:
+    return _mapped(_interval_integrator(actuation, torque_degree, samples, steps), intervals, compile)
 
 
 def local_errors(arm, trajectory: Trajectory, samples: int = 8, compile: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -391,10 +395,7 @@ def _defect_kernel(actuation: str, state_degree: int, torque_degree: int, sample
 
 @functools.lru_cache(maxsize=64)
 def _mapped_defect(actuation: str, state_degree: int, torque_degree: int, samples: int, intervals: int, compile: bool = False) -> ca.Function:
-    one = _defect_kernel(actuation, state_degree, torque_degree, samples)
-    if compile:
-        one = (compiled.compiled([one]) or [one])[0]
-    return one.map(intervals)
+    return _mapped(_defect_kernel(actuation, state_degree, torque_degree, samples), intervals, compile)
 
 
 def _replay(arm, trajectory: Trajectory, goal: np.ndarray, compile: bool = False) -> np.ndarray:
