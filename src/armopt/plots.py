@@ -140,6 +140,10 @@ def _holding_steps(ax, plan: Plan):
             label = None
 
 
+#: a light box under the labels drawn over the arm (the links may pass behind them)
+LABEL_BOX = {"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.75}
+
+
 def phase_marks(plan: Plan) -> list[dict]:
     """The via points, or the goals of a sequence before the last, to mark: each
     with ``label``, ``xy`` [m], ``kind`` (``via`` or ``goal``), and where the plan
@@ -178,7 +182,7 @@ def draw_phase_marks(ax, plan: Plan, labels: bool = True):
             direction = np.asarray(mark["xy"], dtype=float) / max(float(np.hypot(*mark["xy"])), 1e-9)
             ax.annotate(text, mark["xy"], textcoords="offset points", xytext=tuple(11 * direction), fontsize=7.5, color=colour, zorder=7,
                         ha="left" if direction[0] >= 0 else "right", va="bottom" if direction[1] >= 0 else "top",
-                        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.75})
+                        bbox=LABEL_BOX)
 
 
 def draw_workspace(ax, problem, extra_margin: float = 0.1):
@@ -220,8 +224,14 @@ def _time_labels(ax, tips, times, spacing: float, taken=()):
             continue
         placed.append(tip)
         direction = tip / max(np.hypot(*tip), 1e-9)
+        low, high = ax.get_xlim()
+        if min(tip[0] - low, high - tip[0]) < 0.2 * (high - low):
+            # Near the left or right edge an outward label would leave the axes: above or below the tip.
+            ax.annotate(f"{ti:.2f} s", tip, textcoords="offset points", xytext=(0, 10 if direction[1] >= 0 else -10), fontsize=7,
+                        color="0.25", ha="center", va="bottom" if direction[1] >= 0 else "top", bbox=LABEL_BOX, zorder=5)
+            continue
         ax.annotate(f"{ti:.2f} s", tip, textcoords="offset points", xytext=tuple(12 * direction), fontsize=7,
-                    color="0.25", ha="left" if direction[0] >= 0 else "right", va="bottom" if direction[1] >= 0 else "top")
+                    color="0.25", ha="left" if direction[0] >= 0 else "right", va="bottom" if direction[1] >= 0 else "top", bbox=LABEL_BOX, zorder=5)
 
 
 def plot_workspace(plan: Plan, ax=None, snapshots: int = 6) -> Figure:
