@@ -484,14 +484,14 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     model = commands.add_parser("model", help="print kinematics, statics and dynamics of an arm at a point")
-    model.add_argument("--lengths", type=_within(*LENGTH_RANGE, " m"), nargs=2, default=[1.0, 1.0], metavar=("L1", "L2"), help="[m]")
-    model.add_argument("--masses", type=_within(*MASS_RANGE, " kg"), nargs=2, default=[1.0, 1.0], metavar=("M1", "M2"), help="[kg]")
+    model.add_argument("--lengths", type=_within(*LENGTH_RANGE, " m"), nargs=2, default=[1.0, 1.0], metavar=("L1", "L2"), help="link lengths [m] (default 1 1)")
+    model.add_argument("--masses", type=_within(*MASS_RANGE, " kg"), nargs=2, default=[1.0, 1.0], metavar=("M1", "M2"), help="link masses [kg] (default 1 1)")
     model.add_argument("--gravity", type=_within(0.0, MAX_GRAVITY, " m/s^2"), default=9.81, help="[m/s^2] along -y (default 9.81)")
-    model.add_argument("--actuation", choices=["absolute", "relative"], default="absolute")
+    model.add_argument("--actuation", choices=["absolute", "relative"], default="absolute", help="where the motors sit: absolute (both at the base) or relative (shoulder and elbow motors); default absolute")
     model.add_argument("--payload", type=_within(0.0, MASS_RANGE[1]), nargs=2, default=[0.0, 0.0], metavar=("MASS", "INERTIA"),
                        help="a load at the tip: [kg], [kg m^2 about its centre] (default none)")
-    model.add_argument("--point", type=_within(-1e4, 1e4, " m"), nargs=2, default=[1.2, -0.6], metavar=("X", "Y"), help="[m]")
-    model.add_argument("--elbow", choices=["positive", "negative"], default="positive")
+    model.add_argument("--point", type=_within(-1e4, 1e4, " m"), nargs=2, default=[1.2, -0.6], metavar=("X", "Y"), help="the end-effector point [m] (default 1.2 -0.6)")
+    model.add_argument("--elbow", choices=["positive", "negative"], default="positive", help="IK branch, the sign of q2 - q1 (default positive)")
     model.set_defaults(func=_cmd_model)
 
     solve = commands.add_parser("solve", help="plan each problem and write summary.json, trajectory.csv, figures")

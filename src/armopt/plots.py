@@ -366,7 +366,7 @@ def plot_tracking_paths(plan: Plan, results, axes=None) -> Figure:
     for colour, r in left_out:
         axes[1].plot([], [], color=colour, lw=1.4, label=f"not shown: max {r.max_error_m * 1e3:.3g} mm, too large at x{scale:g}")
     for ax in axes:
-        ax.legend(loc="lower left", fontsize=7)
+        ax.legend(loc="best", fontsize=7)  # the least in the way of the paths
     axes[0].set_title(f"{problem.name}: end-effector paths in closed loop (to scale)", fontsize=10)
     axes[1].set_title(f"errors magnified x{scale:g}: plan + {scale:g} x (actual - plan)" if scale > 1 else
                       "errors to scale (x1: the median controller's error is already large)", fontsize=10)

@@ -109,7 +109,7 @@ def describe_tracking(results) -> str:
     MuJoCo's rows are labelled ``[mujoco]``)."""
     width = max([44] + [len(r.label) for r in results])
     header = (
-        f"  {'controller':<{width}} {'rms [mm]':>9} {'max [mm]':>9} {'final [mm]':>10} {'settle [s]':>10} {'effort':>8} "
+        f"  {'controller':<{width}} {'rms [mm]':>9} {'max [mm]':>9} {'final [mm]':>10} {'settle [s]':>10} {'effort':>9} "
         f"{'sat [s]':>7}  verdict"
     )
     lines = [header]
@@ -118,6 +118,6 @@ def describe_tracking(results) -> str:
         verdict = "ok" if r.passed else f"FAILED: {r.failure}"
         lines.append(
             f"  {r.label:<{width}} {r.rms_error_m * 1e3:9.3g} {r.max_error_m * 1e3:9.3g} {r.final_error_m * 1e3:10.3g} "
-            f"{settle:>10} {r.effort:8.4g} {r.saturated_time_s:7.3g}  {verdict}"
+            f"{settle:>10} {r.effort:9.4g} {r.saturated_time_s:7.3g}  {verdict}"
         )
     return "\n".join(lines)
