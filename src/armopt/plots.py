@@ -92,10 +92,18 @@ def plot_joints(plan: Plan, axes=None) -> Figure:
         axes[0].axhline(low, color="0.35", lw=0.9, ls="--", label=f"elbow limits [{low:g}, {high:g}] rad")
         axes[0].axhline(high, color="0.35", lw=0.9, ls="--")
     if limits.angles is not None:
+        shared = {v for v in (limits.angles[0][0], limits.angles[0][1]) if v in limits.angles[1]}
         for i, (low, high) in enumerate(limits.angles):
-            axes[0].axhline(low, color=COLOURS[i], lw=0.9, ls=JOINT_STYLES[i], alpha=0.7,
-                            label=f"q{i + 1} range [{low:g}, {high:g}] rad")
-            axes[0].axhline(high, color=COLOURS[i], lw=0.9, ls=JOINT_STYLES[i], alpha=0.7)
+            label = f"q{i + 1} range [{low:g}, {high:g}] rad"
+            for value in (low, high):
+                if value in shared:
+                    continue  # both joints' bound: one line, below
+                axes[0].axhline(value, color=COLOURS[i], lw=0.9, ls=JOINT_STYLES[i], alpha=0.7, label=label)
+                label = None
+            if label is not None:  # both its bounds shared: in the legend all the same
+                axes[0].plot([], [], color=COLOURS[i], lw=0.9, ls=JOINT_STYLES[i], label=label)
+        for value in sorted(shared):  # one line where the two joints' bounds coincide (drawn twice, they mixed)
+            axes[0].axhline(value, color="0.3", lw=0.9, ls="-.", alpha=0.8, label=f"q1 and q2 bound {value:g} rad")
     if rows == 4:
         # each interval's own polynomial at both its ends: a rate is not continuous at the nodes
         s_points = np.linspace(0.0, 1.0, 11)
@@ -128,7 +136,7 @@ def _holding_steps(ax, plan: Plan):
     G(q), not the plan's end torque: draw the step, dotted, just outside the plan."""
     problem = plan.problem
     span = 0.06 * plan.duration
-    label = "torque that holds the arm at rest there (no hold asked: the plan ends with a step to it)"
+    label = "torque holding the arm at rest\n(no hold asked: a step to it)"
     for endpoint, index, side in ((problem.start, 0, -1.0), (problem.goal, -1, 1.0)):
         if endpoint.hold or np.any(endpoint.velocity):
             continue
