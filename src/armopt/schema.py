@@ -144,7 +144,9 @@ KEYS: tuple[Key, ...] = (
     Key("cost", "mapping", description="The objective: `effort` * integral of tau^T tau dt + `time` * duration."),
     Key("cost.effort", "number", "1/(N^2 m^2 s)", "1.0", "Weight of the torque integral (motor torques).", 2.0,
         minimum=0),
-    Key("cost.time", "number", "1/s", "0.0", "Weight of the duration; needs a free duration.", 5.0, minimum=0,
+    Key("cost.time", "number", "1/s", "0.0", "Weight of the duration; needs a free duration. Without it the duration is chosen "
+        "by effort alone, which often falls as a motion slows (without gravity always): the plan may run to "
+        "`duration.max`.", 5.0, minimum=0,
         context=(("duration", FREE),)),
     # ------------------------------------------------------------------ limits
     Key("limits", "mapping", description="Bounds held at the nodes and checked between them by the audit."),
