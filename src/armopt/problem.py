@@ -456,7 +456,7 @@ class _Reader:
 
     def _spelt_like(self, name: str) -> str | None:
         """A key of the file that is not a known one and looks like ``name`` (a misspelling), or None."""
-        import difflib
+        import difflib  # only for a bad file: 1 ms of import a process would pay for nothing
 
         strangers = [k for k in self.data if isinstance(k, str) and k not in self.known and k != name and len(k) <= EXCERPT_CHARS]
         close = difflib.get_close_matches(name, strangers, n=1, cutoff=0.75)
@@ -467,7 +467,9 @@ class _Reader:
         if unknown:
             key = unknown[0]
             label = key if isinstance(key, str) and len(key) <= EXCERPT_CHARS and key.isprintable() else excerpt(key)
-            close = __import__("difflib").get_close_matches(label, [str(k) for k in self.known], n=1, cutoff=0.75)
+            import difflib
+
+            close = difflib.get_close_matches(label, [str(k) for k in self.known], n=1, cutoff=0.75)
             hint = f"did you mean {close[0]}? " if close else ""
             self.fail(f"unknown key ({hint}expected one of: {', '.join(sorted(self.known))})", self.key(str(label)))
 
