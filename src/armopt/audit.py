@@ -4,7 +4,8 @@ thresholds and a verdict (docs/accuracy.md).
 - **Local error** [rad], the accuracy criterion: on each interval, the plan's own
   torques are integrated from the interval's start state by RK4 at a step far
   below the mesh's (checked against SciPy's DOP853 at tight tolerances in the
-  tests), and compared with the collocation polynomial over the interval. Per interval it is the larger of the worst angle error [rad] and
+  tests), and compared with the collocation polynomial over the interval. Per
+  interval it is the larger of the worst angle error [rad] and
   the worst rate error [rad/s] times the interval's length [s] (the angle
   error that rate error makes over one interval). The plan meets its
   tolerance when every interval's local error is at most
@@ -224,9 +225,7 @@ def _mapped(one: ca.Function, intervals: int, compile: bool) -> ca.Function:
     """One interval's function mapped over the mesh (mapping costs 0.15 ms a call:
     once per mesh size); with ``compile`` the interval's function, whatever the
     mesh, is compiled first (:mod:`armopt.compiled`): a call then costs a fifth."""
-    if compile:
-        one = (compiled.compiled([one]) or [one])[0]
-    return one.map(intervals)
+    return (compiled.one(one) if compile else one).map(intervals)
 
 
 @functools.lru_cache(maxsize=64)

@@ -223,6 +223,15 @@ def versus_careful(repeats=15):
     }
 
 
+def _bytecode_cached(imports: str) -> dict:
+    """The environment of a process that runs as installed code does, from
+    Python's bytecode cache (without ``PYTHONDONTWRITEBYTECODE``), with the cache
+    written first by a process that runs ``imports``."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    subprocess.run([sys.executable, "-c", imports], check=True, capture_output=True, timeout=300, env=env)
+    return env
+
+
 def fresh_processes(repeats=5, problem_file="problems/reach.yaml"):
     """Whole fresh processes, interleaved: ``import armopt``, load, build, solve
     (one local solve) against the careful script's own process (imports, build,
@@ -230,8 +239,7 @@ def fresh_processes(repeats=5, problem_file="problems/reach.yaml"):
     cache (``PYTHONDONTWRITEBYTECODE`` is dropped, and a first import writes it):
     where that variable is set (this machine's environment sets it) every
     process compiles armopt's 40 modules from source, 55 ms more."""
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    subprocess.run([sys.executable, "-c", "import armopt"], check=True, capture_output=True, timeout=300, env=env)
+    env = _bytecode_cached("import armopt")
     ours_code = (
         "import time; t = time.perf_counter(); import armopt; "
         f"p = armopt.load_problem({problem_file!r}); plan = armopt.solve(p, mode='local'); "
@@ -473,8 +481,7 @@ def cli_breakdown(problem_file="problems/reach.yaml"):
         "armopt.results.write_plan(plan, d); t4 = time.perf_counter(); armopt.plots.plot_plan(plan, d); t5 = time.perf_counter();"
         "print(t1 - t0, t2 - t1, plan.build_time_s, plan.solve_time_s, t3 - t2 - plan.build_time_s - plan.solve_time_s, t4 - t3, t5 - t4)"
     )
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    subprocess.run([sys.executable, "-c", "import armopt, armopt.results, armopt.plots"], check=True, capture_output=True, timeout=300, env=env)
+    env = _bytecode_cached("import armopt, armopt.results, armopt.plots")
     started = time.perf_counter()
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300, env=env)
     total = time.perf_counter() - started

@@ -220,6 +220,13 @@ def compiled(functions: list[ca.Function], folder: Path | None = None) -> list[c
         return None
 
 
+def one(function: ca.Function) -> ca.Function:
+    """``function`` compiled (:func:`compiled`) where that can be done here,
+    else as it is: the same numbers either way."""
+    loaded = compiled([function])
+    return function if loaded is None else loaded[0]
+
+
 def _prune(folder: Path, keep: int | None = None) -> None:
     """Remove all but the ``keep`` (default :data:`MAX_LIBRARIES`) most recently
     used libraries of ``folder`` (with their records), and the working folders

@@ -56,7 +56,7 @@ def rk4_step(actuation: str, substeps: int = 1) -> ca.Function:
 def _rollout(actuation: str, steps: int, substeps: int, compile: bool = False) -> ca.Function:
     step = rk4_step(actuation, substeps)
     if compile:  # the step compiled to C and kept (armopt.compiled): the same numbers, bit for bit
-        step = (compiled.compiled([step]) or [step])[0]
+        step = compiled.one(step)
     return step.mapaccum("rollout", steps, [0], [0])
 
 

@@ -235,11 +235,11 @@ def _time_labels(ax, tips, times, spacing: float, taken=()):
         low, high = ax.get_xlim()
         if min(tip[0] - low, high - tip[0]) < 0.2 * (high - low):
             # Near the left or right edge an outward label would leave the axes: above or below the tip.
-            ax.annotate(f"{ti:.2f} s", tip, textcoords="offset points", xytext=(0, 10 if direction[1] >= 0 else -10), fontsize=7,
-                        color="0.25", ha="center", va="bottom" if direction[1] >= 0 else "top", bbox=LABEL_BOX, zorder=5)
-            continue
-        ax.annotate(f"{ti:.2f} s", tip, textcoords="offset points", xytext=tuple(12 * direction), fontsize=7,
-                    color="0.25", ha="left" if direction[0] >= 0 else "right", va="bottom" if direction[1] >= 0 else "top", bbox=LABEL_BOX, zorder=5)
+            offset, ha = (0, 10 if direction[1] >= 0 else -10), "center"
+        else:
+            offset, ha = tuple(12 * direction), "left" if direction[0] >= 0 else "right"
+        ax.annotate(f"{ti:.2f} s", tip, textcoords="offset points", xytext=offset, fontsize=7, color="0.25",
+                    ha=ha, va="bottom" if direction[1] >= 0 else "top", bbox=LABEL_BOX, zorder=5)
 
 
 def plot_workspace(plan: Plan, ax=None, snapshots: int = 6) -> Figure:

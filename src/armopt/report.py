@@ -67,8 +67,8 @@ def describe_plan(plan, folder=None) -> str:
             + (" (budget spent: not every start ran)" if report.budget_exhausted else "")
         )
         shown = min(4, len(report.optima))
-        meshes = [len(o.trajectory.state_poly.breaks) - 1 for o in report.optima[:4] if getattr(o, "trajectory", None) is not None]
-        mesh = f"the search's {meshes[0]}-interval mesh" if meshes else "the search's mesh"
+        intervals = next((len(o.trajectory.state_poly.breaks) - 1 for o in report.optima if getattr(o, "trajectory", None) is not None), None)
+        mesh = f"the search's {intervals}-interval mesh" if intervals else "the search's mesh"
         lines.append(f"  the best {shown} on {mesh} (the plan's cost above: after its mesh refinement):" if shown > 1 else f"  the best on {mesh}:")
         for o in report.optima[:4]:
             lines.append(f"    cost {_g(o.cost, 8)}  T {_g(o.duration)} s  class {o.winding[0]:+d},{o.winding[1]:+d}  from '{o.start}'")

@@ -78,8 +78,9 @@ def unpack(buffer: bytes):
     """``(True, value)`` once ``buffer`` holds one whole :func:`send`, else ``(False, None)``."""
     import pickle
 
-    if len(buffer) >= 8 and len(buffer) - 8 >= int.from_bytes(buffer[:8], "little"):
-        return True, pickle.loads(buffer[8 : 8 + int.from_bytes(buffer[:8], "little")])
+    size = int.from_bytes(buffer[:8], "little") if len(buffer) >= 8 else None
+    if size is not None and len(buffer) - 8 >= size:
+        return True, pickle.loads(buffer[8 : 8 + size])
     return False, None
 
 
