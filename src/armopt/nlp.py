@@ -185,6 +185,12 @@ def _solver_options(structure: Structure, equality: list[bool]) -> dict:
                 "max_wall_time": MAX_WALL_TIME_S,
                 "mu_strategy": "adaptive",
                 "hessian_approximation": "exact",
+                # MUMPS's permuting scaling (a maximum matching before each
+                # symbolic factorisation) costs 3 to 10% of a solve from N = 25
+                # to 400 and buys nothing here: on the 634 goals of the goal
+                # map (local solves) 632 costs are the same to 1e-6 and 2 lower
+                # without it (docs/performance.md).
+                "mumps_permuting_scaling": 0,
             },
         }
     if structure.solver == "fatrop":
