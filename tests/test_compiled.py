@@ -141,7 +141,7 @@ def test_the_audits_compiled_local_errors_are_the_interpreted_ones(tmp_path, mon
     problem = make_problem(transcription={"intervals": 12, "refine": False, "jit": False}, search={"mode": "local"})
     plan = solve(problem)  # nothing compiled: jit false
     assert not plan.jit and not list(tmp_path.glob("armopt-stage-*.so"))
-    audit._mapped_integrator.cache_clear()  # compiled here, into this test's cache folder
+    audit._mapped_errors.cache_clear()  # compiled here, into this test's cache folder
     before = set(tmp_path.glob("armopt-stage-*.so"))
     plain = audit.local_errors(problem.arm, plan.trajectory, compile=False)
     fast = audit.local_errors(problem.arm, plan.trajectory, compile=True)

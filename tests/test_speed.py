@@ -118,3 +118,34 @@ def test_the_defect_in_one_call_is_the_defect_sample_by_sample(transcription):
     for compile in (False, True):
         assert audit._max_defect(problem.arm, plan.trajectory, 10, compile) == pytest.approx(reference, rel=1e-10)
     assert plan.audit.max_defect == pytest.approx(reference, rel=1e-10)
+
+
+@pytest.mark.parametrize("transcription", [{"method": "hermite-simpson", "intervals": 12}, {"method": "trapezoidal", "intervals": 9},
+                                           {"method": "radau", "intervals": 8, "degree": 3}])
+def test_the_local_errors_in_one_call_are_the_comparison_point_by_point(transcription):
+    """The local errors (integration and comparison in one mapped call) against
+    the definition: each interval's RK4 states from its own start, compared
+    with the state polynomial evaluated by numpy at each compared time."""
+    from armopt import audit
+
+    problem = make_problem(transcription=dict(transcription, refine=False), duration=1.4, arm={"actuation": "relative"})
+    plan = solve(problem, mode="local")
+    state, torque = plan.trajectory.state_poly, plan.trajectory.torque_poly
+    h = np.diff(state.breaks)
+    samples = 8
+    integrate = audit._interval_integrator(problem.arm.actuation, torque.coeffs.shape[1] - 1, samples, audit.RK4_STEPS)
+    angle, rate = [], []
+    for k in range(len(h)):
+        x = np.asarray(integrate(state.coeffs[k, 0], torque.coeffs[k].ravel(), h[k], problem.arm.parameters))
+        t = state.breaks[k] + h[k] * np.linspace(0.0, 1.0, samples + 1)
+        t[-1] = state.breaks[k + 1]
+        polynomial = np.array([np.polyval(state.coeffs[k, ::-1, i], (t - state.breaks[k]) / h[k]) for i in range(4)])
+        error = np.abs(x - polynomial)
+        angle.append(error[:2].max())
+        rate.append(error[2:].max())
+    assert max(angle) > 1e-7  # a coarse mesh: errors to find
+    for compile in (False, True):
+        fast = audit.local_errors(problem.arm, plan.trajectory, samples, compile=compile)
+        np.testing.assert_allclose(fast[0], angle, rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(fast[1], rate, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(plan.audit.local_errors, np.maximum(angle, np.array(rate) * h), rtol=1e-9, atol=1e-15)

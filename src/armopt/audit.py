@@ -228,9 +228,33 @@ def _mapped(one: ca.Function, intervals: int, compile: bool) -> ca.Function:
     return (compiled.one(one) if compile else one).map(intervals)
 
 
+@functools.lru_cache(maxsize=32)
+def _interval_errors(actuation: str, state_degree: int, torque_degree: int, samples: int, steps: int) -> ca.Function:
+    """One interval's local error: its torque polynomial integrated from the state
+    polynomial's start (:func:`_interval_integrator`) and compared with the state
+    polynomial at ``samples + 1`` evenly spaced ``s``, in one function. (state
+    coefficients (4 (degree + 1)), torque coefficients (2 (degree + 1)), h, p) ->
+    (worst angle error [rad], worst rate error [rad/s], the sum of the integrated
+    states: finite only where every one of them is)."""
+    cx = ca.SX.sym("cx", 4 * (state_degree + 1))
+    cu = ca.SX.sym("cu", 2 * (torque_degree + 1))
+    h = ca.SX.sym("h")
+    p = ca.SX.sym("p", len(dynamics.PARAMETER_NAMES))
+    integrated = _interval_integrator(actuation, torque_degree, samples, steps)(cx[:4], cu, h, p)
+    angle = rate = 0.0
+    for k in range(samples + 1):
+        s = k / samples
+        value = cx[4 * state_degree : 4 * state_degree + 4]  # Horner, as the numpy polynomials evaluate
+        for i in range(state_degree - 1, -1, -1):
+            value = value * s + cx[4 * i : 4 * i + 4]
+        error = ca.fabs(integrated[:, k] - value)
+        angle, rate = ca.fmax(angle, ca.mmax(error[:2])), ca.fmax(rate, ca.mmax(error[2:]))
+    return ca.Function("interval_errors", [cx, cu, h, p], [ca.vertcat(angle, rate, ca.sum1(ca.sum2(integrated)))], {"cse": True})
+
+
 @functools.lru_cache(maxsize=64)
-def _mapped_integrator(actuation: str, torque_degree: int, samples: int, steps: int, intervals: int, compile: bool = False) -> ca.Function:
-    return _mapped(_interval_integrator(actuation, torque_degree, samples, steps), intervals, compile)
+def _mapped_errors(actuation: str, state_degree: int, torque_degree: int, samples: int, steps: int, intervals: int, compile: bool = False) -> ca.Function:
+    return _mapped(_interval_errors(actuation, state_degree, torque_degree, samples, steps), intervals, compile)
 
 
 def local_errors(arm, trajectory: Trajectory, samples: int = 8, compile: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -240,26 +264,20 @@ def local_errors(arm, trajectory: Trajectory, samples: int = 8, compile: bool | 
     polynomial (so a torque that jumps at a node is followed exactly), in one
     compiled call for all intervals (RK4, :data:`RK4_STEPS` steps between
     compared points; checked against DOP853 at RTOL/ATOL in the tests), and
-    compared with the state polynomial at ``samples + 1`` points of each interval.
+    compared with the state polynomial at ``samples + 1`` points of each interval
+    in the same call (:func:`_interval_errors`).
     ``compile``: that call compiled to C and kept in the cache (bit for bit the
     same numbers; default: where the cache serves, :func:`armopt.compiled.available`).
     """
     state, torque = trajectory.state_poly, trajectory.torque_poly
     h = np.diff(state.breaks)
     N = len(h)
-    degree = torque.coeffs.shape[1] - 1
     compile = compiled.available() if compile is None else compile
-    integrate = _mapped_integrator(arm.actuation, degree, samples, RK4_STEPS, N, compile)
-    x0 = _piece_values(state.coeffs, 0.0)
-    coefficients = torque.coeffs.reshape(N, -1).T  # per interval: c_0 (2), c_1 (2), ...
-    integrated = np.asarray(integrate(x0.T, coefficients, h[None, :], arm.parameters))
-    if not np.all(np.isfinite(integrated)):
+    errors = _mapped_errors(arm.actuation, state.coeffs.shape[1] - 1, torque.coeffs.shape[1] - 1, samples, RK4_STEPS, N, compile)
+    out = np.asarray(errors(state.coeffs.reshape(N, -1).T, torque.coeffs.reshape(N, -1).T, h[None, :], arm.parameters))
+    if not np.all(np.isfinite(out)):
         return np.full(N, np.inf), np.full(N, np.inf)
-    integrated = integrated.reshape(4, N, samples + 1).transpose(1, 0, 2)
-    s_eval = np.linspace(0.0, 1.0, samples + 1)
-    polynomial = np.stack([_piece_values(state.coeffs, s) for s in s_eval], axis=2)
-    error = np.abs(integrated - polynomial)
-    return error[:, :2].max(axis=(1, 2)), error[:, 2:].max(axis=(1, 2))
+    return out[0], out[1]
 
 
 def local_errors_dop853(arm, trajectory: Trajectory, samples: int = 8) -> tuple[np.ndarray, np.ndarray]:
