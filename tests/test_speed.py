@@ -149,3 +149,32 @@ def test_the_local_errors_in_one_call_are_the_comparison_point_by_point(transcri
         np.testing.assert_allclose(fast[0], angle, rtol=1e-9, atol=1e-15)
         np.testing.assert_allclose(fast[1], rate, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(plan.audit.local_errors, np.maximum(angle, np.array(rate) * h), rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.parametrize("transcription", [{"method": "hermite-simpson", "intervals": 12}, {"method": "radau", "intervals": 8, "degree": 3}])
+def test_the_plans_nodes_and_replay_are_the_polynomials_own_values(transcription):
+    """The nodes read off the coefficients, and the replay's torques sampled in
+    one call, are the values of the polynomials called at those times."""
+    from armopt import integrate
+
+    plan = solve(make_problem(transcription=dict(transcription, refine=False)), mode="local")
+    breaks = plan.trajectory.state_poly.breaks
+    assert np.array_equal(np.hstack([plan.q, plan.qd]), plan.trajectory.state(breaks))
+    assert np.array_equal(plan.tau, plan.trajectory.torque(breaks))
+    times = np.linspace(0.0, plan.duration, 41)
+    calls = []
+
+    def torque(t):
+        calls.append(np.array(t))
+        return plan.trajectory.torque(t)
+
+    states = integrate.integrate_torques(plan.problem.arm, plan.q[0].tolist() + plan.qd[0].tolist(), times, torque)
+    assert len(calls) == 1 and np.allclose(calls[0][::2], times) and np.allclose(calls[0][1::2], (times[:-1] + times[1:]) / 2)
+    # against a step-by-step RK4 with the torques at each step's start, middle and end
+    f = lambda x, tau: np.asarray(integrate.dynamics.ode(x, plan.problem.arm.actuation_matrix @ tau, plan.problem.arm.parameters)).ravel()
+    x = states[0].copy()
+    for a, b in zip(times[:-1], times[1:]):
+        dt, tau = b - a, plan.trajectory.torque([a, (a + b) / 2, b])
+        k1 = f(x, tau[0]); k2 = f(x + dt / 2 * k1, tau[1]); k3 = f(x + dt / 2 * k2, tau[1]); k4 = f(x + dt * k3, tau[2])
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(states[-1], x, rtol=1e-12, atol=1e-12)

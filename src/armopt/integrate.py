@@ -72,7 +72,11 @@ def integrate_torques(arm, x0, times, torque_of_t, substeps: int = 1, compile: b
     if not np.allclose(dt, dt[0], rtol=1e-9, atol=0):
         raise ValueError("integrate_torques needs uniformly spaced times")
     middle = times[:-1] + dt / 2
-    tau0, tau_mid, tau1 = (np.asarray(torque_of_t(t), dtype=float).T for t in (times[:-1], middle, times[1:]))
+    # One call on the steps' ends and middles, interleaved: t_0, t_1/2, t_1, ...
+    both = np.empty(2 * steps + 1)
+    both[0::2], both[1::2] = times, middle
+    tau = np.asarray(torque_of_t(both), dtype=float).T
+    tau0, tau_mid, tau1 = tau[:, 0:-1:2], tau[:, 1::2], tau[:, 2::2]
     rollout = _rollout(arm.actuation, steps, substeps, bool(compile and compiled.available()))
     states = rollout(np.asarray(x0, dtype=float), tau0, tau_mid, tau1, np.zeros((2, steps)), dt[0], arm.parameters)
     return np.vstack([np.asarray(x0, dtype=float), np.asarray(states).T])

@@ -138,8 +138,8 @@ def make_plan(built, problem, outcome, guess, build_time, solve_time, starts, fa
     trajectory = built.trajectory(x, p, duration)
     N = built.structure.intervals
     t = trajectory.state_poly.breaks
-    states = trajectory.state(t)
-    tau = trajectory.torque(t)
+    states = trajectory.state_poly.at_breaks()
+    tau = trajectory.torque_poly.at_breaks()
     # The scheme's own quadrature of the effort, as in the objective.
     effort = float(built.effort(x, p))
     success = outcome.status in SUCCESS
