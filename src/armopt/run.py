@@ -125,16 +125,15 @@ class _Server:
             _workers.send(self.jobs, (p, lbx, ubx, x0))
         except OSError:
             return "died", None
-        buffer, deadline = b"", time.monotonic() + limit_s
+        reply, deadline = _workers.Reply(), time.monotonic() + limit_s
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not select.select([self.results], [], [], remaining)[0]:
                 return "limit", None
-            chunk = os.read(self.results, 1 << 20)
-            if not chunk:
+            try:
+                whole, outcome = reply.read(self.results)
+            except EOFError:
                 return "died", None
-            buffer += chunk
-            whole, outcome = _workers.unpack(buffer)
             if whole:
                 return "ok", outcome
 

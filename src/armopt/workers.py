@@ -84,6 +84,22 @@ def unpack(buffer: bytes):
     return False, None
 
 
+class Reply:
+    """One :func:`send` read from a pipe as it arrives, whatever the chunks."""
+
+    def __init__(self):
+        self.buffer = b""
+
+    def read(self, fd: int):
+        """Read what is there: ``(True, value)`` once whole, else ``(False, None)``.
+        Raises EOFError if the writer closed the pipe (died) first."""
+        chunk = os.read(fd, 1 << 20)
+        if not chunk:
+            raise EOFError
+        self.buffer += chunk
+        return unpack(self.buffer)
+
+
 def _read_exactly(fd: int, n: int) -> bytes | None:
     chunks, got = [], 0
     while got < n:
@@ -134,24 +150,20 @@ class _Worker:
         # the worker serves until the parent closes the job pipe
         setup = None if limit_s is None else (lambda: mark_bounded(limit_s))
         self.pid, self.jobs, self.results = start_server(_serve, setup)
-        self.index, self.started, self.buffer = None, 0.0, b""
+        self.index, self.started, self.pending = None, 0.0, Reply()
 
     def give(self, index: int) -> None:
         import time
 
-        self.index, self.started, self.buffer = index, time.monotonic(), b""
+        self.index, self.started, self.pending = index, time.monotonic(), Reply()
         _write_all(self.jobs, index.to_bytes(4, "little"))
 
     def reply(self):
         """Read what is there; the (status, value) reply once whole, else None.
         Raises EOFError if the worker died."""
-        chunk = os.read(self.results, 1 << 20)
-        if not chunk:
-            raise EOFError
-        self.buffer += chunk
-        whole, reply = unpack(self.buffer)
+        whole, reply = self.pending.read(self.results)
         if whole:
-            self.buffer, self.index = b"", None
+            self.index = None
             return reply
         return None
 
