@@ -3,6 +3,7 @@ reference agreeing with armopt, one sampling call for the whole initial vector.
 (Timings are measured by `armopt bench`, never asserted.)"""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,11 +30,31 @@ def test_a_fresh_build_reports_its_time_when_the_cache_is_full():
 
 def test_the_careful_script_reaches_armopts_optimum():
     namespace = bench._careful_namespace()
-    solver, x0, _ = namespace["build"](50, 1.0)
-    _, cost, iterations = namespace["solve"](solver, x0)
+    solver, start, _ = namespace["build"](50, 1.0)
+    _, cost, iterations = namespace["solve"](solver, start)
     plan = solve(bench.problem())
     assert plan.cost == pytest.approx(cost, rel=1e-8)
     assert plan.iterations <= iterations + 1
+
+
+def test_the_careful_script_over_a_sweeps_goals_solves_armopts_problems():
+    """The batch bench's reference (the careful script over the sweep's own
+    reaches, from armopt's end states) reaches armopt's optimum on each."""
+    import yaml
+
+    spec = {"sweep": {"base": dict(bench.BASIC, transcription={"method": "hermite-simpson", "intervals": 50, "refine": False}), "name": "goals",
+                      "grid": {"goal.xy[0]": [-1.0, 0.6], "goal.xy[1]": [-0.8, 1.2]}}}
+    from armopt.sweep import iter_points, parse_sweep
+
+    problems = [p.problem for p in iter_points(parse_sweep("goals.yaml", spec))]
+    ends = bench._sweep_ends(Path("goals.yaml"), spec)
+    runs = bench._careful_namespace()["reaches"](ends)
+    assert len(runs) == len(problems) == 4
+    for problem, (_, cost, _, success) in zip(problems, runs):
+        assert success
+        assert solve(problem, mode="local", starts=1).cost == pytest.approx(cost, rel=1e-8)
+    summary = bench.careful_goals(ends)
+    assert summary["count"] == 4 and summary["converged"] == 4 and summary["mean_s"] > 0
 
 
 def test_the_initial_vector_samples_every_block_in_one_call():

@@ -107,40 +107,47 @@ import math, time
 import casadi as ca
 import numpy as np
 
-def build(N=50, T=1.0):
-    t0 = time.perf_counter()
-    l1 = l2 = 1.0; m1 = m2 = 1.0; g = 9.81
-    def ik(x, y):
-        c = (x * x + y * y - l1 * l1 - l2 * l2) / (2 * l1 * l2)
-        rel = math.acos(max(-1.0, min(1.0, c)))
-        q1 = math.atan2(y, x) - math.atan2(l2 * math.sin(rel), l1 + l2 * math.cos(rel))
-        return np.array([q1, q1 + rel])
-    def terms(q, qd):
-        s, c = ca.sin(q[1] - q[0]), ca.cos(q[1] - q[0])
-        a, b, d = (m1 / 3 + m2) * l1 ** 2, m2 * l1 * l2 / 2 * c, m2 * l2 ** 2 / 3
-        bias = ca.vertcat(-(m2 * l1 * l2 / 2) * s * qd[1] ** 2, (m2 * l1 * l2 / 2) * s * qd[0] ** 2)
-        grav = ca.vertcat((m1 / 2 + m2) * g * l1 * ca.cos(q[0]), m2 * g * l2 / 2 * ca.cos(q[1]))
-        return a, b, d, bias, grav
-    def f(x, u):
-        a, b, d, bias, grav = terms(x[:2], x[2:])
-        r = u - bias - grav
-        det = a * d - b * b
-        return ca.vertcat(x[2:], (d * r[0] - b * r[1]) / det, (a * r[1] - b * r[0]) / det)
-    qs, qg = ik(1.2, -0.6), ik(-0.4, 1.3)
+l1 = l2 = 1.0; m1 = m2 = 1.0; g = 9.81
+
+def ik(x, y):
+    c = (x * x + y * y - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+    rel = math.acos(max(-1.0, min(1.0, c)))
+    q1 = math.atan2(y, x) - math.atan2(l2 * math.sin(rel), l1 + l2 * math.cos(rel))
+    return np.array([q1, q1 + rel])
+
+def terms(q, qd):
+    s, c = ca.sin(q[1] - q[0]), ca.cos(q[1] - q[0])
+    a, b, d = (m1 / 3 + m2) * l1 ** 2, m2 * l1 * l2 / 2 * c, m2 * l2 ** 2 / 3
+    bias = ca.vertcat(-(m2 * l1 * l2 / 2) * s * qd[1] ** 2, (m2 * l1 * l2 / 2) * s * qd[0] ** 2)
+    grav = ca.vertcat((m1 / 2 + m2) * g * l1 * ca.cos(q[0]), m2 * g * l2 / 2 * ca.cos(q[1]))
+    return a, b, d, bias, grav
+
+def f(x, u):
+    a, b, d, bias, grav = terms(x[:2], x[2:])
+    r = u - bias - grav
+    det = a * d - b * b
+    return ca.vertcat(x[2:], (d * r[0] - b * r[1]) / det, (a * r[1] - b * r[0]) / det)
+
+def formulate(N=50, T=1.0):
+    # The end states are the NLP's parameters: one build serves every reach of this arm.
     h = T / N
     X, U = ca.SX.sym("X", 4, N + 1), ca.SX.sym("U", 2, N + 1)
     Xm, Um = ca.SX.sym("Xm", 4, N), ca.SX.sym("Um", 2, N)
+    P = ca.SX.sym("P", 8)
     F = [f(X[:, k], U[:, k]) for k in range(N + 1)]
-    cons, J = [X[:, 0] - ca.DM([*qs, 0, 0])], 0
+    cons, J = [X[:, 0] - P[:4]], 0
     for k in range(N):
         cons.append(Xm[:, k] - (X[:, k] + X[:, k + 1]) / 2 - h / 8 * (F[k] - F[k + 1]))
         cons.append(X[:, k + 1] - X[:, k] - h / 6 * (F[k] + 4 * f(Xm[:, k], Um[:, k]) + F[k + 1]))
         J += h / 6 * (ca.sumsqr(U[:, k]) + 4 * ca.sumsqr(Um[:, k]) + ca.sumsqr(U[:, k + 1]))
-    cons.append(X[:, N] - ca.DM([*qg, 0, 0]))
+    cons.append(X[:, N] - P[4:])
     x = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Xm), ca.vec(Um))
-    solver = ca.nlpsol("careful", "ipopt", {"x": x, "f": J, "g": ca.vertcat(*cons)},
-                       {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes"}})
-    # The guess: a quintic rest-to-rest motion, torques by inverse dynamics.
+    return ca.nlpsol("careful", "ipopt", {"x": x, "p": P, "f": J, "g": ca.vertcat(*cons)},
+                     {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes"}})
+
+def guess(qs, qg, N=50, T=1.0):
+    # A quintic rest-to-rest motion in joint space, torques by inverse dynamics.
+    h = T / N
     def motion(t):
         s = t / T
         d = qg - qs
@@ -155,17 +162,35 @@ def build(N=50, T=1.0):
     mids = [motion((k + 0.5) * h) for k in range(N)]
     x0 = np.concatenate([np.concatenate([n[0] for n in nodes]), np.concatenate([n[1] for n in nodes]),
                          np.concatenate([m[0] for m in mids]), np.concatenate([m[1] for m in mids])])
-    return solver, x0, time.perf_counter() - t0
+    return x0, np.concatenate([qs, [0, 0], qg, [0, 0]])
 
-def solve(solver, x0):
+def build(N=50, T=1.0):
+    # The basic reach: the solver, its start (guess and end states) and the build time.
+    t0 = time.perf_counter()
+    solver = formulate(N, T)
+    start = guess(ik(1.2, -0.6), ik(-0.4, 1.3), N, T)
+    return solver, start, time.perf_counter() - t0
+
+def solve(solver, start):
+    x0, p = start
     t1 = time.perf_counter()
-    solution = solver(x0=x0, lbg=0, ubg=0)
+    solution = solver(x0=x0, p=p, lbg=0, ubg=0)
     return time.perf_counter() - t1, float(solution["f"]), int(solver.stats()["iter_count"])
 
 def careful(N=50, T=1.0, repeats=7):
-    solver, x0, build_s = build(N, T)
-    runs = [solve(solver, x0) for _ in range(repeats)]
+    solver, start, build_s = build(N, T)
+    runs = [solve(solver, start) for _ in range(repeats)]
     return build_s, [r[0] for r in runs], runs[-1][1], runs[-1][2]
+
+def reaches(ends, N=50, T=1.0):
+    # Each (start angles, goal angles) of ``ends`` solved once on one build:
+    # [(solve_s, cost, iterations, success)], the guess made outside the timing.
+    solver = formulate(N, T)
+    out = []
+    for qs, qg in ends:
+        elapsed, cost, iterations = solve(solver, guess(np.asarray(qs, float), np.asarray(qg, float), N, T))
+        out.append((elapsed, cost, iterations, bool(solver.stats()["success"])))
+    return out
 
 if __name__ == "__main__":
     started = time.perf_counter()
@@ -194,7 +219,7 @@ def versus_careful(repeats=15):
     the same solve with ``reuse=True`` (the caller says the structure is solved
     again and again: ``auto`` takes fatrop, in a kept server bounded in time)."""
     careful = _careful_namespace()
-    solver, x0, careful_build = careful["build"](50, 1.0)
+    solver, start, careful_build = careful["build"](50, 1.0)
     pr = problem()
     reused = problem(solver="auto")
     nlp.build.cache_clear()
@@ -210,7 +235,7 @@ def versus_careful(repeats=15):
         started = time.perf_counter()
         again = solve(reused, reuse=True)
         reusing.append(time.perf_counter() - started)
-        elapsed, careful_cost, careful_iterations = careful["solve"](solver, x0)
+        elapsed, careful_cost, careful_iterations = careful["solve"](solver, start)
         theirs.append(elapsed)
     return {
         "armopt_s": float(np.median(ours)), "careful_s": float(np.median(theirs)),
@@ -495,8 +520,10 @@ def batch_throughput(goals_per_axis=20):
     """A sweep of goals over the workspace on the basic arm, HS N = 50, no figures,
     with 1 and 2 workers as armopt runs it by default (``transcription.jit:
     auto``: compiled where there is a C compiler), and with 2 workers and the
-    functions interpreted (``jit: false``); the careful script's IPOPT solve
-    (:data:`CAREFUL_SCRIPT`, median of 15) measured in the same run."""
+    functions interpreted (``jit: false``); in the same run the careful
+    script's IPOPT solve (:data:`CAREFUL_SCRIPT`) of the basic reach (median
+    of 15) and of the sweep's own reaches (each once, on one build, from the
+    same end states as armopt's: ``careful_goals``)."""
     import tempfile
 
     import yaml
@@ -520,12 +547,35 @@ def batch_throughput(goals_per_axis=20):
             }
             path = folder / f"goals-{jit}.yaml"
             path.write_text(yaml.safe_dump(spec))
+            if not rows:
+                ends = _sweep_ends(path, spec)
             result = run_batch([path], folder / f"j{jobs}{jit}", jobs=jobs, options=Options(), progress=False, figures=False)
             n = result.counts["solved"] + result.counts["failed"]
             solve = sum(float(r["solve_time_s"]) for r in result.rows if r.get("solve_time_s") not in (None, "")) / max(n, 1)
             rows.append({"jobs": jobs, "jit": jit, "problems": n, "wall_s": result.wall_time_s, "rate": n / result.wall_time_s, "mean_solve_s": solve})
     _, careful_solves, _, _ = careful_script(50, repeats=15)
-    return rows, float(np.median(careful_solves))
+    return rows, float(np.median(careful_solves)), careful_goals(ends)
+
+
+def _sweep_ends(path: Path, spec: dict) -> list:
+    """The (start angles, goal angles) of every problem of a sweep, as armopt
+    solves them (the goal in its base winding class)."""
+    from .search import base_winding, goal_state
+    from .sweep import iter_points, parse_sweep
+
+    return [(p.problem.start.q, goal_state(p.problem, base_winding(p.problem))[:2])
+            for p in iter_points(parse_sweep(str(path), spec)) if p.problem is not None]
+
+
+def careful_goals(ends) -> dict:
+    """The careful script over the reaches ``ends`` (each solved once on one
+    build, the guess made outside the timing): mean and median solve [s],
+    mean iterations, how many converged."""
+    namespace = _careful_namespace()
+    runs = namespace["reaches"](ends)
+    times = [r[0] for r in runs]
+    return {"count": len(runs), "mean_s": float(np.mean(times)), "median_s": float(np.median(times)),
+            "iterations": float(np.mean([r[2] for r in runs])), "converged": sum(r[3] for r in runs)}
 
 
 def _fmt_table(header, rows):
@@ -559,14 +609,19 @@ def plot_accuracy(rows, path: Path):
 
 
 def run_batch_bench(out: Path) -> str:
-    rows, bare = batch_throughput()
+    rows, bare, goals = batch_throughput()
+    same = goals["mean_s"]
     text = "### Batch: a sweep of 400 goals, HS N = 50, no figures (wall time includes start-up)\n\n" + _fmt_table(
-        ["workers", "problems", "wall [s]", "problems/s", "wall per problem [ms]", "mean solve [ms]", "per problem / careful solve"],
+        ["workers", "problems", "wall [s]", "problems/s", "wall per problem [ms]", "mean solve [ms]", "per problem / careful solve (basic reach)", "per problem / careful solve (same goals)"],
         [
-            [str(r["jobs"]) + (", jit: false" if r["jit"] is False else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] * 1e3:.1f} (x{r['jobs']} workers)" if r["jobs"] > 1 else f"{r['wall_s'] / r['problems'] * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / bare:.2f}"]
+            [str(r["jobs"]) + (", jit: false" if r["jit"] is False else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] * 1e3:.1f} (x{r['jobs']} workers)" if r["jobs"] > 1 else f"{r['wall_s'] / r['problems'] * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / bare:.2f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / same:.2f}"]
             for r in rows
         ],
-    ) + f"\n\nspeed-up from 1 to 2 workers: {rows[1]['rate'] / rows[0]['rate']:.2f}x; the careful script's IPOPT solve in the same run: {bare * 1e3:.1f} ms\n"
+    ) + (f"\n\nspeed-up from 1 to 2 workers: {rows[1]['rate'] / rows[0]['rate']:.2f}x. The careful script's IPOPT solve in the same run: "
+         f"{bare * 1e3:.1f} ms for the basic reach (median of 15); over the sweep's {goals['count']} reaches (each once, from armopt's end states, "
+         f"on one build) {same * 1e3:.1f} ms mean, {goals['median_s'] * 1e3:.1f} ms median, {goals['iterations']:.1f} iterations mean, "
+         f"{goals['converged']} converged. armopt's wall time also holds what the script does not do: the audit, the mesh refinement to the "
+         "tolerance where N = 50 misses it, and three files a problem.\n")
     out.mkdir(parents=True, exist_ok=True)
     (out / "batch_bench.md").write_text(text)
     return text
