@@ -334,13 +334,22 @@ def _run_workers(tasks, out, options, jobs, record, stopped, close):
     limit = options.time_limit_s
     tasks = iter(tasks)
     exhausted = False
+    ahead = None  # the next task, read (parsed, hashed, checked for reuse) while the workers solve
+
+    def take():
+        nonlocal ahead, exhausted
+        task, ahead = ahead, None
+        if task is None and not exhausted:
+            task = next(tasks, None)
+            exhausted = task is None
+        return task
+
     try:
         while not stopped():
             for index, worker in enumerate(workers):
-                if worker.task is None and not exhausted:
-                    task = next(tasks, None)
+                if worker.task is None:
+                    task = take()
                     if task is None:
-                        exhausted = True
                         continue
                     try:
                         worker.give(*task)
@@ -351,6 +360,11 @@ def _run_workers(tasks, out, options, jobs, record, stopped, close):
             busy = [w for w in workers if w.task is not None]
             if not busy:
                 break
+            if ahead is None and not exhausted:
+                # A worker that finishes gets its next problem at once, not
+                # after the parent has read it (about 0.4 ms of a 15 ms problem).
+                ahead = next(tasks, None)
+                exhausted = ahead is None
             now = time.monotonic()
             soonest = min(w.started + limit for w in busy)
             ready = wait_for([w.conn for w in busy], timeout=max(0.0, min(0.2, soonest - now)))
