@@ -232,6 +232,15 @@ def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path):
     assert "on 2 of 2" in table and (tmp_path / "out" / "global_bench.md").exists()
 
 
+def test_the_global_bench_says_when_its_local_solve_failed():
+    from armopt.globalbench import _table
+
+    row = {"name": "p", "best": 1.0, "cost": 1.0, "gap": 0.0, "hit": True, "local_cost": 2.5, "starts": 3, "converged": 3,
+           "distinct": 1, "wall_s": 1.0, "ratio": 2.0}
+    assert "| 2.5000 (inaccurate) |" in _table([dict(row, local_status="inaccurate", local_success=False)])
+    assert "| 2.5000 |" in _table([dict(row, local_status="optimal", local_success=True)])
+
+
 def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):
     import time
 

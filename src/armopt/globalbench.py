@@ -62,6 +62,8 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
             "searched": report.reason is not None and report.mode == "global" and bool(report.optima),
             "wall_s": wall,
             "local_cost": local.cost,
+            "local_status": local.status,
+            "local_success": local.success,
             "local_wall_s": local_wall,
             "ratio": wall / local_wall,
         }
@@ -75,6 +77,13 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
     return table, rows
 
 
+def _local(row: dict) -> str:
+    """The local solve's cost, and its status where it is not a success (an
+    inaccurate or unconverged plan's cost is not an optimum to compare)."""
+    text = f"{row['local_cost']:.4f}"
+    return text if row.get("local_success", True) else f"{text} ({row['local_status']})"
+
+
 def _table(rows: list[dict]) -> str:
     lines = [
         "| problem | brute-force best | default cost | gap | local solve cost | starts | converged | distinct | wall [s] | x one local solve |",
@@ -82,7 +91,7 @@ def _table(rows: list[dict]) -> str:
     ]
     for r in rows:
         lines.append(
-            f"| {r['name']} | {r['best']:.4f} | {r['cost']:.4f} | {r['gap']:+.1e} | {r['local_cost']:.4f} | {r['starts']} | "
+            f"| {r['name']} | {r['best']:.4f} | {r['cost']:.4f} | {r['gap']:+.1e} | {_local(r)} | {r['starts']} | "
             f"{r['converged']} | {r['distinct']} | {r['wall_s']:.2f} | {r['ratio']:.1f} |"
         )
     hits = sum(r["hit"] for r in rows)
