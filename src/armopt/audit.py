@@ -249,7 +249,9 @@ def _interval_errors(actuation: str, state_degree: int, torque_degree: int, samp
             value = value * s + cx[4 * i : 4 * i + 4]
         error = ca.fabs(integrated[:, k] - value)
         angle, rate = ca.fmax(angle, ca.mmax(error[:2])), ca.fmax(rate, ca.mmax(error[2:]))
-    return ca.Function("interval_errors", [cx, cu, h, p], [ca.vertcat(angle, rate, ca.sum1(ca.sum2(integrated)))], {"cse": True})
+    # No common-subexpression pass: it cost 24 of the 30 ms this takes to build
+    # (every fresh process and batch worker pays it) for 11% fewer instructions.
+    return ca.Function("interval_errors", [cx, cu, h, p], [ca.vertcat(angle, rate, ca.sum1(ca.sum2(integrated)))])
 
 
 @functools.lru_cache(maxsize=64)
