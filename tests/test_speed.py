@@ -199,3 +199,23 @@ def test_the_plans_nodes_and_replay_are_the_polynomials_own_values(transcription
         k1 = f(x, tau[0]); k2 = f(x + dt / 2 * k1, tau[1]); k3 = f(x + dt / 2 * k2, tau[1]); k4 = f(x + dt * k3, tau[2])
         x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     np.testing.assert_allclose(states[-1], x, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("where", ["torque", "state"])
+def test_a_non_finite_trajectory_has_infinite_local_errors(where):
+    """The kernel's maxima pass over a NaN (``fmax``): its checksum output must not."""
+    from armopt import audit
+    from armopt.trajectory import PiecewisePolynomial, Trajectory
+
+    plan = solve(make_problem(transcription={"method": "hermite-simpson", "intervals": 6, "refine": False}), mode="local")
+    state, torque = plan.trajectory.state_poly.coeffs.copy(), plan.trajectory.torque_poly.coeffs.copy()
+    if where == "torque":
+        torque[2, 1, 0] = np.nan
+    else:
+        state[2, 2, 0] = np.nan  # a higher coefficient: not the start state the integration begins from
+    breaks = plan.trajectory.state_poly.breaks
+    broken = Trajectory(PiecewisePolynomial(breaks, state), PiecewisePolynomial(breaks, torque))
+    for compile in (False, True):
+        angle, rate = audit.local_errors(plan.problem.arm, broken, compile=compile)
+        assert np.all(np.isinf(angle)) and np.all(np.isinf(rate))
+    assert np.all(np.isfinite(audit.local_errors(plan.problem.arm, plan.trajectory)[0]))

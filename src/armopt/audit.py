@@ -235,7 +235,8 @@ def _interval_errors(actuation: str, state_degree: int, torque_degree: int, samp
     polynomial at ``samples + 1`` evenly spaced ``s``, in one function. (state
     coefficients (4 (degree + 1)), torque coefficients (2 (degree + 1)), h, p) ->
     (worst angle error [rad], worst rate error [rad/s], the sum of the integrated
-    states: finite only where every one of them is)."""
+    states and of the state coefficients: finite only where every one of them is,
+    since ``fmax`` passes over a NaN)."""
     cx = ca.SX.sym("cx", 4 * (state_degree + 1))
     cu = ca.SX.sym("cu", 2 * (torque_degree + 1))
     h = ca.SX.sym("h")
@@ -251,7 +252,7 @@ def _interval_errors(actuation: str, state_degree: int, torque_degree: int, samp
         angle, rate = ca.fmax(angle, ca.mmax(error[:2])), ca.fmax(rate, ca.mmax(error[2:]))
     # No common-subexpression pass: it cost 24 of the 30 ms this takes to build
     # (every fresh process and batch worker pays it) for 11% fewer instructions.
-    return ca.Function("interval_errors", [cx, cu, h, p], [ca.vertcat(angle, rate, ca.sum1(ca.sum2(integrated)))])
+    return ca.Function("interval_errors", [cx, cu, h, p], [ca.vertcat(angle, rate, ca.sum1(ca.sum2(integrated)) + ca.sum1(cx))])
 
 
 @functools.lru_cache(maxsize=64)
