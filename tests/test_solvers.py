@@ -48,6 +48,14 @@ def test_fatrop_failure_falls_back_to_ipopt():
     assert plan.cost == pytest.approx(reference.cost, rel=1e-9)
 
 
+def test_a_solver_that_throws_says_why_not_where():
+    # CasADi's error names its call chain first and the cause last: the cause is the message.
+    plan = solve(make_problem(), solver="fatrop", solver_options={"kappa_mu": 0.1}, mode="local")
+    assert plan.success and plan.solver == "ipopt"
+    assert "Fatrop option not supported: kappa_mu" in plan.fallback
+    assert "Function::call" not in plan.fallback and ".cpp" not in plan.fallback
+
+
 def test_a_fatrop_plan_that_fails_its_audit_is_solved_again_with_ipopt():
     """In a batch (reuse), auto takes fatrop; on the goal map's goal (-0.8, 0.6)
     with the elbow negative it lands where no mesh makes the plan accurate (a

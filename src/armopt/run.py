@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import time
 from dataclasses import dataclass
 
@@ -183,7 +184,7 @@ def run_here(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
     try:
         solution = built.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
     except RuntimeError as error:  # a solver that throws (e.g. NaN in a function) returns its guess
-        return Outcome(np.asarray(x0), float("nan"), "error", f"{built.structure.solver}: {error}".splitlines()[0], 0, time.perf_counter() - started)
+        return Outcome(np.asarray(x0), float("nan"), "error", f"{built.structure.solver}: {_reason(error)}", 0, time.perf_counter() - started)
     elapsed = time.perf_counter() - started
     stats = built.solver.stats()
     status, message = status_of(built.structure.solver, stats)
@@ -192,6 +193,15 @@ def run_here(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
     if not np.all(np.isfinite(x)) or not math.isfinite(f):
         status, message = "invalid-number", message + " (non-finite iterate)"
     return Outcome(x, f, status, message, int(stats.get("iter_count", 0)), elapsed)
+
+
+def _reason(error: Exception) -> str:
+    """What a CasADi error says, without its call chain: its last line (the first
+    ones only name the functions it passed through, ``Error in Function::call for
+    'armopt' [FatropInterface] at .../function.cpp:1655:``), without the C++
+    source location it starts with."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    return re.sub(r"^\S*\.(?:cpp|hpp|h):\d+:\s*", "", lines[-1]) if lines else error.__class__.__name__
 
 
 def run_start(built: nlp.Built, p, lbx, ubx, x0, fixed_duration: float | None) -> Outcome:
