@@ -263,7 +263,25 @@ def parse_sweep(path, data: dict, max_points: int = MAX_POINTS) -> Sweep:
         raise ProblemError(
             f"{source}: sweep: {shape} points is over the limit of {max_points:,} (split the sweep, or raise the limit with --max-problems)"
         )
+    for keys, group in axes:
+        for key, axis in zip(keys, group):
+            _check_name(source, "grid" if key in grid else "zip", key, base, axis[0])
     return Sweep(source, base, base_name, tuple(axes), size)
+
+
+def _check_name(source, section, key, base: dict, value) -> None:
+    """A swept key the problem format does not know is the sweep's error, said
+    once (every point would fail on it alike): ``key`` set to its first
+    ``value`` in the base, the point parsed, and an unknown-key error for it raised
+    as ``sweep.<section>.<key>``."""
+    data = copy.deepcopy(base)
+    try:
+        set_dotted(data, key, value, source)
+        parse_problem(data, source="<probe>", default_name="probe")
+    except ProblemError as error:
+        said = f"<probe>: {key}: unknown key"
+        if str(error).startswith(said):
+            raise ProblemError(f"{source}: sweep.{section}.{key}: unknown key{str(error)[len(said):]}") from None
 
 
 def _point_name(base_name, values) -> str:
