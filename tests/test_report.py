@@ -268,6 +268,15 @@ def test_effort_map_marks_clipped_values_and_tells_unreachable_from_failed():
     # A --local batch's map does not claim the minimum: each goal's local optimum.
     local = plot_effort_map(rows, local=True)
     assert local._suptitle.get_text().startswith("Effort of each goal's local solve")
+    # Input errors are not failures: their own marker and count; no scale without a solved cell.
+    rows[3].update(success="False", status="input-error", effort="")
+    refused = plot_effort_map(rows)
+    assert "6 solved, 1 unreachable, 1 failed, 1 input errors" in refused._suptitle.get_text()
+    squares = [l for l in refused.axes[0].get_lines() if l.get_marker() == "s" and len(l.get_xdata())]
+    assert len(squares) == 1 and np.allclose(squares[0].get_xydata(), [[0.0, -1.0]])
+    nothing = plot_effort_map([dict(r, success="False", status="input-error", effort="") for r in rows])
+    assert not [a for a in nothing.axes if a.get_label() == "<colorbar>"]
+    assert "0 failed, 9 input errors" in nothing._suptitle.get_text()
 
 
 def test_a_plan_page_lists_the_searchs_optima_and_a_folder_of_plans_gets_an_index(tmp_path):

@@ -556,7 +556,7 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None, local: bool = F
     grids, states = {}, {}
     for elbow in elbows:
         grid = np.full((len(ys), len(xs)), np.nan)
-        state = np.zeros((len(ys), len(xs)))  # 0 solved, 1 unreachable, 2 failed (not converged, or its audit failed)
+        state = np.zeros((len(ys), len(xs)))  # 0 solved, 1 unreachable, 2 failed (not converged, or its audit failed), 3 input error
         for r in rows:
             if (r.get("goal.elbow") or "positive") != elbow:
                 continue
@@ -564,13 +564,14 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None, local: bool = F
             if r.get("success") == "True":
                 grid[cell] = _float(r["effort"])
             else:
-                state[cell] = 1 if is_unreachable(r) else 2
+                state[cell] = 1 if is_unreachable(r) else 3 if r.get("status") == "input-error" else 2
         grids[elbow], states[elbow] = grid, state
     panels = [(e, grids[e], states[e]) for e in elbows]
     if len(grids) > 1:
         with np.errstate(invalid="ignore"):
             best = np.fmin(*grids.values())
-        state = np.where(np.isfinite(best), 0, np.where(np.all([s == 1 for s in states.values()], axis=0), 1, 2))
+        state = np.where(np.isfinite(best), 0, np.where(np.all([s == 1 for s in states.values()], axis=0), 1,
+                                                        np.where(np.any([s == 2 for s in states.values()], axis=0), 2, 3)))
         panels.append(("better of the two", best, state))
     finite = np.concatenate([g[np.isfinite(g)] for _, g, _ in panels]) if panels else np.array([])
     low, high = (np.percentile(finite, 2), np.percentile(finite, 98)) if finite.size else (0.0, 1.0)
@@ -599,6 +600,9 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None, local: bool = F
         failed = np.argwhere(state == 2)
         if len(failed):
             ax.plot(np.array(xs)[failed[:, 1]], np.array(ys)[failed[:, 0]], "x", color="tab:red", ms=5, mew=1.5)
+        refused = np.argwhere(state == 3)
+        if len(refused):
+            ax.plot(np.array(xs)[refused[:, 1]], np.array(ys)[refused[:, 0]], "s", mfc="none", color="tab:orange", ms=5, mew=1.2)
         ax.set_title(f"goal elbow: {title}" if title in ("positive", "negative") else title, fontsize=10)
         ax.set_xlabel("goal x [m]")
         ax.set_ylabel("goal y [m]")
@@ -612,18 +616,21 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None, local: bool = F
     handles = [Patch(color="0.88", label="unreachable goal")]
     if any((s == 2).any() for _, _, s in panels):
         handles.append(axes[0].plot([], [], "x", color="tab:red", mew=1.5, label="failed (status in batch.csv)")[0])
+    if any((s == 3).any() for _, _, s in panels):
+        handles.append(axes[0].plot([], [], "s", mfc="none", color="tab:orange", mew=1.2, label="input error (error in batch.csv)")[0])
     if summary is not None:
         handles.append(axes[0].plot([], [], "o", color="tab:red", mec="w", label="start")[0])
     axes[0].legend(handles=handles, loc="lower left", fontsize=7)
-    if image is not None:
+    if image is not None and finite.size:  # no solved cell: no scale to show
         fig.colorbar(image, ax=list(axes), label=("effort" if local else "minimum effort") + "  [N^2 m^2 s]", shrink=0.8, extend=extend)
     solved = sum(r.get("success") == "True" for r in rows)
     unreachable = sum(is_unreachable(r) for r in rows)
+    refused = sum(r.get("status") == "input-error" for r in rows)
     note = f"\ncolour scale: 2nd to 98th percentile (arrows: beyond it; {finite.min():.4g} to {finite.max():.4g} in all)" if finite.size else ""
     what = "Effort of each goal's local solve (a local optimum each: docs/search.md)" if local else "Minimum effort to reach each goal"
     fig.suptitle(
         f"{what}: {solved} solved, {unreachable} unreachable, "
-        f"{len(rows) - solved - unreachable} failed{note}",
+        f"{len(rows) - solved - unreachable - refused} failed" + (f", {refused} input errors" if refused else "") + note,
         fontsize=10,
     )
     return fig
