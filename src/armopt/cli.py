@@ -437,13 +437,15 @@ def _add_search_options(parser, batch: bool = False):
     parser.add_argument(
         "--starts", type=_whole(1, MAX_STARTS), metavar="K",
         help="starts the search runs (exactly K; default: its own count, see docs/search.md); "
-        "with --local, the guesses to try (the base class and one turn of both joints the other way)",
+        "with --local, the guesses to try, in turn: the base class, one turn of both joints the other way, "
+        "other durations of a free window, obstacle bumps (default 1; 6 with a free duration or obstacles)",
     )
     parser.add_argument("--seed", type=_whole(0, 2**32 - 1), metavar="S", help="seed of the search's random starts (default: search.seed, else 0)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument(
         "--local", action="store_true",
-        help="a local multi-start instead of the global search: a few guesses in the base class and one turn of both joints the other way (as search.mode: local)",
+        help="a local solve instead of the global search: one guess in the base class; with a free duration or obstacles "
+        "6 (durations of the window, one turn of both joints the other way, obstacle bumps); more with --starts (as search.mode: local)",
     )
     mode.add_argument(
         "--global", dest="global_search", action="store_true",

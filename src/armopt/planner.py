@@ -67,8 +67,10 @@ def solve(
     own ``search.starts``, ``seed`` and ``budget_s`` apply unless given here.
     A problem with nothing to search (a plain fixed-duration reach whose other
     classes are clearly costlier) gets one local solve. ``plan.search`` reports
-    what ran. The local mode tries ``starts`` guesses, the base class's and
-    one turn of both joints the other way (default :func:`armopt.search.default_starts`).
+    what ran. The local mode tries ``starts`` guesses (:func:`armopt.search.candidate_guesses`:
+    the base class's, one turn of both joints the other way, other durations of a
+    free window, obstacle bumps; default :func:`armopt.search.default_starts`,
+    1, or 6 with a free duration or obstacles).
 
     ``solver``: ``ipopt``, ``fatrop`` or ``auto`` (default: the problem's; see
     :func:`choose_solver`). ``workers``: processes for the starts (default: the

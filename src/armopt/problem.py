@@ -303,7 +303,8 @@ class Search:
     """How hard to look for the best local optimum (see armopt.search).
 
     ``mode``: ``global`` (the default: screen many starts, refine the best) or
-    ``local`` (a few guesses: the base class and one turn of both joints the other way); ``starts``: starts actually
+    ``local`` (one guess in the base class; 6 with a free duration or obstacles, see
+    :func:`armopt.search.candidate_guesses`); ``starts``: starts actually
     run (default: the search's own count); ``seed`` for the random starts;
     ``budget_s``: wall-time budget of the search [s] (default 30).
     """

@@ -289,7 +289,8 @@ KEYS: tuple[Key, ...] = (
     Key("search", "mapping", description="How hard to look for the best local optimum: docs/search.md."),
     Key("search.mode", "choice", "", "global", "`global`: screen starts across winding classes, swing shapes and "
         "durations on a coarse mesh, hop around the best, refine the best few on the problem's mesh (a plain reach "
-        "with nothing to search gets one local solve); `local`: a few guesses only, in the base class and one turn of both joints the other way. "
+        "with nothing to search gets one local solve); `local`: one guess in the base class, or with a free duration or obstacles "
+        "6 (durations of the window, one turn of both joints the other way, obstacle bumps), more with `starts`. "
         "Also `--global` / `--local`. With `via` or `goals` always local (docs/phases.md).", "local",
         choices=("global", "local")),
     Key("search.starts", "integer", "", "the search's own count", "Starts actually run, hops included (with `mode: "
