@@ -227,11 +227,12 @@ def versus_careful(repeats=15):
     first = solve(pr)
     first_s = time.perf_counter() - started
     again = solve(reused, reuse=True)
-    ours, theirs, reusing = [], [], []
+    ours, theirs, reusing, solver_calls = [], [], [], []
     for _ in range(repeats):
         started = time.perf_counter()
         plan = solve(pr)
         ours.append(time.perf_counter() - started)
+        solver_calls.append(plan.solve_time_s)
         started = time.perf_counter()
         again = solve(reused, reuse=True)
         reusing.append(time.perf_counter() - started)
@@ -239,7 +240,7 @@ def versus_careful(repeats=15):
         theirs.append(elapsed)
     return {
         "armopt_s": float(np.median(ours)), "careful_s": float(np.median(theirs)),
-        "armopt_solver_s": plan.solve_time_s,
+        "armopt_solver_s": float(np.median(solver_calls)),  # its IPOPT call alone, as the careful script's is timed
         "armopt_cost": plan.cost, "careful_cost": careful_cost,
         "armopt_iterations": plan.iterations, "careful_iterations": careful_iterations,
         "armopt_build_s": first.build_time_s, "armopt_first_s": first_s, "careful_build_s": careful_build,
@@ -649,19 +650,20 @@ def run(out: Path, quick: bool = False) -> str:
     )
     sections.append(
         _fmt_table(
-            ["", "per call [ms]", "iterations", "cost", "build [ms]", "fresh process: import, build, solve [ms]"],
+            ["", "per call [ms]", "of which the IPOPT call [ms]", "iterations", "cost", "build [ms]", "fresh process: import, build, solve [ms]"],
             [
-                ["armopt.solve", f"{v['armopt_s'] * 1e3:.1f}", str(v["armopt_iterations"]), f"{v['armopt_cost']:.10f}",
+                ["armopt.solve", f"{v['armopt_s'] * 1e3:.1f}", f"{v['armopt_solver_s'] * 1e3:.1f}", str(v["armopt_iterations"]), f"{v['armopt_cost']:.10f}",
                  f"{v['armopt_build_s'] * 1e3:.0f}", f"{f['armopt_process_s'] * 1e3:.0f}"],
-                [f"armopt.solve(..., reuse=True) ({v['reuse_solver']})", f"{v['reuse_s'] * 1e3:.1f}", str(v["reuse_iterations"]),
+                [f"armopt.solve(..., reuse=True) ({v['reuse_solver']})", f"{v['reuse_s'] * 1e3:.1f}", "", str(v["reuse_iterations"]),
                  f"{v['reuse_cost']:.10f}", "", ""],
-                ["careful script (IPOPT solve)", f"{v['careful_s'] * 1e3:.1f}", str(v["careful_iterations"]), f"{v['careful_cost']:.10f}",
+                ["careful script (IPOPT solve)", f"{v['careful_s'] * 1e3:.1f}", f"{v['careful_s'] * 1e3:.1f}", str(v["careful_iterations"]), f"{v['careful_cost']:.10f}",
                  f"{v['careful_build_s'] * 1e3:.0f}", f"{f['careful_process_s'] * 1e3:.0f}"],
             ],
         )
     )
     sections.append(
-        f"\nRatios: a repeated solve {v['armopt_s'] / v['careful_s']:.2f}x the careful script's solve "
+        f"\nRatios: a repeated solve {v['armopt_s'] / v['careful_s']:.2f}x the careful script's solve, its IPOPT call "
+        f"{v['armopt_solver_s'] / v['careful_s']:.2f}x "
         f"({v['reuse_s'] / v['careful_s']:.2f}x with reuse=True); a fresh process "
         f"{f['armopt_process_s'] / f['careful_process_s']:.2f}x; costs differ by "
         f"{abs(v['armopt_cost'] - v['careful_cost']) / abs(v['careful_cost']):.1e} relative."

@@ -189,8 +189,14 @@ def _solver_options(structure: Structure, equality: list[bool]) -> dict:
                 # symbolic factorisation) costs 3 to 10% of a solve from N = 25
                 # to 400 and buys nothing here: on the 634 goals of the goal
                 # map (local solves) 632 costs are the same to 1e-6 and 2 lower
-                # without it (docs/performance.md).
+                # without it (docs/performance.md). Without it MUMPS's own
+                # choice of ordering turns, on large systems (Radau-3 at N = 400,
+                # Hermite-Simpson at N = 800), to one that made those solves
+                # 1.6 to 1.7x slower; approximate minimum fill, its choice on the
+                # smaller ones (the goal map's costs are the same bit for bit),
+                # keeps them 0.87 to 1.01x what they were with the scaling.
                 "mumps_permuting_scaling": 0,
+                "mumps_pivot_order": 2,
             },
         }
     if structure.solver == "fatrop":
