@@ -341,3 +341,20 @@ def test_the_screens_fatrop_starts_are_bounded_even_in_a_batch_worker(monkeypatc
     assert [o.status for o in outcomes] == ["time-limit"] * 3  # each stopped at 0.1 ms
     free = localsolve.LocalSolve(problem, coarse, hold_first=False)  # not bounded: it runs to the end here
     assert free.solve_guesses(guesses[:1], workers=1)[0].status in ("optimal", "acceptable", "max-iterations")
+
+
+def test_the_terminal_report_says_refined_only_of_a_refined_plan_and_names_moved_points():
+    import dataclasses
+
+    from armopt.report import describe_plan
+
+    plan = solve(make_problem(duration={"free": True, "min": 0.6, "max": 2.0, "guess": 1.0}, cost={"effort": 1.0, "time": 5.0},
+                              transcription={"intervals": 12, "refine": False}), mode="local")
+    assert len(plan.starts) > 1
+    text = describe_plan(plan)
+    assert "after its mesh refinement" not in text and "mesh refined" not in text
+    meshes = [{"intervals": 12}, {"intervals": 12}, {"intervals": 15}]
+    refined = dataclasses.replace(plan, refinement={"meshes": meshes, "time_s": 0.1})
+    text = describe_plan(refined)
+    assert "mesh refined: 12 -> 12 (points moved) -> 15 intervals" in text
+    assert "costs on the 12-interval mesh; the plan's above: after its mesh refinement" in text

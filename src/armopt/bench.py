@@ -613,9 +613,9 @@ def run_batch_bench(out: Path) -> str:
     rows, bare, goals = batch_throughput()
     same = goals["mean_s"]
     text = "### Batch: a sweep of 400 goals, HS N = 50, no figures (wall time includes start-up)\n\n" + _fmt_table(
-        ["workers", "problems", "wall [s]", "problems/s", "wall per problem [ms]", "mean solve [ms]", "per problem / careful solve (basic reach)", "per problem / careful solve (same goals)"],
+        ["workers", "problems", "wall [s]", "problems/s", "a worker's time per problem [ms] (wall x workers / problems)", "mean solve [ms]", "per problem / careful solve (basic reach)", "per problem / careful solve (same goals)"],
         [
-            [str(r["jobs"]) + (", jit: false" if r["jit"] is False else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] * 1e3:.1f} (x{r['jobs']} workers)" if r["jobs"] > 1 else f"{r['wall_s'] / r['problems'] * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / bare:.2f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / same:.2f}"]
+            [str(r["jobs"]) + (", jit: false" if r["jit"] is False else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / bare:.2f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / same:.2f}"]
             for r in rows
         ],
     ) + (f"\n\nspeed-up from 1 to 2 workers: {rows[1]['rate'] / rows[0]['rate']:.2f}x. The careful script's IPOPT solve in the same run: "

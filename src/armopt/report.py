@@ -58,6 +58,7 @@ def describe_plan(plan, folder=None) -> str:
     if plan.fallback:
         lines.append(f"  fallback: {plan.fallback}")
     report = plan.search
+    refined = bool(plan.refinement) and len(plan.refinement["meshes"]) > 1
     if report is not None and report.mode == "global" and report.optima:
         lines.append(
             f"  global search: {report.starts_run} starts ran on a {report.coarse_intervals}-interval mesh, {report.converged} converged, "
@@ -69,7 +70,8 @@ def describe_plan(plan, folder=None) -> str:
         shown = min(4, len(report.optima))
         intervals = next((len(o.trajectory.state_poly.breaks) - 1 for o in report.optima if getattr(o, "trajectory", None) is not None), None)
         mesh = f"the search's {intervals}-interval mesh" if intervals else "the search's mesh"
-        lines.append(f"  the best {shown} on {mesh} (the plan's cost above: after its mesh refinement):" if shown > 1 else f"  the best on {mesh}:")
+        after = " (the plan's cost above: after its mesh refinement)" if refined else ""
+        lines.append(f"  the best {shown} on {mesh}{after}:" if shown > 1 else f"  the best on {mesh}{after}:")
         for o in report.optima[:4]:
             lines.append(f"    cost {_g(o.cost, 8)}  T {_g(o.duration)} s  class {o.winding[0]:+d},{o.winding[1]:+d}  from '{o.start}'")
     elif report is not None and report.mode == "global":
@@ -79,6 +81,7 @@ def describe_plan(plan, folder=None) -> str:
         lines.append(
             f"  local multi-start: {len(plan.starts)} guesses, {sum(s.status in ('optimal', 'acceptable') for s in plan.starts)} converged, "
             f"{len(optima)} distinct optima; best from '{plan.best_start}'"
+            + (f" (costs on the {plan.refinement['meshes'][0]['intervals']}-interval mesh; the plan's above: after its mesh refinement)" if refined else "")
         )
         for s in optima[:4]:
             lines.append(f"    cost {_g(s.cost, 8)}  T {_g(s.duration)} s  from '{s.label}'")
@@ -95,7 +98,10 @@ def describe_plan(plan, folder=None) -> str:
         if audit.contact is not None:
             lines.append(f"  smallest clearance from the obstacles: {audit.contact.describe()}")
         if plan.refinement and len(plan.refinement["meshes"]) > 1:
-            counts = " -> ".join(str(m["intervals"]) for m in plan.refinement["meshes"])
+            meshes = plan.refinement["meshes"]
+            # a count repeated is the same count with its points moved (no new NLP)
+            counts = " -> ".join(str(m["intervals"]) + (" (points moved)" if i and m["intervals"] == meshes[i - 1]["intervals"] else "")
+                                 for i, m in enumerate(meshes))
             lines.append(f"  mesh refined: {counts} intervals in {plan.refinement['time_s']:.2f} s")
     for warning in plan.warnings:
         lines.append(f"  warning: {warning}")
