@@ -196,3 +196,16 @@ def test_the_cli_batch_draws_the_views(tmp_path):
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "out" / "effort_map.png").stat().st_size > 10000
     assert "12 solved" in result.stdout
+
+
+def test_a_batch_into_a_pipe_draws_no_progress_bar(tmp_path):
+    import subprocess
+    import sys
+
+    import yaml
+
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(BASE))
+    done = subprocess.run([sys.executable, "-m", "armopt", "batch", str(tmp_path / "p.yaml"), "--out", str(tmp_path / "out"), "--local"],
+                          capture_output=True, timeout=600)  # bytes: text mode would turn the bar's \r into newlines
+    assert done.returncode == 0, done.stderr
+    assert b"\r" not in done.stderr and b"problem/s" not in done.stderr

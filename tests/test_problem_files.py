@@ -230,3 +230,19 @@ def test_a_grid_key_the_format_does_not_know_is_said_once_as_the_sweeps(tmp_path
         assert done.returncode == 2
         lines = [line for line in done.stderr.splitlines() if line.strip()]
         assert len(lines) == 1 and lines[0].startswith(f"armopt: error: {sweep}: sweep.grid.goal.elbw: unknown key (did you mean elbow?"), done.stderr
+
+
+def test_check_reads_a_folder_as_batch_does(tmp_path):
+    folder = tmp_path / "problems"
+    (folder / "deeper").mkdir(parents=True)
+    (folder / "a.yaml").write_text(GOOD)
+    (folder / "deeper" / "b.yml").write_text(GOOD.replace("duration: 1.0", "duraton: 1.0") if "duration: 1.0" in GOOD else GOOD + "bogus: 1\n")
+    done = run_cli("check", folder)
+    assert done.returncode == 2
+    assert f"{folder / 'a.yaml'}: ok" in done.stdout
+    errors = [line for line in done.stderr.splitlines() if line.strip()]
+    assert len(errors) == 1 and str(folder / "deeper" / "b.yml") in errors[0]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    done = run_cli("check", empty)
+    assert done.returncode == 2 and "no .yaml or .yml files" in done.stderr

@@ -325,7 +325,7 @@ def _cmd_batch(args) -> int:
     )
     figures = False if args.no_figures else (True if args.figures else None)
     result = run_batch(
-        args.paths, args.out, args.jobs, options, progress=not args.no_progress,
+        args.paths, args.out, args.jobs, options, progress=not args.no_progress and sys.stderr.isatty(),  # no bar in a log or a pipe
         scheduler=args.scheduler, dask=args.dask, figures=figures, max_problems=args.max_problems,
     )
     c = result.counts
@@ -396,8 +396,23 @@ def _cmd_check(args) -> int:
     from .plots import is_unreachable
     from .sweep import load_points
 
+    from .batch import _files
+
     code = EXIT_OK
+    paths = []
     for path in args.files:
+        if Path(path).is_dir():  # a folder of problems, as batch reads it
+            files, errors = _files(Path(path))
+            for point in errors:
+                print(f"armopt: error: {point.error}", file=sys.stderr)
+                code = EXIT_INPUT
+            if not files and not errors:
+                print(f"armopt: error: {path}: no .yaml or .yml files in this folder", file=sys.stderr)
+                code = EXIT_INPUT
+            paths += files
+        else:
+            paths.append(path)
+    for path in paths:
         points = load_points(path)
         bad = [p for p in points if p.problem is None]
         skipped = [p for p in bad if len(points) > 1 and is_unreachable({"error": p.error})]
@@ -542,7 +557,7 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument("--no-figures", action="store_true", help="write no per-problem figures")
     batch.add_argument("--dask", action="store_true", help="run on a local Dask cluster (needs armopt[dask])")
     batch.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask scheduler, e.g. tcp://host:8786")
-    batch.add_argument("--no-progress", action="store_true", help="no progress bar")
+    batch.add_argument("--no-progress", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
     batch.add_argument("--report", action="store_true", help="also write report.html: a sortable table and the maps")
     batch.set_defaults(func=_cmd_batch)
 
@@ -556,7 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
     report.set_defaults(func=_cmd_report)
 
     check = commands.add_parser("check", help="validate problem and sweep files without solving (exit 2 on an error)")
-    check.add_argument("files", nargs="+", metavar="FILE", help="problem or sweep files (YAML)")
+    check.add_argument("files", nargs="+", metavar="PATH", help="problem or sweep files (YAML), or folders of them (as batch reads them)")
     check.set_defaults(func=_cmd_check)
 
     init = commands.add_parser("init", help="write NAME.yaml: a commented template problem file")
