@@ -588,7 +588,7 @@ def _fmt_table(header, rows):
 def plot_accuracy(rows, path: Path):
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(9, 4))
+    fig = Figure(figsize=(9, 4), layout="constrained")  # the right panel's label clear of the left one
     axes = fig.subplots(1, 2)
     for method in dict.fromkeys(r["method"] for r in rows if "target" not in r["method"]):
         mine = [r for r in rows if r["method"] == method]

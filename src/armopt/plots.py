@@ -620,7 +620,8 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None, local: bool = F
         handles.append(axes[0].plot([], [], "s", mfc="none", color="tab:orange", mew=1.2, label="input error (error in batch.csv)")[0])
     if summary is not None:
         handles.append(axes[0].plot([], [], "o", color="tab:red", mec="w", label="start")[0])
-    axes[0].legend(handles=handles, loc="lower left", fontsize=7)
+    # below the panels: inside one it covered the cells of its corner
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=7, frameon=False)
     if image is not None and finite.size:  # no solved cell: no scale to show
         fig.colorbar(image, ax=list(axes), label=("effort" if local else "minimum effort") + "  [N^2 m^2 s]", shrink=0.8, extend=extend)
     solved = sum(r.get("success") == "True" for r in rows)
