@@ -209,27 +209,21 @@ def test_cli_jit_flag_compiles_and_says_so(tmp_path):
     assert summary["jit"] is True and summary["success"]
 
 
-def test_a_bad_grid_key_is_said_once_for_the_whole_sweep(tmp_path):
+@pytest.mark.parametrize("grid, said", [
+    # a key the base does not have where it points
+    ("    goal.xyz[0]: [0.1, 0.2, 0.3]\n", "sweep.goal.xyz[0]: the base problem has no xyz[0]"),
+    # a key that sets fine into the base (goal is a mapping) and that every point would fail on alike
+    ("    goal.elbw: [positive, negative]\n    duration: [1.0, 1.5]\n", "sweep.grid.goal.elbw: unknown key (did you mean elbow?"),
+])
+def test_a_bad_grid_key_is_said_once_for_the_whole_sweep(tmp_path, grid, said):
     (tmp_path / "base.yaml").write_text(GOOD)
     sweep = tmp_path / "s.yaml"
-    sweep.write_text("sweep:\n  base: base.yaml\n  name: s\n  grid:\n    goal.xyz[0]: [0.1, 0.2, 0.3]\n")
+    sweep.write_text("sweep:\n  base: base.yaml\n  name: s\n  grid:\n" + grid)
     for command in (("check", sweep), ("batch", sweep, "--out", tmp_path / "out", "--no-progress")):
         done = run_cli(*command)
         assert done.returncode == 2
         lines = [line for line in done.stderr.splitlines() if line.strip()]
-        assert lines == [f"armopt: error: {sweep}: sweep.goal.xyz[0]: the base problem has no xyz[0]"], done.stderr
-
-
-def test_a_grid_key_the_format_does_not_know_is_said_once_as_the_sweeps(tmp_path):
-    # goal.elbw sets fine into the base (goal is a mapping), and every point would fail on it alike.
-    (tmp_path / "base.yaml").write_text(GOOD)
-    sweep = tmp_path / "s.yaml"
-    sweep.write_text("sweep:\n  base: base.yaml\n  name: s\n  grid:\n    goal.elbw: [positive, negative]\n    duration: [1.0, 1.5]\n")
-    for command in (("check", sweep), ("batch", sweep, "--out", tmp_path / "out", "--no-progress")):
-        done = run_cli(*command)
-        assert done.returncode == 2
-        lines = [line for line in done.stderr.splitlines() if line.strip()]
-        assert len(lines) == 1 and lines[0].startswith(f"armopt: error: {sweep}: sweep.grid.goal.elbw: unknown key (did you mean elbow?"), done.stderr
+        assert len(lines) == 1 and lines[0].startswith(f"armopt: error: {sweep}: {said}"), done.stderr
 
 
 def test_check_reads_a_folder_as_batch_does(tmp_path):
