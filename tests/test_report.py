@@ -299,3 +299,17 @@ def test_a_plan_page_lists_the_searchs_optima_and_a_folder_of_plans_gets_an_inde
     assert "local error (the accuracy criterion)" in page and f"{summary['tolerance']:.3g} rad" in page
     index = (tmp_path / "out" / "index.html").read_text()
     assert 'href="small/report.html"' in index and 'href="other/report.html"' in index
+
+
+def test_a_goal_label_that_would_leave_the_axes_goes_above_or_below():
+    from matplotlib.figure import Figure
+
+    from armopt.plots import _runs_out
+
+    ax = Figure(figsize=(6.4, 6.4)).subplots()
+    ax.set_xlim(-2.2, 2.2)
+    long = "goal 2 at 2.77 s, rests 0.3 s"
+    assert _runs_out(ax, -1.0, long, 7.5, "right")  # to the left of x = -1: past -2.2
+    assert not _runs_out(ax, -1.0, long, 7.5, "left")
+    assert not _runs_out(ax, 1.3, "via 1 at 0.40 s", 7.5, "left")
+    assert _runs_out(ax, 1.9, "via 1 at 0.40 s", 7.5, "left")

@@ -82,8 +82,9 @@ def plot_joints(plan: Plan, axes=None) -> Figure:
             ax.axvline(mark["time_s"], color="tab:purple" if mark["kind"] == "via" else "tab:red", lw=0.8, ls="-.")
             if mark["dwell_s"]:
                 ax.axvspan(mark["time_s"], mark["time_s"] + mark["dwell_s"], color="0.85", zorder=0)
-        axes[0].annotate(mark["label"], (mark["time_s"], 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10),
-                         textcoords="offset points", fontsize=7, color="0.3")
+        late = mark["time_s"] > 0.9 * plan.duration  # at the right edge: the label to the line's left, clear of the legend
+        axes[0].annotate(mark["label"], (mark["time_s"], 1.0), xycoords=("data", "axes fraction"), xytext=(-2 if late else 2, -10),
+                         textcoords="offset points", fontsize=7, color="0.3", ha="right" if late else "left")
     _limit_lines(axes[1], limits.velocity, "rad/s", "velocity")
     _limit_lines(axes[2], limits.torque, "N m", "torque")
     if limits.elbow is not None:
@@ -188,9 +189,23 @@ def draw_phase_marks(ax, plan: Plan, labels: bool = True):
                 text += f", rests {mark['dwell_s']:g} s"
             # Outward from the base, as the snapshots' times, on a light box: the arm may pass behind.
             direction = np.asarray(mark["xy"], dtype=float) / max(float(np.hypot(*mark["xy"])), 1e-9)
+            ha = "left" if direction[0] >= 0 else "right"
+            if _runs_out(ax, mark["xy"][0], text, 7.5, ha):
+                ha, direction = "center", np.array([0.0, 1.0 if direction[1] >= 0 else -1.0])  # above or below instead
             ax.annotate(text, mark["xy"], textcoords="offset points", xytext=tuple(11 * direction), fontsize=7.5, color=colour, zorder=7,
-                        ha="left" if direction[0] >= 0 else "right", va="bottom" if direction[1] >= 0 else "top",
-                        bbox=LABEL_BOX)
+                        ha=ha, va="bottom" if direction[1] >= 0 else "top", bbox=LABEL_BOX)
+
+
+def _runs_out(ax, x: float, text: str, fontsize: float, ha: str) -> bool:
+    """Whether ``text`` set at data ``x`` to the ``ha`` side would pass the axes'
+    left or right edge: its width estimated at 0.55 em a character, the axes'
+    width from its position in the figure (no drawing needed)."""
+    low, high = ax.get_xlim()
+    width_in = ax.get_position().width * ax.figure.get_figwidth()
+    if width_in <= 0 or high <= low:
+        return False
+    length = 0.55 * fontsize / 72 * len(text) * (high - low) / width_in + 0.02 * (high - low)  # [data], with the offset and box
+    return x - length < low if ha == "right" else x + length > high
 
 
 def draw_workspace(ax, problem, extra_margin: float = 0.1):
