@@ -358,3 +358,16 @@ def test_the_terminal_report_says_refined_only_of_a_refined_plan_and_names_moved
     text = describe_plan(refined)
     assert "mesh refined: 12 -> 12 (points moved) -> 15 intervals" in text
     assert "costs on the 12-interval mesh; the plan's above: after its mesh refinement" in text
+
+
+def test_the_screen_runs_no_start_twice():
+    # An obstacle's side that the straight guess already passes on has no bump: that start was run twice.
+    from armopt import search
+    from armopt.problem import load_problem
+
+    for name in ("obstacle_mars_free", "two_obstacles_fixed"):
+        starts = search.global_starts(load_problem(ROOT / "bench" / "global" / f"{name}.yaml"), None, 0)
+        motions = {(g.duration, tuple(g.turns), tuple(g.bump), tuple(g.wave)) for g in starts}
+        assert len(motions) == len(starts)
+        if name == "two_obstacles_fixed":
+            assert any("obstacle" in g.label for g in starts)  # the sides with a bump are still there

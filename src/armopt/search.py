@@ -517,7 +517,11 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
                 for g in _obstacle_guesses(problem, duration, winding):
                     if g.label != "straight":
                         label = _label(duration, winding, base_winding(problem), g.label)
-                        guesses.append(Guess(label, duration, tuple(winding), g.bump))
+                        guess = Guess(label, duration, tuple(winding), g.bump)
+                        # a side the straight guess already passes on has no bump: the same start twice
+                        # (obstacle_mars_free had 4 of its 65 so, two_obstacles_fixed 1 of 61)
+                        if not any(_same_motion(guess, other) for other in guesses):
+                            guesses.append(guess)
     head = [g for g in guesses if g.label.endswith("straight")]
     rest = sorted((g for g in guesses if not g.label.endswith("straight")), key=lambda g: guess_cost(problem, g))
     return head + rest
