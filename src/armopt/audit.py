@@ -332,7 +332,8 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     limits = plan_problem.limits
     excess = {}
     if any(getattr(limits, kind) is not None for kind in ("torque", "velocity", "elbow", "angles")):
-        x, _, tau = _samples(trajectory, samples_per_interval)
+        t = trajectory.sample(samples_per_interval)
+        x, tau = trajectory.state(t), trajectory.torque(t)
     if limits.torque is not None:
         excess["torque"] = float((np.abs(tau) - np.array(limits.torque)).max())
     if limits.velocity is not None:
@@ -367,12 +368,6 @@ def audit(plan_problem: Problem, trajectory: Trajectory, goal: np.ndarray, sampl
     )
     result.warnings = _warnings(result)
     return result
-
-
-def _samples(trajectory: Trajectory, samples_per_interval: int) -> tuple:
-    """States, their rates and the torques at the audit's samples."""
-    t = trajectory.sample(samples_per_interval)
-    return trajectory.state(t), trajectory.state_rate(t), trajectory.torque(t)
 
 
 def _max_defect(arm, trajectory: Trajectory, samples_per_interval: int, compile: bool = False) -> float:

@@ -100,7 +100,7 @@ def _unique(point: Point, taken: set) -> Point:
     return dataclasses.replace(point, name=name)
 
 
-def _files(folder: Path) -> tuple[list[Path], list[Point]]:
+def problem_files(folder: Path) -> tuple[list[Path], list[Point]]:
     """``*.yaml`` and ``*.yml`` under ``folder``, sorted; symlinked folders are not
     followed (a loop would never end); an unreadable folder is an error point."""
     files, errors = [], []
@@ -129,7 +129,7 @@ def gather(paths, max_problems: int = MAX_POINTS) -> Inputs:
         except OSError:
             is_dir = False
         if is_dir:
-            files, errors = _files(path)
+            files, errors = problem_files(path)
             items.extend(errors)
             for file in files:
                 items.extend(open_path(file, max_problems))

@@ -393,16 +393,15 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_check(args) -> int:
+    from .batch import problem_files
     from .plots import is_unreachable
     from .sweep import load_points
-
-    from .batch import _files
 
     code = EXIT_OK
     paths = []
     for path in args.files:
         if Path(path).is_dir():  # a folder of problems, as batch reads it
-            files, errors = _files(Path(path))
+            files, errors = problem_files(Path(path))
             for point in errors:
                 print(f"armopt: error: {point.error}", file=sys.stderr)
                 code = EXIT_INPUT

@@ -615,9 +615,9 @@ def plot_effort_map(rows, folder: Path | None = None, axes=None, local: bool = F
         failed = np.argwhere(state == 2)
         if len(failed):
             ax.plot(np.array(xs)[failed[:, 1]], np.array(ys)[failed[:, 0]], "x", color="tab:red", ms=5, mew=1.5)
-        refused = np.argwhere(state == 3)
-        if len(refused):
-            ax.plot(np.array(xs)[refused[:, 1]], np.array(ys)[refused[:, 0]], "s", mfc="none", color="tab:orange", ms=5, mew=1.2)
+        refused_cells = np.argwhere(state == 3)
+        if len(refused_cells):
+            ax.plot(np.array(xs)[refused_cells[:, 1]], np.array(ys)[refused_cells[:, 0]], "s", mfc="none", color="tab:orange", ms=5, mew=1.2)
         ax.set_title(f"goal elbow: {title}" if title in ("positive", "negative") else title, fontsize=10)
         ax.set_xlabel("goal x [m]")
         ax.set_ylabel("goal y [m]")

@@ -374,6 +374,14 @@ class Problem:
 
 
 # ---------------------------------------------------------------------- parsing helpers
+def _closest(word: str, words: list[str]) -> str | None:
+    """The one of ``words`` that ``word`` looks like a misspelling of, or None."""
+    import difflib  # only for a bad file: 1 ms of import a process would pay for nothing
+
+    close = difflib.get_close_matches(word, words, n=1, cutoff=0.75)
+    return close[0] if close else None
+
+
 class _Reader:
     """Reads one mapping, remembering the key path for error messages."""
 
@@ -457,21 +465,15 @@ class _Reader:
 
     def _spelt_like(self, name: str) -> str | None:
         """A key of the file that is not a known one and looks like ``name`` (a misspelling), or None."""
-        import difflib  # only for a bad file: 1 ms of import a process would pay for nothing
-
-        strangers = [k for k in self.data if isinstance(k, str) and k not in self.known and k != name and len(k) <= EXCERPT_CHARS]
-        close = difflib.get_close_matches(name, strangers, n=1, cutoff=0.75)
-        return close[0] if close else None
+        return _closest(name, [k for k in self.data if isinstance(k, str) and k not in self.known and k != name and len(k) <= EXCERPT_CHARS])
 
     def done(self):
         unknown = [k for k in self.data if k not in self.used]
         if unknown:
             key = unknown[0]
             label = key if isinstance(key, str) and len(key) <= EXCERPT_CHARS and key.isprintable() else excerpt(key)
-            import difflib
-
-            close = difflib.get_close_matches(label, [str(k) for k in self.known], n=1, cutoff=0.75)
-            hint = f"did you mean {close[0]}? " if close else ""
+            close = _closest(label, [str(k) for k in self.known])
+            hint = f"did you mean {close}? " if close else ""
             self.fail(f"unknown key ({hint}expected one of: {', '.join(sorted(self.known))})", self.key(str(label)))
 
     known: tuple = ()

@@ -34,10 +34,7 @@ class PiecewisePolynomial:
         """The values at the breaks, shape (N + 1, dim): each interval's own
         polynomial at its start, and the last one at its end (what calling the
         polynomial at ``breaks`` gives, without locating the times)."""
-        end = self.coeffs[-1, -1]
-        for i in range(self.coeffs.shape[1] - 2, -1, -1):
-            end = end * 1.0 + self.coeffs[-1, i]
-        return np.vstack([self.coeffs[:, 0], end[None, :]])
+        return np.vstack([self.coeffs[:, 0], self(self.breaks[-1:])])
 
     def derivative(self, t) -> np.ndarray:
         """Time derivative at ``t``: shape (len(t), dim)."""
