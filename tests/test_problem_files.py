@@ -240,3 +240,22 @@ def test_check_reads_a_folder_as_batch_does(tmp_path):
     empty.mkdir()
     done = run_cli("check", empty)
     assert done.returncode == 2 and "no .yaml or .yml files" in done.stderr
+
+
+def test_a_sweep_of_many_keys_checks_a_bounded_number_of_their_names(monkeypatch):
+    # Each name check copies the base and parses it: a sweep of thousands of keys must not pay that for each.
+    from armopt import sweep
+
+    calls = []
+    real = sweep.parse_problem
+    monkeypatch.setattr(sweep, "parse_problem", lambda *a, **k: calls.append(1) or real(*a, **k))
+    import yaml
+
+    base = yaml.safe_load(GOOD)
+    spec = {"sweep": {"base": base, "grid": {f"cost.k{i}": [1.0] for i in range(sweep.MAX_NAME_CHECKS + 50)}}}
+    with pytest.raises(ProblemError, match=r"sweep\.grid\.cost\.k0: unknown key"):  # the first is checked, and said
+        sweep.parse_sweep("s.yaml", spec)
+    spec = {"sweep": {"base": base, "grid": {f"goal.xy[{i % 2}]": [0.5] for i in range(2)} | {f"x{i}.y": [1.0] for i in range(200)}}}
+    calls.clear()
+    sweep.parse_sweep("s.yaml", spec)  # x0.y ...: not keys the probe can name (x0 is unknown): no sweep error
+    assert len(calls) == sweep.MAX_NAME_CHECKS

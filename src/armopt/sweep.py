@@ -263,17 +263,24 @@ def parse_sweep(path, data: dict, max_points: int = MAX_POINTS) -> Sweep:
         raise ProblemError(
             f"{source}: sweep: {shape} points is over the limit of {max_points:,} (split the sweep, or raise the limit with --max-problems)"
         )
-    for keys, group in axes:
-        for key, axis in zip(keys, group):
-            _check_name(source, "grid" if key in grid else "zip", key, base, axis[0])
+    swept = [(key, axis[0]) for keys, group in axes for key, axis in zip(keys, group)]
+    for key, value in swept[:MAX_NAME_CHECKS]:
+        _check_name(source, "grid" if key in grid else "zip", key, base, value)
     return Sweep(source, base, base_name, tuple(axes), size)
+
+
+#: swept keys whose names are checked against the format when the sweep is read
+#: (each a copy of the base and a parse: 26 s for 6,000 keys over a 12,000-value
+#: base); a later key the format does not know is said by each point instead
+MAX_NAME_CHECKS = 32
 
 
 def _check_name(source, section, key, base: dict, value) -> None:
     """A swept key the problem format does not know is the sweep's error, said
     once (every point would fail on it alike): ``key`` set to its first
     ``value`` in the base, the point parsed, and an unknown-key error for it raised
-    as ``sweep.<section>.<key>``."""
+    as ``sweep.<section>.<key>``. (Each key alone: the first point as a whole
+    may fail for another reason, such as a goal out of reach.)"""
     data = copy.deepcopy(base)
     try:
         set_dotted(data, key, value, source)
