@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 
 from . import compiled, dynamics, geometry
+from .buffers import Buffered
 from .integrate import integrate_torques
 from .problem import Problem
 from .trajectory import Trajectory
@@ -256,8 +257,8 @@ def _interval_errors(actuation: str, state_degree: int, torque_degree: int, samp
 
 
 @functools.lru_cache(maxsize=64)
-def _mapped_errors(actuation: str, state_degree: int, torque_degree: int, samples: int, steps: int, intervals: int, compile: bool = False) -> ca.Function:
-    return _mapped(_interval_errors(actuation, state_degree, torque_degree, samples, steps), intervals, compile)
+def _mapped_errors(actuation: str, state_degree: int, torque_degree: int, samples: int, steps: int, intervals: int, compile: bool = False) -> Buffered:
+    return Buffered(_mapped(_interval_errors(actuation, state_degree, torque_degree, samples, steps), intervals, compile))
 
 
 def local_errors(arm, trajectory: Trajectory, samples: int = 8, compile: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -277,7 +278,7 @@ def local_errors(arm, trajectory: Trajectory, samples: int = 8, compile: bool | 
     N = len(h)
     compile = compiled.available() if compile is None else compile
     errors = _mapped_errors(arm.actuation, state.coeffs.shape[1] - 1, torque.coeffs.shape[1] - 1, samples, RK4_STEPS, N, compile)
-    out = np.asarray(errors(state.coeffs.reshape(N, -1).T, torque.coeffs.reshape(N, -1).T, h[None, :], arm.parameters))
+    out = errors(state.coeffs.reshape(N, -1).T, torque.coeffs.reshape(N, -1).T, h, arm.parameters)[0]
     if not np.all(np.isfinite(out)):
         return np.full(N, np.inf), np.full(N, np.inf)
     return out[0], out[1]

@@ -451,17 +451,19 @@ def fatrop_breakdown(intervals=400, repeats=5, jit=False):
     in_child, run.FATROP_IN_CHILD = run.FATROP_IN_CHILD, False
     try:
         solve(pr)
-        solver = nlp.build(structure_of(pr)).solver
+        solver = nlp.build(structure_of(pr)).solve_call  # what armopt.run calls
         best = None
         for _ in range(repeats):
+            # A function buffer's call counters and times add up over its calls: this solve's are the difference.
+            before = solver.stats()
             elapsed = solve(pr).solve_time_s
             if best is None or elapsed < best[0]:
-                best = (elapsed, solver.stats())
+                best = (elapsed, before, solver.stats())
     finally:
         run.FATROP_IN_CHILD = in_child
-    elapsed, stats = best
+    elapsed, before, stats = best
     f = stats["fatrop"]
-    calls = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp"))
+    calls = sum(v - before[k] for k, v in stats.items() if k.startswith("t_wall_nlp"))
     evaluations = sum(f[k] for k in ("eval_cv_time", "eval_grad_time", "eval_hess_time", "eval_jac_time", "eval_obj_time"))
     return {
         "solve": elapsed,

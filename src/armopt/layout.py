@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from . import dynamics, geometry, phases, transcription
+from .buffers import Buffered
 from .problem import Problem
 from .search import Guess, goal_state, guess_motion
 from .trajectory import PiecewisePolynomial, Trajectory
@@ -255,31 +256,41 @@ def initial_vector(built: "nlp.Built", sample, duration: float, mesh: np.ndarray
     x0 = np.zeros(built.nx)
     mesh = np.full(N, 1.0 / N) if mesh is None else np.asarray(mesh, dtype=float)
     starts = node_fractions(mesh)[:-1]
-    blocks = [(c, built.index[name], starts, mesh) for name, c in built.components.items()]
-    blocks += [(built.components[name], idx[None, :], np.array([1.0]), np.zeros(1)) for name, idx in built.last.items()]
-    timed = [
-        (component, idx, np.minimum(t_nodes + component.offset * h, 1.0) * T)
-        for component, idx, t_nodes, h in blocks
-        if component.kind != "duration"
-    ]
-    for component, idx, *_ in blocks:
+    # The blocks at the same point of every stage (a state and its torque) share
+    # their times, and a block that is the next stage's own (an alias) is
+    # written there: the motion is sampled once at each distinct time (101 of
+    # the 302 block times of a 50-interval Hermite-Simpson NLP).
+    blocks = [(c, built.index[name], False) for name, c in built.components.items() if name not in built.aliases]
+    blocks += [(built.components[name], idx[None, :], True) for name, idx in built.last.items()]
+    times: dict = {}
+    for component, _, last in blocks:
+        if component.kind == "duration":
+            continue
+        key = (component.offset, last)
+        if key not in times:
+            times[key] = np.array([T]) if last else np.minimum(starts + component.offset * mesh, 1.0) * T
+    for component, idx, _ in blocks:
         if component.kind == "duration":
             x0[idx] = T
-    if not timed:
+    if not times:
         return x0
-    state, accel, torque = sample(np.concatenate([t for _, _, t in timed]))
-    start = 0
-    for component, idx, t in timed:
-        rows = slice(start, start + len(t))
+    state, accel, torque = sample(np.concatenate(list(times.values())))
+    rows, start = {}, 0
+    for key, t in times.items():
+        rows[key] = slice(start, start + len(t))
         start += len(t)
+    for component, idx, last in blocks:
+        if component.kind == "duration":
+            continue
+        at = rows[(component.offset, last)]
         if component.kind == "separation":
-            x0[idx] = separation_guess(built.structure, problem, state[rows, :2])
+            x0[idx] = separation_guess(built.structure, problem, state[at, :2])
         elif component.kind == "state":
-            x0[idx] = state[rows]
+            x0[idx] = state[at]
         elif component.kind == "accel":
-            x0[idx] = accel[rows]
+            x0[idx] = accel[at]
         elif component.kind == "torque":
-            x0[idx] = torque[rows]
+            x0[idx] = torque[at]
     return x0
 
 
@@ -302,17 +313,17 @@ def separation_guess(structure: "nlp.Structure", problem: Problem, q: np.ndarray
 
 def _inverse_dynamics(arm, q, qd, qdd) -> np.ndarray:
     """Generalized forces along a sampled motion: (n, 2) arrays in, (n, 2) out."""
-    return np.asarray(_batched_forces(len(q))(q.T, qd.T, qdd.T, arm.parameters)).T
+    return _batched_forces(len(q))(q.T, qd.T, qdd.T, arm.parameters)[0].T
 
 
 @functools.lru_cache(maxsize=64)
-def _batched_forces(n: int) -> ca.Function:
+def _batched_forces(n: int) -> Buffered:
     """:data:`armopt.dynamics.generalized_forces` on n columns as one SX function:
     a third of the time of the Function's own column-wise call (0.1 against
     0.3 ms at n = 251, the guess of a 50-interval Hermite-Simpson NLP)."""
     q, qd, qdd = (ca.SX.sym(name, 2, n) for name in ("q", "qd", "qdd"))
     p = ca.SX.sym("p", len(dynamics.PARAMETER_NAMES))
-    return ca.Function("generalized_forces_n", [q, qd, qdd, p], [dynamics.generalized_forces(q, qd, qdd, p)])
+    return Buffered(ca.Function("generalized_forces_n", [q, qd, qdd, p], [dynamics.generalized_forces(q, qd, qdd, p)]))
 
 
 def obstacle_parameters(obstacle) -> list[float]:
@@ -401,7 +412,7 @@ def trajectory(built: "nlp.Built", x: np.ndarray, p: np.ndarray, duration: float
     N = built.structure.intervals
     V = x[: built.n_stage * N].reshape(N, built.n_stage).T
     S_next = np.hstack([V[: built.n_state, 1:], x[built.n_stage * N :, None]])
-    x_coeffs, u_coeffs = (np.asarray(c) for c in built.coefficients(V[: built.n_state], V[built.n_state :], S_next, p))
+    x_coeffs, u_coeffs = built.coefficients_call(V[: built.n_state], V[built.n_state :], S_next, p)
     x_coeffs = x_coeffs.reshape(4, N, -1).transpose(1, 2, 0)
     u_coeffs = u_coeffs.reshape(2, N, -1).transpose(1, 2, 0)
     if built.structure.phases:

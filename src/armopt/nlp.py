@@ -21,6 +21,7 @@ import casadi as ca
 import numpy as np
 
 from . import compiled, layout, transcription
+from .buffers import Buffered
 from .assembly import assemble
 from .compiled import compiler, has_compiler
 from .errors import ArmoptError
@@ -133,6 +134,22 @@ class Built:
     stage_efforts: ca.Function | None = None
     #: whether its functions are compiled to C (``structure.jit`` asks; a failed compiler leaves them not)
     compiled: bool = False
+    #: the blocks that are the next stage's own (the compact layout's next node): not variables of their own
+    aliases: frozenset = frozenset()
+
+    @functools.cached_property
+    def solve_call(self) -> Buffered:
+        """The solver called through a function buffer (:mod:`armopt.buffers`:
+        0.4 ms less a solve at N = 50 than a keyword call's conversions)."""
+        return Buffered(self.solver)
+
+    @functools.cached_property
+    def coefficients_call(self) -> Buffered:
+        return Buffered(self.coefficients)
+
+    @functools.cached_property
+    def effort_call(self) -> Buffered:
+        return Buffered(self.effort)
 
     # The decision vector's layout, for a problem (armopt.layout): callers never index it.
     def pack(self, problem, winding, duration: float, margins=None) -> np.ndarray:
@@ -298,4 +315,5 @@ def _build(structure: Structure, function_options: dict, compile=None) -> Built:
         n_stage=stages.n_stage,
         stage_efforts=nlp.stage_efforts,
         compiled=nlp.compiled or (structure.jit and nlp.derivatives is None),
+        aliases=frozenset(stages.aliases),
     )

@@ -182,14 +182,14 @@ def run_in_child(built: nlp.Built, p, lbx, ubx, x0, limit_s: float) -> Outcome:
 def run_here(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
     started = time.perf_counter()
     try:
-        solution = built.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
+        solution = built.solve_call.call(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
     except RuntimeError as error:  # a solver that throws (e.g. NaN in a function) returns its guess
         return Outcome(np.asarray(x0), float("nan"), "error", f"{built.structure.solver}: {_reason(error)}", 0, time.perf_counter() - started)
     elapsed = time.perf_counter() - started
-    stats = built.solver.stats()
+    stats = built.solve_call.stats()
     status, message = status_of(built.structure.solver, stats)
-    x = np.asarray(solution["x"]).ravel()
-    f = float(solution["f"])
+    x = solution["x"]
+    f = float(solution["f"][0])
     if not np.all(np.isfinite(x)) or not math.isfinite(f):
         status, message = "invalid-number", message + " (non-finite iterate)"
     return Outcome(x, f, status, message, int(stats.get("iter_count", 0)), elapsed)

@@ -1,0 +1,89 @@
+"""CasADi functions called through a function buffer: the arguments read in place.
+
+A plain call of a CasADi ``Function`` from Python converts every numpy argument
+to a ``DM`` through SWIG's overload dispatch: about 20 us for each argument
+whatever its size, plus 0.05 us an entry (measured here, CasADi 3.7: a
+606-entry vector 57 us, read in place 4 us). The IPOPT call of a 50-interval
+reach has eight arguments, so its conversions were 0.4 ms of a 5 ms solve.
+``Function.buffer()`` reads and writes contiguous float64 memory instead;
+:class:`Buffered` wraps it for dense arguments and results, with the same
+numbers bit for bit. It is for one thread at a time (armopt's solves run in
+processes, each with its own copy).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+
+class Buffered:
+    """``function`` called on numpy arrays through one function buffer.
+
+    Arguments are taken in CasADi's column-major order (a numpy array of the
+    argument's shape, or its entries flattened column by column); results come
+    back as new arrays of their CasADi shapes (a column as a vector of its
+    length). Every argument and result must be dense."""
+
+    def __init__(self, function: ca.Function):
+        sparse = [function.name_in(i) for i in range(function.n_in()) if not function.sparsity_in(i).is_dense()]
+        sparse += [function.name_out(i) for i in range(function.n_out()) if not function.sparsity_out(i).is_dense()]
+        if sparse:
+            raise ValueError(f"{function.name()}: not dense: {', '.join(sparse)}")
+        self.function = function
+        self.names = function.name_in()
+        self.sizes_in = [function.numel_in(i) for i in range(function.n_in())]
+        self.rows_in = [function.size1_in(i) for i in range(function.n_in())]
+        self.shapes_out = [function.size_out(i) for i in range(function.n_out())]
+        self.buffer, self._evaluate = function.buffer()
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        if len(args) != len(self.sizes_in):
+            raise TypeError(f"{self.function.name()}: {len(self.sizes_in)} arguments, got {len(args)}")
+        # The arrays must outlive the evaluation: the buffer holds only their addresses.
+        inputs = [_entries(value, size, rows, name) for value, size, rows, name in zip(args, self.sizes_in, self.rows_in, self.names)]
+        outputs = [np.empty(rows * cols) for rows, cols in self.shapes_out]
+        for i, value in enumerate(inputs):
+            self.buffer.set_arg(i, memoryview(value))
+        for i, value in enumerate(outputs):
+            self.buffer.set_res(i, memoryview(value))
+        self._evaluate()
+        return [value if cols == 1 else value.reshape((rows, cols), order="F") for value, (rows, cols) in zip(outputs, self.shapes_out)]
+
+    def stats(self) -> dict:
+        """The statistics of the last evaluation (a solver's iterations, status).
+        Unlike a plain call's, the function-call counters and times (``n_call_*``,
+        ``t_wall_*``, ``t_proc_*``) add up over the buffer's evaluations."""
+        return self.buffer.stats()
+
+    def call(self, **kwargs) -> dict:
+        """By argument name, as ``function(**kwargs)``: a missing argument is zero,
+        except that a solver's bounds default to unbounded (as CasADi's own call)."""
+        args = []
+        for name, size in zip(self.names, self.sizes_in):
+            if name in kwargs:
+                args.append(kwargs[name])
+            else:
+                args.append(np.full(size, _DEFAULTS.get(name, 0.0)))
+        return dict(zip(self.function.name_out(), self(*args)))
+
+
+#: the default values of a solver's arguments other than zero (CasADi's nlpsol)
+_DEFAULTS = {"lbx": -np.inf, "ubx": np.inf, "lbg": -np.inf, "ubg": np.inf}
+
+
+def _entries(value, size: int, rows: int, name: str) -> np.ndarray:
+    """``value``'s entries in column-major order as a contiguous float64 vector of
+    ``size``; a scalar fills it, and a column of ``rows`` entries fills every
+    column (as CasADi's own call repeats it: a mapped function's shared data)."""
+    if np.isscalar(value):
+        return np.full(size, float(value))
+    array = np.asarray(value, dtype=float)
+    flat = array.ravel(order="F")
+    if flat.size == size:
+        return flat if flat.flags.c_contiguous else np.ascontiguousarray(flat)
+    if flat.size == 1:
+        return np.full(size, float(flat[0]))
+    if flat.size == rows and size % rows == 0:
+        return np.tile(flat, size // rows)
+    raise ValueError(f"argument {name}: {size} entries expected, got shape {array.shape}")

@@ -1,0 +1,67 @@
+"""Functions called through CasADi's function buffers give a plain call's numbers, bit for bit."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from armopt import audit, bench, localsolve, nlp, search
+from armopt.buffers import Buffered
+
+
+def test_matrix_arguments_and_results_keep_casadi_order():
+    a, b = ca.SX.sym("a", 2, 3), ca.SX.sym("b", 3)
+    f = ca.Function("f", [a, b], [ca.mtimes(a, b), a.T, ca.sum1(ca.sum2(a))])
+    A, B = np.arange(6.0).reshape(2, 3) + 0.5, np.array([1.0, -2.0, 3.0])
+    got = Buffered(f)(A, B)
+    want = [np.asarray(v) for v in f(A, B)]
+    assert got[0].shape == (2,) and got[1].shape == (3, 2)
+    assert np.array_equal(got[0], want[0].ravel()) and np.array_equal(got[1], want[1]) and got[2][0] == want[2][0, 0]
+    # A transposed view is read by its values, not its memory.
+    assert np.array_equal(Buffered(f)(np.asfortranarray(A), B)[1], want[1])
+
+
+def test_a_column_fills_a_mapped_functions_shared_argument_and_sizes_are_checked():
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 2)
+    mapped = ca.Function("g", [x, p], [x * p[0] + p[1]]).map(4)
+    X, P = np.arange(8.0).reshape(4, 2).T, np.array([2.0, -1.0])
+    assert np.array_equal(Buffered(mapped)(X, P)[0], np.asarray(mapped(X, P)))
+    with pytest.raises(ValueError, match="8 entries expected"):
+        Buffered(mapped)(np.zeros(5), P)
+    with pytest.raises(TypeError):
+        Buffered(mapped)(X)
+
+
+def test_sparse_functions_are_refused():
+    x = ca.SX.sym("x", 2)
+    with pytest.raises(ValueError, match="not dense"):
+        Buffered(ca.Function("h", [x], [ca.diag(x)]))
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
+def test_the_solver_through_its_buffer_is_the_plain_call(solver):
+    pr = bench.problem(solver=solver)
+    built = nlp.build(localsolve.structure_of(pr, solver=solver))
+    lbx, ubx = built.bounds(pr)
+    guess = search.candidate_guesses(pr)[0]
+    x0, p = built.guess_vector(pr, guess), built.pack(pr, guess.winding, pr.duration.value)
+    plain = built.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
+    plain_stats = built.solver.stats()
+    buffered = built.solve_call.call(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
+    stats = built.solve_call.stats()
+    assert np.array_equal(buffered["x"], np.asarray(plain["x"]).ravel())
+    assert buffered["f"][0] == float(plain["f"])
+    assert stats["iter_count"] == plain_stats["iter_count"] > 0
+    assert stats["return_status"] == plain_stats["return_status"]
+
+
+def test_the_audit_kernel_through_its_buffer_is_the_plain_call():
+    from armopt import solve
+
+    plan = solve(bench.problem(), mode="local")
+    state, torque = plan.trajectory.state_poly, plan.trajectory.torque_poly
+    N = len(state.breaks) - 1
+    args = (state.coeffs.reshape(N, -1).T, torque.coeffs.reshape(N, -1).T, np.diff(state.breaks), plan.problem.arm.parameters)
+    kernel = audit._mapped_errors(plan.problem.arm.actuation, state.coeffs.shape[1] - 1, torque.coeffs.shape[1] - 1, 8, audit.RK4_STEPS, N)
+    plain = np.asarray(kernel.function(args[0], args[1], args[2][None, :], args[3]))
+    assert np.array_equal(kernel(*args)[0], plain)
+    assert np.all(plain[:2] > 0)
