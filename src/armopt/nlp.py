@@ -214,6 +214,14 @@ def _solver_options(structure: Structure, equality: list[bool]) -> dict:
                 # keeps them 0.87 to 1.01x what they were with the scaling.
                 "mumps_permuting_scaling": 0,
                 "mumps_pivot_order": 2,
+                # MUMPS's diagonal scaling, not its automatic choice (an
+                # iterative row and column scaling at every factorisation):
+                # 0.94 to 0.99x the solve from N = 25 to 400 (HS, Radau-3), the
+                # same iterations; the goal map's 634 costs the same to 1e-6 but
+                # two, 4e-6 and 1e-5 higher on a refined mesh one interval
+                # longer; the global bench's 16 plans the same. No scaling, or
+                # row and column scaling, moved goal (-1.2, 1.6) from 203 to 862.
+                "mumps_scaling": 1,
             },
         }
     if structure.solver == "fatrop":
