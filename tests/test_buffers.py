@@ -14,8 +14,8 @@ def test_matrix_arguments_and_results_keep_casadi_order():
     A, B = np.arange(6.0).reshape(2, 3) + 0.5, np.array([1.0, -2.0, 3.0])
     got = Buffered(f)(A, B)
     want = [np.asarray(v) for v in f(A, B)]
-    assert got[0].shape == (2,) and got[1].shape == (3, 2)
-    assert np.array_equal(got[0], want[0].ravel()) and np.array_equal(got[1], want[1]) and got[2][0] == want[2][0, 0]
+    assert [g.shape for g in got] == [w.shape for w in want] == [(2, 1), (3, 2), (1, 1)]
+    assert all(np.array_equal(g, w) for g, w in zip(got, want))
     # A transposed view is read by its values, not its memory.
     assert np.array_equal(Buffered(f)(np.asfortranarray(A), B)[1], want[1])
 
@@ -48,8 +48,8 @@ def test_the_solver_through_its_buffer_is_the_plain_call(solver):
     plain_stats = built.solver.stats()
     buffered = built.solve_call.call(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
     stats = built.solve_call.stats()
-    assert np.array_equal(buffered["x"], np.asarray(plain["x"]).ravel())
-    assert buffered["f"][0] == float(plain["f"])
+    assert np.array_equal(buffered["x"], np.asarray(plain["x"]))
+    assert buffered["f"][0, 0] == float(plain["f"])
     assert stats["iter_count"] == plain_stats["iter_count"] > 0
     assert stats["return_status"] == plain_stats["return_status"]
 

@@ -380,7 +380,7 @@ def _max_defect(arm, trajectory: Trajectory, samples_per_interval: int, compile:
     N = len(state.breaks) - 1
     kernel = _mapped_defect(arm.actuation, state.coeffs.shape[1] - 1, torque.coeffs.shape[1] - 1, samples_per_interval, N, compile)
     h = np.diff(state.breaks)
-    worst = np.asarray(kernel(state.coeffs.reshape(N, -1).T, torque.coeffs.reshape(N, -1).T, h[None, :], arm.parameters))
+    worst = kernel(state.coeffs.reshape(N, -1).T, torque.coeffs.reshape(N, -1).T, h, arm.parameters)[0]
     return float(max(worst[0].max(), worst[1, -1]))
 
 
@@ -410,8 +410,8 @@ def _defect_kernel(actuation: str, state_degree: int, torque_degree: int, sample
 
 
 @functools.lru_cache(maxsize=64)
-def _mapped_defect(actuation: str, state_degree: int, torque_degree: int, samples: int, intervals: int, compile: bool = False) -> ca.Function:
-    return _mapped(_defect_kernel(actuation, state_degree, torque_degree, samples), intervals, compile)
+def _mapped_defect(actuation: str, state_degree: int, torque_degree: int, samples: int, intervals: int, compile: bool = False) -> Buffered:
+    return Buffered(_mapped(_defect_kernel(actuation, state_degree, torque_degree, samples), intervals, compile))
 
 
 def _replay(arm, trajectory: Trajectory, goal: np.ndarray, compile: bool = False) -> np.ndarray:

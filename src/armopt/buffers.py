@@ -22,8 +22,8 @@ class Buffered:
 
     Arguments are taken in CasADi's column-major order (a numpy array of the
     argument's shape, or its entries flattened column by column); results come
-    back as new arrays of their CasADi shapes (a column as a vector of its
-    length). Every argument and result must be dense."""
+    back as new 2-D arrays of their CasADi shapes, as ``np.asarray`` of a plain
+    call's results. Every argument and result must be dense."""
 
     def __init__(self, function: ca.Function):
         sparse = [function.name_in(i) for i in range(function.n_in()) if not function.sparsity_in(i).is_dense()]
@@ -48,7 +48,7 @@ class Buffered:
         for i, value in enumerate(outputs):
             self.buffer.set_res(i, memoryview(value))
         self._evaluate()
-        return [value if cols == 1 else value.reshape((rows, cols), order="F") for value, (rows, cols) in zip(outputs, self.shapes_out)]
+        return [value.reshape((rows, cols), order="F") for value, (rows, cols) in zip(outputs, self.shapes_out)]
 
     def stats(self) -> dict:
         """The statistics of the last evaluation (a solver's iterations, status).

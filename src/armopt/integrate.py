@@ -14,6 +14,7 @@ import casadi as ca
 import numpy as np
 
 from . import compiled, dynamics
+from .buffers import Buffered
 
 
 @functools.lru_cache(maxsize=8)
@@ -53,11 +54,11 @@ def rk4_step(actuation: str, substeps: int = 1) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=16)
-def _rollout(actuation: str, steps: int, substeps: int, compile: bool = False) -> ca.Function:
+def _rollout(actuation: str, steps: int, substeps: int, compile: bool = False) -> Buffered:
     step = rk4_step(actuation, substeps)
     if compile:  # the step compiled to C and kept (armopt.compiled): the same numbers, bit for bit
         step = compiled.one(step)
-    return step.mapaccum("rollout", steps, [0], [0])
+    return Buffered(step.mapaccum("rollout", steps, [0], [0]))
 
 
 def integrate_torques(arm, x0, times, torque_of_t, substeps: int = 1, compile: bool = False) -> np.ndarray:
@@ -78,5 +79,5 @@ def integrate_torques(arm, x0, times, torque_of_t, substeps: int = 1, compile: b
     tau = np.asarray(torque_of_t(both), dtype=float).T
     tau0, tau_mid, tau1 = tau[:, 0:-1:2], tau[:, 1::2], tau[:, 2::2]
     rollout = _rollout(arm.actuation, steps, substeps, bool(compile and compiled.available()))
-    states = rollout(np.asarray(x0, dtype=float), tau0, tau_mid, tau1, np.zeros((2, steps)), dt[0], arm.parameters)
-    return np.vstack([np.asarray(x0, dtype=float), np.asarray(states).T])
+    states = rollout(np.asarray(x0, dtype=float), tau0, tau_mid, tau1, np.zeros((2, steps)), dt[0], arm.parameters)[0]
+    return np.vstack([np.asarray(x0, dtype=float), states.T])

@@ -141,7 +141,7 @@ def make_plan(built, problem, outcome, guess, build_time, solve_time, starts, fa
     states = trajectory.state_poly.at_breaks()
     tau = trajectory.torque_poly.at_breaks()
     # The scheme's own quadrature of the effort, as in the objective.
-    effort = float(built.effort_call(x, p)[0][0])
+    effort = float(built.effort_call(x, p)[0][0, 0])
     success = outcome.status in SUCCESS
     plan = Plan(
         problem=problem,

@@ -188,8 +188,8 @@ def run_here(built: nlp.Built, p, lbx, ubx, x0) -> Outcome:
     elapsed = time.perf_counter() - started
     stats = built.solve_call.stats()
     status, message = status_of(built.structure.solver, stats)
-    x = solution["x"]
-    f = float(solution["f"][0])
+    x = solution["x"].ravel()
+    f = float(solution["f"][0, 0])
     if not np.all(np.isfinite(x)) or not math.isfinite(f):
         status, message = "invalid-number", message + " (non-finite iterate)"
     return Outcome(x, f, status, message, int(stats.get("iter_count", 0)), elapsed)
