@@ -65,3 +65,24 @@ def test_the_audit_kernel_through_its_buffer_is_the_plain_call():
     plain = np.asarray(kernel.function(args[0], args[1], args[2][None, :], args[3]))
     assert np.array_equal(kernel(*args)[0], plain)
     assert np.all(plain[:2] > 0)
+
+
+def test_threads_each_evaluate_in_their_own_buffer():
+    """A dask worker may run problems in threads of one process: concurrent
+    evaluations of one Buffered must not share its memory."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    solver = ca.nlpsol("s", "ipopt", {"x": x, "p": p, "f": (x - p) ** 4 + ca.sin(x)}, {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes"}})
+    buffered = Buffered(solver)
+    targets = np.linspace(-3.0, 3.0, 24)
+    alone = [buffered.call(x0=0.0, p=t)["x"][0, 0] for t in targets]
+
+    def solve(t):
+        result = buffered.call(x0=0.0, p=t)["x"][0, 0]
+        return result, buffered.stats()["return_status"]
+
+    with ThreadPoolExecutor(4) as pool:
+        together = list(pool.map(solve, np.tile(targets, 4)))
+    assert [r for r, _ in together] == alone * 4
+    assert {s for _, s in together} == {"Solve_Succeeded"}

@@ -2,16 +2,19 @@
 
 A plain call of a CasADi ``Function`` from Python converts every numpy argument
 to a ``DM`` through SWIG's overload dispatch: about 20 us for each argument
-whatever its size, plus 0.05 us an entry (measured here, CasADi 3.7: a
+whatever its size, plus 0.05 us an entry (measured here, CasADi 3.8: a
 606-entry vector 57 us, read in place 4 us). The IPOPT call of a 50-interval
 reach has eight arguments, so its conversions were 0.4 ms of a 5 ms solve.
 ``Function.buffer()`` reads and writes contiguous float64 memory instead;
 :class:`Buffered` wraps it for dense arguments and results, with the same
-numbers bit for bit. It is for one thread at a time (armopt's solves run in
-processes, each with its own copy).
+numbers bit for bit. A buffer holds one evaluation's memory, so each thread
+gets its own (a dask worker may run several problems in threads of one
+process; armopt's own workers are processes).
 """
 
 from __future__ import annotations
+
+import threading
 
 import casadi as ca
 import numpy as np
@@ -35,7 +38,15 @@ class Buffered:
         self.sizes_in = [function.numel_in(i) for i in range(function.n_in())]
         self.rows_in = [function.size1_in(i) for i in range(function.n_in())]
         self.shapes_out = [function.size_out(i) for i in range(function.n_out())]
-        self.buffer, self._evaluate = function.buffer()
+        self._local = threading.local()
+
+    def _pair(self):
+        """This thread's buffer and its evaluation."""
+        try:
+            return self._local.pair
+        except AttributeError:
+            self._local.pair = self.function.buffer()
+            return self._local.pair
 
     def __call__(self, *args) -> list[np.ndarray]:
         if len(args) != len(self.sizes_in):
@@ -43,18 +54,19 @@ class Buffered:
         # The arrays must outlive the evaluation: the buffer holds only their addresses.
         inputs = [_entries(value, size, rows, name) for value, size, rows, name in zip(args, self.sizes_in, self.rows_in, self.names)]
         outputs = [np.empty(rows * cols) for rows, cols in self.shapes_out]
+        buffer, evaluate = self._pair()
         for i, value in enumerate(inputs):
-            self.buffer.set_arg(i, memoryview(value))
+            buffer.set_arg(i, memoryview(value))
         for i, value in enumerate(outputs):
-            self.buffer.set_res(i, memoryview(value))
-        self._evaluate()
+            buffer.set_res(i, memoryview(value))
+        evaluate()
         return [value.reshape((rows, cols), order="F") for value, (rows, cols) in zip(outputs, self.shapes_out)]
 
     def stats(self) -> dict:
-        """The statistics of the last evaluation (a solver's iterations, status).
-        Unlike a plain call's, the function-call counters and times (``n_call_*``,
-        ``t_wall_*``, ``t_proc_*``) add up over the buffer's evaluations."""
-        return self.buffer.stats()
+        """The statistics of this thread's last evaluation (a solver's iterations,
+        status). Unlike a plain call's, the function-call counters and times
+        (``n_call_*``, ``t_wall_*``, ``t_proc_*``) add up over the buffer's evaluations."""
+        return self._pair()[0].stats()
 
     def call(self, **kwargs) -> dict:
         """By argument name, as ``function(**kwargs)``: a missing argument is zero,
