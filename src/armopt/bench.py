@@ -617,8 +617,9 @@ def run_batch_bench(out: Path) -> str:
     text = "### Batch: a sweep of 400 goals, HS N = 50, no figures (wall time includes start-up)\n\n" + _fmt_table(
         ["workers", "problems", "wall [s]", "problems/s", "a worker's time per problem [ms] (wall x workers / problems)", "mean solve [ms]", "per problem / careful solve (basic reach)", "per problem / careful solve (same goals)"],
         [
-            [str(r["jobs"]) + (", jit: false" if r["jit"] is False else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / bare:.2f}", f"{r['wall_s'] / r['problems'] * r['jobs'] / same:.2f}"]
+            [str(r["jobs"]) + (", jit: false" if r["jit"] is False else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{per * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{per / bare:.2f}", f"{per / same:.2f}"]
             for r in rows
+            for per in [r["wall_s"] / r["problems"] * r["jobs"]]  # a worker's time per problem [s]
         ],
     ) + (f"\n\nspeed-up from 1 to 2 workers: {rows[1]['rate'] / rows[0]['rate']:.2f}x. The careful script's IPOPT solve in the same run: "
          f"{bare * 1e3:.1f} ms for the basic reach (median of 15); over the sweep's {goals['count']} reaches (each once, from armopt's end states, "

@@ -38,6 +38,8 @@ class Buffered:
         self.sizes_in = [function.numel_in(i) for i in range(function.n_in())]
         self.rows_in = [function.size1_in(i) for i in range(function.n_in())]
         self.shapes_out = [function.size_out(i) for i in range(function.n_out())]
+        # what :meth:`call` passes for an argument not given (the buffer only reads it)
+        self._defaults = [np.full(size, _DEFAULTS.get(name, 0.0)) for name, size in zip(self.names, self.sizes_in)]
         self._local = threading.local()
 
     def _pair(self):
@@ -71,12 +73,7 @@ class Buffered:
     def call(self, **kwargs) -> dict:
         """By argument name, as ``function(**kwargs)``: a missing argument is zero,
         except that a solver's bounds default to unbounded (as CasADi's own call)."""
-        args = []
-        for name, size in zip(self.names, self.sizes_in):
-            if name in kwargs:
-                args.append(kwargs[name])
-            else:
-                args.append(np.full(size, _DEFAULTS.get(name, 0.0)))
+        args = [kwargs.get(name, default) for name, default in zip(self.names, self._defaults)]
         return dict(zip(self.function.name_out(), self(*args)))
 
 

@@ -262,27 +262,23 @@ def initial_vector(built: "nlp.Built", sample, duration: float, mesh: np.ndarray
     # the 302 block times of a 50-interval Hermite-Simpson NLP).
     blocks = [(c, built.index[name], False) for name, c in built.components.items() if name not in built.aliases]
     blocks += [(built.components[name], idx[None, :], True) for name, idx in built.last.items()]
-    times: dict = {}
-    for component, _, last in blocks:
-        if component.kind == "duration":
-            continue
-        key = (component.offset, last)
-        if key not in times:
-            times[key] = np.array([T]) if last else np.minimum(starts + component.offset * mesh, 1.0) * T
-    for component, idx, _ in blocks:
-        if component.kind == "duration":
-            x0[idx] = T
-    if not times:
-        return x0
-    state, accel, torque = sample(np.concatenate(list(times.values())))
-    rows, start = {}, 0
-    for key, t in times.items():
-        rows[key] = slice(start, start + len(t))
-        start += len(t)
+    timed = []
     for component, idx, last in blocks:
         if component.kind == "duration":
-            continue
-        at = rows[(component.offset, last)]
+            x0[idx] = T
+        else:
+            timed.append((component, idx, (component.offset, last)))
+    if not timed:
+        return x0
+    times: dict = {}
+    for component, _, key in timed:
+        if key not in times:
+            times[key] = np.array([T]) if key[1] else np.minimum(starts + component.offset * mesh, 1.0) * T
+    state, accel, torque = sample(np.concatenate(list(times.values())))
+    ends = np.cumsum([0] + [len(t) for t in times.values()])
+    rows = {key: slice(a, b) for key, a, b in zip(times, ends[:-1], ends[1:])}
+    for component, idx, key in timed:
+        at = rows[key]
         if component.kind == "separation":
             x0[idx] = separation_guess(built.structure, problem, state[at, :2])
         elif component.kind == "state":
@@ -320,7 +316,8 @@ def _inverse_dynamics(arm, q, qd, qdd) -> np.ndarray:
 def _batched_forces(n: int) -> Buffered:
     """:data:`armopt.dynamics.generalized_forces` on n columns as one SX function:
     a third of the time of the Function's own column-wise call (0.1 against
-    0.3 ms at n = 251, the guess of a 50-interval Hermite-Simpson NLP)."""
+    0.3 ms at n = 251; the guess of a 50-interval Hermite-Simpson NLP samples
+    101 times)."""
     q, qd, qdd = (ca.SX.sym(name, 2, n) for name in ("q", "qd", "qdd"))
     p = ca.SX.sym("p", len(dynamics.PARAMETER_NAMES))
     return Buffered(ca.Function("generalized_forces_n", [q, qd, qdd, p], [dynamics.generalized_forces(q, qd, qdd, p)]))
