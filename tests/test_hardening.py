@@ -753,6 +753,36 @@ def test_low_a_full_disk_for_a_result_file_names_it(tmp_path, monkeypatch):
     assert not list(tmp_path.iterdir())  # and no temporary left behind
 
 
+def test_low_result_files_are_ordinary_files_and_an_npz_reads_back_whole(tmp_path, monkeypatch):
+    """The atomic writers name their own temporaries: the files they leave are
+    ordinary ones (the umask decides, as for any file the user makes), an npz
+    made in memory reads back bit for bit, and a failed write leaves nothing."""
+    from armopt import results
+
+    old = os.umask(0o027)
+    try:
+        results.write_text_atomic(tmp_path / "a.csv", "t,q\n0,1\n")
+        arrays = {"t": np.linspace(0.0, 1.0, 7), "coeffs": np.arange(24.0).reshape(2, 3, 4)}
+        results.write_npz_atomic(tmp_path / "p.npz", **arrays)
+    finally:
+        os.umask(old)
+    for name in ("a.csv", "p.npz"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o640
+    with np.load(tmp_path / "p.npz") as data:
+        assert sorted(data.files) == ["coeffs", "t"]
+        assert all(np.array_equal(data[k], v) and data[k].dtype == v.dtype for k, v in arrays.items())
+    assert (tmp_path / "a.csv").read_text() == "t,q\n0,1\n"
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(results.os, "fdopen", full)
+    with pytest.raises(OSError) as info:
+        results.write_npz_atomic(tmp_path / "q.npz", t=np.zeros(3))
+    assert info.value.filename == str(tmp_path / "q.npz")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "p.npz"]  # no temporary left behind
+
+
 def test_low_solve_accepts_a_mapping_or_says_what_it_wants():
     assert as_problem(dict(BASE)).transcription.intervals == 8
     with pytest.raises(ProblemError, match="expected a Problem, a mapping or a path"):

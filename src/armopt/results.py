@@ -8,11 +8,12 @@ JSON ``null`` (and empty CSV cells): never ``NaN``.
 from __future__ import annotations
 
 import csv
+import errno
 import io
+import itertools
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -41,24 +42,39 @@ def _clean(value):
 def write_text_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename. An OSError
     always names ``path`` (a full disk's bare ``No space left on device`` does not)."""
+    write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in its folder and a rename."""
     path = Path(path)
     try:
-        _write_text_atomic(path, text)
+        _write_bytes_atomic(path, data)
     except OSError as error:
         if error.filename:
             raise
         raise OSError(error.errno, error.strerror or str(error), str(path)) from None
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
+_TEMPORARIES = itertools.count()
+
+
+def _write_bytes_atomic(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    # The temporary is named here and opened exclusively with mode 0o666, so that
+    # the umask makes it an ordinary file (mkstemp's is private: it needed a chmod).
+    for _ in range(100):
+        temporary = path.parent / f".{path.name}.{os.getpid()}.{next(_TEMPORARIES)}.{os.urandom(3).hex()}.tmp"
+        try:
+            handle = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+            break
+        except FileExistsError:
+            continue
+    else:
+        raise FileExistsError(errno.EEXIST, "no free temporary name", str(path))
     try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes it private; results are ordinary files
-        with os.fdopen(handle, "w", newline="") as stream:
-            stream.write(text)
+        with os.fdopen(handle, "wb") as stream:
+            stream.write(data)
         os.replace(temporary, path)
     except BaseException:
         try:
@@ -81,9 +97,10 @@ def csv_text(header: list[str], rows) -> str:
     return buffer.getvalue()
 
 
-def _angle_extent(plan: Plan) -> list:
-    """``[[q1 lowest, q1 highest], [q2 lowest, q2 highest]]`` [rad] along the state polynomial."""
-    q = plan.trajectory.state(plan.trajectory.sample(10))[:, :2]
+def _angle_extent(plan: Plan, t: np.ndarray | None = None) -> list:
+    """``[[q1 lowest, q1 highest], [q2 lowest, q2 highest]]`` [rad] along the state
+    polynomial at ``t`` (default: :meth:`Trajectory.sample` of 10 an interval)."""
+    q = plan.trajectory.state(plan.trajectory.sample(10) if t is None else t)[:, :2]
     return [[float(q[:, i].min()), float(q[:, i].max())] for i in range(2)]
 
 
@@ -91,6 +108,8 @@ def summary(plan: Plan) -> dict:
     """The fields of ``summary.json`` (docs/interface: name, status, success, cost, ...)."""
     problem = plan.problem
     audit = plan.audit
+    ends_xy = problem.arm.fk_many(np.vstack([plan.q[0], plan.q[-1]])).tolist()  # one call for both
+    dense = plan.trajectory.sample(10)
     return {
         **_phases_summary(plan),
         "name": problem.name,
@@ -113,8 +132,8 @@ def summary(plan: Plan) -> dict:
         "actuation": problem.arm.actuation,
         "arm": {"lengths": list(problem.arm.lengths), "masses": list(problem.arm.masses), "gravity": problem.arm.gravity, "link_radius": list(problem.arm.link_radius),
                 "payload": {"mass": problem.arm.payload[0], "inertia": problem.arm.payload[1]}},
-        "start_xy": problem.arm.fk(plan.q[0]).tolist(),
-        "goal_xy": problem.arm.fk(plan.q[-1]).tolist(),
+        "start_xy": ends_xy[0],
+        "goal_xy": ends_xy[1],
         "max_defect": audit.max_defect if audit else None,
         "max_violation": audit.max_violation if audit else None,
         "violations": audit.violations if audit else {},
@@ -136,10 +155,10 @@ def summary(plan: Plan) -> dict:
         "units": {"local_error": "rad", "replay_error": "rad", "replay_velocity_error": "rad/s", "tolerance": "rad",
                   "violations": dict(UNITS), "peak_torque_rate": "N m/s", "angle_extent": "rad"},
         "refinement": plan.refinement,
-        "peak_torque": np.abs(plan.trajectory.torque(plan.trajectory.sample(10))).max(axis=0).tolist(),
+        "peak_torque": np.abs(plan.trajectory.torque(dense)).max(axis=0).tolist(),
         # the largest |d tau_i / dt| of the torque polynomials [N m/s], and each angle's extent [rad] along the plan
         "peak_torque_rate": np.abs(torque_rates(plan.trajectory)).max(axis=0).tolist(),
-        "angle_extent": _angle_extent(plan),
+        "angle_extent": _angle_extent(plan, dense),
         "start_q": plan.q[0].tolist(),
         "goal_q": plan.q[-1].tolist(),
         "turn": list(plan.winding),
@@ -188,21 +207,15 @@ def write_plan(plan: Plan, folder: Path, extra: dict | None = None) -> dict:
 
 # ---------------------------------------------------------------------- arrays (.npz)
 def write_npz_atomic(path: Path, **arrays) -> Path:
-    """``numpy.savez`` to a temporary name, renamed into place. Uncompressed: a
-    plan's arrays (floats) compress by 7% (14.4 against 13.3 kB at N = 50) for
-    three times the writing time, which a batch pays for every problem."""
+    """``numpy.savez`` made in memory and written atomically (:func:`write_bytes_atomic`).
+    Uncompressed: a plan's arrays (floats) compress by 7% (14.4 against 13.3 kB
+    at N = 50) for three times the writing time, which a batch pays for every
+    problem. In memory: the zip archive's many small writes to a file took 0.37
+    ms a plan, 0.14 ms to a buffer."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
-    os.close(handle)
-    try:
-        np.savez(temporary, **arrays)
-        os.chmod(temporary, 0o644)
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    write_bytes_atomic(path, buffer.getvalue())
     return path
 
 
