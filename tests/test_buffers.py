@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from armopt import audit, bench, localsolve, nlp, search
+from armopt import Arm, audit, bench, dynamics, localsolve, nlp, search
 from armopt.buffers import Buffered
 
 
@@ -65,6 +65,14 @@ def test_the_audit_kernel_through_its_buffer_is_the_plain_call():
     plain = np.asarray(kernel.function(args[0], args[1], args[2][None, :], args[3]))
     assert np.array_equal(kernel(*args)[0], plain)
     assert np.all(plain[:2] > 0)
+
+
+def test_the_arms_forward_kinematics_through_its_buffer_is_the_plain_call():
+    arm = Arm(lengths=(0.7, 1.3), masses=(1.0, 2.0), payload=(0.5, 0.01))
+    for q in np.random.default_rng(3).normal(0.0, 3.0, (200, 2)):
+        got = arm.fk(q)
+        assert got.shape == (2,) and np.array_equal(got, np.asarray(dynamics.fk(q, arm.parameters)).ravel())
+    assert np.array_equal(arm.fk([0.3, 1.1]), arm.fk_many([[0.3, 1.1]])[0])  # a list, and the column-wise call
 
 
 def test_threads_each_evaluate_in_their_own_buffer():

@@ -17,6 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from . import dynamics
+from .buffers import Buffered
 from .errors import UnreachableError
 
 ELBOWS = ("positive", "negative")
@@ -35,6 +36,12 @@ def _vector(value, name: str, size: int = 2) -> np.ndarray:
 
 def _column(dm) -> np.ndarray:
     return np.asarray(dm, dtype=float).reshape(-1)
+
+
+#: :data:`armopt.dynamics.fk` through a function buffer (bit for bit the same):
+#: a plain call converts its two arguments for about 25 us, and every problem
+#: a batch reads asks it twice (its end points' tips) before it is solved.
+_FK = Buffered(dynamics.fk)
 
 
 @dataclass(frozen=True)
@@ -122,7 +129,7 @@ class Arm:
     # ------------------------------------------------------------------ kinematics
     def fk(self, q: Sequence[float]) -> np.ndarray:
         """End-effector position (x, y) [m] of absolute angles q [rad] (docs/model.md eq. (FK))."""
-        return _column(dynamics.fk(_vector(q, "q"), self.parameters))
+        return _FK(_vector(q, "q"), self.parameters)[0].reshape(-1)
 
     def fk_many(self, q) -> np.ndarray:
         """End-effector positions of many configurations: q shape (n, 2) -> (n, 2) [m]."""
