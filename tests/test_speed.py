@@ -57,6 +57,17 @@ def test_the_careful_script_over_a_sweeps_goals_solves_armopts_problems():
     assert summary["count"] == 4 and summary["converged"] == 4 and summary["mean_s"] > 0
 
 
+def test_the_batch_bench_sets_each_row_against_the_careful_runs_around_it(tmp_path):
+    """The machine's speed drifts within a run: the careful script's reference is
+    measured before each batch and after the last, and each row is set against
+    the two measurements around it, not against one taken minutes away."""
+    rows, bare, goals = bench.batch_throughput(goals_per_axis=2)
+    assert len(goals) == len(rows) + 1 and bare > 0
+    for row, before, after in zip(rows, goals[:-1], goals[1:]):
+        assert row["problems"] == before["count"] == 4
+        assert row["careful_s"] == pytest.approx((before["mean_s"] + after["mean_s"]) / 2, rel=1e-12)
+
+
 def test_the_initial_vector_samples_every_block_in_one_call():
     problem = make_problem(transcription={"method": "radau", "intervals": 7, "degree": 3, "dynamics": "implicit"})
     built = nlp.build(structure_of(problem, "ipopt"))

@@ -526,14 +526,17 @@ def batch_throughput(goals_per_axis=20):
     functions interpreted (``jit: false``); in the same run the careful
     script's IPOPT solve (:data:`CAREFUL_SCRIPT`) of the basic reach (median
     of 15) and of the sweep's own reaches (each once, on one build, from the
-    same end states as armopt's: ``careful_goals``)."""
+    same end states as armopt's: ``careful_goals``), before each batch and after
+    the last: each row's reference (``careful_s``) is the mean of the two around
+    it, since this machine's speed drifts within a run (the script's mean over
+    the 400 reaches measured 8.2 to 9.5 ms in runs minutes apart)."""
     import tempfile
 
     import yaml
 
     from .batch import Options, run_batch
 
-    rows = []
+    rows, goals = [], []
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         runs = [(1, "auto"), (2, "auto")] + ([(2, False)] if nlp.has_compiler() else [])
@@ -552,12 +555,16 @@ def batch_throughput(goals_per_axis=20):
             path.write_text(yaml.safe_dump(spec))
             if not rows:
                 ends = _sweep_ends(path, spec)
+            goals.append(careful_goals(ends))
             result = run_batch([path], folder / f"j{jobs}{jit}", jobs=jobs, options=Options(), progress=False, figures=False)
             n = result.counts["solved"] + result.counts["failed"]
             solve = sum(float(r["solve_time_s"]) for r in result.rows if r.get("solve_time_s") not in (None, "")) / max(n, 1)
             rows.append({"jobs": jobs, "jit": jit, "problems": n, "wall_s": result.wall_time_s, "rate": n / result.wall_time_s, "mean_solve_s": solve})
+    goals.append(careful_goals(ends))
+    for row, before, after in zip(rows, goals[:-1], goals[1:]):
+        row["careful_s"] = (before["mean_s"] + after["mean_s"]) / 2
     _, careful_solves, _, _ = careful_script(50, repeats=15)
-    return rows, float(np.median(careful_solves)), careful_goals(ends)
+    return rows, float(np.median(careful_solves)), goals
 
 
 def _sweep_ends(path: Path, spec: dict) -> list:
@@ -613,18 +620,21 @@ def plot_accuracy(rows, path: Path):
 
 def run_batch_bench(out: Path) -> str:
     rows, bare, goals = batch_throughput()
-    same = goals["mean_s"]
     text = "### Batch: a sweep of 400 goals, HS N = 50, no figures (wall time includes start-up)\n\n" + _fmt_table(
-        ["workers", "problems", "wall [s]", "problems/s", "a worker's time per problem [ms] (wall x workers / problems)", "mean solve [ms]", "per problem / careful solve (basic reach)", "per problem / careful solve (same goals)"],
+        ["workers", "problems", "wall [s]", "problems/s", "a worker's time per problem [ms] (wall x workers / problems)", "mean solve [ms]",
+         "per problem / careful solve (basic reach)", "careful solve, same goals, around this row [ms]", "per problem / careful solve (same goals)"],
         [
-            [str(r["jobs"]) + (", jit: false" if r["jit"] is False else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{per * 1e3:.1f}", f"{r['mean_solve_s'] * 1e3:.1f}", f"{per / bare:.2f}", f"{per / same:.2f}"]
+            [str(r["jobs"]) + (", jit: false" if r["jit"] is False else ""), str(r["problems"]), f"{r['wall_s']:.2f}", f"{r['rate']:.1f}", f"{per * 1e3:.1f}",
+             f"{r['mean_solve_s'] * 1e3:.1f}", f"{per / bare:.2f}", f"{r['careful_s'] * 1e3:.1f}", f"{per / r['careful_s']:.2f}"]
             for r in rows
             for per in [r["wall_s"] / r["problems"] * r["jobs"]]  # a worker's time per problem [s]
         ],
     ) + (f"\n\nspeed-up from 1 to 2 workers: {rows[1]['rate'] / rows[0]['rate']:.2f}x. The careful script's IPOPT solve in the same run: "
-         f"{bare * 1e3:.1f} ms for the basic reach (median of 15); over the sweep's {goals['count']} reaches (each once, from armopt's end states, "
-         f"on one build) {same * 1e3:.1f} ms mean, {goals['median_s'] * 1e3:.1f} ms median, {goals['iterations']:.1f} iterations mean, "
-         f"{goals['converged']} converged. armopt's wall time also holds what the script does not do: the audit, the mesh refinement to the "
+         f"{bare * 1e3:.1f} ms for the basic reach (median of 15); over the sweep's {goals[0]['count']} reaches (each once, from armopt's end states, "
+         f"on one build), measured before each batch and after the last: "
+         f"{', '.join(format(g['mean_s'] * 1e3, '.1f') for g in goals)} ms mean (each row against the mean of the two around it), "
+         f"{goals[0]['median_s'] * 1e3:.1f} ms median, {goals[0]['iterations']:.1f} iterations mean, "
+         f"{goals[0]['converged']} converged. armopt's wall time also holds what the script does not do: the audit, the mesh refinement to the "
          "tolerance where N = 50 misses it, and three files a problem.\n")
     out.mkdir(parents=True, exist_ok=True)
     (out / "batch_bench.md").write_text(text)
