@@ -52,8 +52,8 @@ def test_a_compiled_library_gives_casadis_numbers_bit_for_bit_and_is_compiled_on
 def test_a_changed_function_gets_a_library_of_its_own(tmp_path):
     one = _stage_functions(make_problem())
     other = _stage_functions(make_problem(limits={"velocity": [5, 5]}))
-    assert compiled.library_path(compiled.source(one), tmp_path) != compiled.library_path(compiled.source(other), tmp_path)
-    assert compiled.library_path(compiled.source(one), tmp_path) == compiled.library_path(compiled.source(_stage_functions(make_problem())), tmp_path)
+    assert compiled.library_path(one, tmp_path) != compiled.library_path(other, tmp_path)
+    assert compiled.library_path(one, tmp_path) == compiled.library_path(_stage_functions(make_problem()), tmp_path)
 
 
 def test_a_failing_compiler_leaves_the_functions_as_they_are_and_is_not_asked_again(tmp_path, monkeypatch):
@@ -174,7 +174,7 @@ def test_a_damaged_library_is_compiled_again_never_loaded(tmp_path, monkeypatch,
     process that maps it: its record does not match, so it is compiled again."""
     functions = _stage_functions(make_problem(limits={"angles": [[-4, 4], [-5, 5]]}))
     code = compiled.source(functions)
-    target = compiled.library_path(code, tmp_path)
+    target = compiled.library_path(functions, tmp_path)
     compiled._compile(code, target)  # compiled, not loaded by this process
     assert compiled._intact(target)
     if damage == "truncated":
@@ -218,3 +218,25 @@ def test_auto_does_not_compile_where_the_cache_cannot_be_written(tmp_path, monke
     monkeypatch.setattr(os, "access", lambda path, mode: not str(path).startswith(str(locked)))
     assert not compiled.available() and not compiles(make_problem())
     compiled._writable.cache_clear()
+
+
+@needs_cc
+def test_one_function_is_looked_up_once_a_process_and_cache_folder(tmp_path, monkeypatch):
+    """The audit maps one interval's kernel over every mesh size it meets: the
+    library is looked up (its key made from the function) once, not per size."""
+    import casadi as ca
+
+    monkeypatch.setattr(compiled, "_ONE", {})
+    monkeypatch.setenv("ARMOPT_CACHE_DIR", str(tmp_path / "a"))
+    x = ca.SX.sym("x", 3)
+    f = ca.Function("one_test", [x], [ca.sin(x) * x[0] + ca.sum1(x)])
+    calls = []
+    real = compiled.compiled
+    monkeypatch.setattr(compiled, "compiled", lambda functions, folder=None: calls.append(folder) or real(functions, folder))
+    first, second = compiled.one(f), compiled.one(f)
+    assert len(calls) == 1 and first is second and first is not f
+    args = np.array([0.3, -1.2, 2.0])
+    assert np.array_equal(np.asarray(first(args)), np.asarray(f(args)))
+    monkeypatch.setenv("ARMOPT_CACHE_DIR", str(tmp_path / "b"))  # another cache folder is looked up in its own right
+    compiled.one(f)
+    assert len(calls) == 2 and list((tmp_path / "b").glob("armopt-stage-*.so"))

@@ -9,9 +9,11 @@ libraries serve every problem: each is compiled once, into a cache folder,
 and loaded (under a millisecond) by every later build, in this process or any
 other.
 
-The library's name is a hash of its C source, the compiler, its flags, the
-machine and the CasADi version, so a changed model or transcription gets a
-library of its own and a stale one is never loaded. It is written under a
+The library's name is a hash of its functions' serialised form (CasADi's own
+exact description of each expression graph, 3x quicker to make than the C
+source, which only a compile needs), the compiler, its flags, the machine and
+the CasADi version, so a changed model or transcription gets a library of its
+own and a stale one is never loaded. It is written under a
 temporary name, flushed to disk and renamed into place, with a record of its
 own hash beside it, so processes compiling the same library at once (a
 batch's workers) do not see each other's half-written files, and a library
@@ -131,8 +133,16 @@ def source(functions: list[ca.Function]) -> str:
     return generator.dump()
 
 
-def library_path(code: str, folder: Path) -> Path:
-    key = "\0".join([code, compiler(), " ".join(FLAGS), platform.system(), platform.machine(), ca.__version__])
+def library_path(functions: list[ca.Function], folder: Path) -> Path:
+    """Where the library of ``functions`` is kept in ``folder``. Named by their
+    serialised form: the C source the name once hashed took 22 of a first
+    solve's 91 ms to generate (the audit's kernel alone 15 ms, 5.5 serialised),
+    which every fresh process and batch worker paid before loading a library."""
+    digest = hashlib.sha256()
+    for function in functions:
+        digest.update(function.serialize().encode())
+        digest.update(b"\0")
+    key = "\0".join([digest.hexdigest(), compiler(), " ".join(FLAGS), platform.system(), platform.machine(), ca.__version__])
     return folder / f"armopt-stage-{hashlib.sha256(key.encode()).hexdigest()[:24]}.so"
 
 
@@ -200,8 +210,7 @@ def compiled(functions: list[ca.Function], folder: Path | None = None) -> list[c
     folder = cache_dir() if folder is None else folder
     if folder is None or not has_compiler() or failed():
         return None
-    code = source(functions)
-    target = library_path(code, folder)
+    target = library_path(functions, folder)
     try:
         if _intact(target):
             try:
@@ -209,7 +218,7 @@ def compiled(functions: list[ca.Function], folder: Path | None = None) -> list[c
             except OSError:
                 pass
         else:
-            _compile(code, target)
+            _compile(source(functions), target)
             _prune(folder)
         return [ca.external(f.name(), str(target)) for f in functions]
     except CompileError as error:
@@ -220,11 +229,23 @@ def compiled(functions: list[ca.Function], folder: Path | None = None) -> list[c
         return None
 
 
+#: :func:`one`'s results in this process, by the function's id and the cache folder
+#: (each with its function, so that the id stays its own)
+_ONE: dict = {}
+
+
 def one(function: ca.Function) -> ca.Function:
     """``function`` compiled (:func:`compiled`) where that can be done here,
-    else as it is: the same numbers either way."""
-    loaded = compiled([function])
-    return function if loaded is None else loaded[0]
+    else as it is: the same numbers either way. Asked once a process for each
+    function: the audit maps one interval's kernel over every mesh size a
+    refinement or a search meets, and each lookup makes its key (5 ms)."""
+    key = (id(function), str(cache_dir()))
+    if key not in _ONE:
+        loaded = compiled([function])
+        while len(_ONE) >= 64:
+            _ONE.pop(next(iter(_ONE)))
+        _ONE[key] = (function, function if loaded is None else loaded[0])
+    return _ONE[key][1]
 
 
 def _prune(folder: Path, keep: int | None = None) -> None:
