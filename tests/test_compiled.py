@@ -240,3 +240,13 @@ def test_one_function_is_looked_up_once_a_process_and_cache_folder(tmp_path, mon
     monkeypatch.setenv("ARMOPT_CACHE_DIR", str(tmp_path / "b"))  # another cache folder is looked up in its own right
     compiled.one(f)
     assert len(calls) == 2 and list((tmp_path / "b").glob("armopt-stage-*.so"))
+    # A function that could not be compiled is not remembered as such: asked again once it can be.
+    monkeypatch.setenv("ARMOPT_CACHE_DIR", str(tmp_path / "c"))
+    monkeypatch.setattr(compiled, "_FAILED", {})
+    monkeypatch.setenv("CC", "false")
+    with pytest.warns(UserWarning, match="false failed"):
+        assert compiled.one(f) is f
+    monkeypatch.delenv("CC")
+    monkeypatch.setattr(compiled, "_FAILED", {})
+    again = compiled.one(f)
+    assert again is not f and np.array_equal(np.asarray(again(args)), np.asarray(f(args)))

@@ -773,13 +773,35 @@ def test_low_result_files_are_ordinary_files_and_an_npz_reads_back_whole(tmp_pat
         assert all(np.array_equal(data[k], v) and data[k].dtype == v.dtype for k, v in arrays.items())
     assert (tmp_path / "a.csv").read_text() == "t,q\n0,1\n"
 
-    def full(*args, **kwargs):
-        raise OSError(errno.ENOSPC, "No space left on device")
+    real_fdopen, real_open = os.fdopen, os.open
 
-    monkeypatch.setattr(results.os, "fdopen", full)
+    class Full:  # a stream whose write fails as on a full disk, closed as the real one is
+        def __init__(self, handle, mode):
+            self.stream = real_fdopen(handle, mode)
+
+        def write(self, data):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.stream.close()
+
+    monkeypatch.setattr(results.os, "fdopen", Full)
     with pytest.raises(OSError) as info:
         results.write_npz_atomic(tmp_path / "q.npz", t=np.zeros(3))
-    assert info.value.filename == str(tmp_path / "q.npz")
+    assert info.value.filename == str(tmp_path / "q.npz") and info.value.errno == errno.ENOSPC
+    monkeypatch.setattr(results.os, "fdopen", real_fdopen)
+
+    def refused(name, *args, **kwargs):  # the temporary cannot be made: the error names the file asked for
+        raise PermissionError(errno.EACCES, "Permission denied", str(name))
+
+    monkeypatch.setattr(results.os, "open", refused)
+    with pytest.raises(OSError) as info:
+        results.write_text_atomic(tmp_path / "r.csv", "x\n")
+    assert info.value.filename == str(tmp_path / "r.csv")
+    monkeypatch.setattr(results.os, "open", real_open)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "p.npz"]  # no temporary left behind
 
 

@@ -4,6 +4,7 @@ reference agreeing with armopt, one sampling call for the whole initial vector.
 
 import dataclasses
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -57,15 +58,34 @@ def test_the_careful_script_over_a_sweeps_goals_solves_armopts_problems():
     assert summary["count"] == 4 and summary["converged"] == 4 and summary["mean_s"] > 0
 
 
-def test_the_batch_bench_sets_each_row_against_the_careful_runs_around_it(tmp_path):
+def test_the_batch_bench_sets_each_row_against_the_careful_runs_around_it(monkeypatch):
     """The machine's speed drifts within a run: the careful script's reference is
-    measured before each batch and after the last, and each row is set against
-    the two measurements around it, not against one taken minutes away."""
+    measured before each batch and after the last (after a discarded warm-up),
+    and each row is set against the two measurements around it."""
+    import armopt.batch
+
+    calls = []
+
+    def careful(ends):
+        calls.append("careful")
+        return {"count": len(ends), "mean_s": 0.001 * len(calls), "median_s": 0.001, "iterations": 7.0, "converged": len(ends)}
+
+    def batch(paths, out, jobs, **kwargs):
+        calls.append(f"batch {jobs}")
+        rows = [{"solve_time_s": 0.005}] * 4
+        return SimpleNamespace(counts={"solved": 4, "failed": 0}, rows=rows, wall_time_s=0.1)
+
+    monkeypatch.setattr(bench, "careful_goals", careful)
+    monkeypatch.setattr(armopt.batch, "run_batch", batch)
+    monkeypatch.setattr(bench, "careful_script", lambda intervals, repeats: (None, [0.004], None, None))
     rows, bare, goals = bench.batch_throughput(goals_per_axis=2)
-    assert len(goals) == len(rows) + 1 and bare > 0
+    batches = [c for c in calls if c.startswith("batch")]
+    assert calls == ["careful"] + [c for b in batches for c in ("careful", b)] + ["careful"]
+    assert len(goals) == len(rows) + 1 and len(rows) == len(batches) >= 2 and bare == 0.004
     for row, before, after in zip(rows, goals[:-1], goals[1:]):
-        assert row["problems"] == before["count"] == 4
         assert row["careful_s"] == pytest.approx((before["mean_s"] + after["mean_s"]) / 2, rel=1e-12)
+    # the calls' positions (the warm-up first, then one before each batch and after the last): the warm-up is not one of them
+    assert [g["mean_s"] for g in goals] == pytest.approx([0.002 * k for k in range(1, len(rows) + 2)])
 
 
 def test_the_initial_vector_samples_every_block_in_one_call():

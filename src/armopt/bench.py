@@ -527,9 +527,10 @@ def batch_throughput(goals_per_axis=20):
     script's IPOPT solve (:data:`CAREFUL_SCRIPT`) of the basic reach (median
     of 15) and of the sweep's own reaches (each once, on one build, from the
     same end states as armopt's: ``careful_goals``), before each batch and after
-    the last: each row's reference (``careful_s``) is the mean of the two around
-    it, since this machine's speed drifts within a run (the script's mean over
-    the 400 reaches measured 8.2 to 9.5 ms in runs minutes apart)."""
+    the last (after one discarded pass): each row's reference (``careful_s``)
+    is the mean of the two around it, since this machine's speed drifts within
+    a run (the script's mean over the 400 reaches measured 8.2 to 9.5 ms in
+    runs minutes apart)."""
     import tempfile
 
     import yaml
@@ -555,6 +556,7 @@ def batch_throughput(goals_per_axis=20):
             path.write_text(yaml.safe_dump(spec))
             if not rows:
                 ends = _sweep_ends(path, spec)
+                careful_goals(ends)  # discarded: the first pass warms IPOPT up, as the batches before the later ones do
             goals.append(careful_goals(ends))
             result = run_batch([path], folder / f"j{jobs}{jit}", jobs=jobs, options=Options(), progress=False, figures=False)
             n = result.counts["solved"] + result.counts["failed"]
@@ -633,7 +635,7 @@ def run_batch_bench(out: Path) -> str:
          f"{bare * 1e3:.1f} ms for the basic reach (median of 15); over the sweep's {goals[0]['count']} reaches (each once, from armopt's end states, "
          f"on one build), measured before each batch and after the last: "
          f"{', '.join(format(g['mean_s'] * 1e3, '.1f') for g in goals)} ms mean (each row against the mean of the two around it), "
-         f"{goals[0]['median_s'] * 1e3:.1f} ms median, {goals[0]['iterations']:.1f} iterations mean, "
+         f"{np.median([g['median_s'] for g in goals]) * 1e3:.1f} ms median, {goals[0]['iterations']:.1f} iterations mean, "
          f"{goals[0]['converged']} converged. armopt's wall time also holds what the script does not do: the audit, the mesh refinement to the "
          "tolerance where N = 50 misses it, and three files a problem.\n")
     out.mkdir(parents=True, exist_ok=True)

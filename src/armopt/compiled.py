@@ -37,6 +37,7 @@ import hashlib
 import os
 import platform
 import shutil
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -48,6 +49,8 @@ import casadi as ca
 #: jit defaults); no -ffast-math and no fused multiply-adds, so the results are
 #: CasADi's own, bit for bit, on any machine.
 FLAGS = ("-O1", "-ffp-contract=off", "-shared", "-fPIC")
+#: what a library links against (after its source on the command line)
+LIBRARIES = ("-lm",)
 #: gcc's time limit for one library [s]: a bound on every step of a build
 COMPILE_TIMEOUT_S = 120.0
 #: libraries kept in the cache folder; past this the least recently used go
@@ -125,9 +128,14 @@ def _cache_dir(given: str | None, xdg: str | None, home: str | None) -> Path | N
     return folder if folder.is_absolute() else None
 
 
+#: how :func:`source` generates a library's code, part of its name (a change of
+#: these must not load a library generated the old way)
+GENERATOR = ("armopt_stage", (("with_header", False),))
+
+
 def source(functions: list[ca.Function]) -> str:
     """The C source of ``functions``, one library."""
-    generator = ca.CodeGenerator("armopt_stage", {"with_header": False})
+    generator = ca.CodeGenerator(GENERATOR[0], dict(GENERATOR[1]))
     for function in functions:
         generator.add(function)
     return generator.dump()
@@ -142,7 +150,8 @@ def library_path(functions: list[ca.Function], folder: Path) -> Path:
     for function in functions:
         digest.update(function.serialize().encode())
         digest.update(b"\0")
-    key = "\0".join([digest.hexdigest(), compiler(), " ".join(FLAGS), platform.system(), platform.machine(), ca.__version__])
+    key = "\0".join([digest.hexdigest(), repr(GENERATOR), compiler(), " ".join(FLAGS), " ".join(LIBRARIES), platform.system(), platform.machine(),
+                     ca.__version__])
     return folder / f"armopt-stage-{hashlib.sha256(key.encode()).hexdigest()[:24]}.so"
 
 
@@ -183,7 +192,7 @@ def _compile(code: str, target: Path) -> None:
         built = Path(work) / target.name
         try:
             subprocess.run(
-                [*compiler().split(), *FLAGS, str(c_file), "-o", str(built), "-lm"],
+                [*compiler().split(), *FLAGS, str(c_file), "-o", str(built), *LIBRARIES],
                 check=True, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S,
             )
         except subprocess.TimeoutExpired:
@@ -211,14 +220,16 @@ def compiled(functions: list[ca.Function], folder: Path | None = None) -> list[c
     if folder is None or not has_compiler() or failed():
         return None
     target = library_path(functions, folder)
+    intact = _intact(target)
+    code = None if intact else source(functions)  # a generator's error is raised, as a bug of ours
     try:
-        if _intact(target):
+        if intact:
             try:
                 os.utime(target)  # recently used: kept by _prune (a read-only cache is read all the same)
             except OSError:
                 pass
         else:
-            _compile(source(functions), target)
+            _compile(code, target)
             _prune(folder)
         return [ca.external(f.name(), str(target)) for f in functions]
     except CompileError as error:
@@ -229,23 +240,31 @@ def compiled(functions: list[ca.Function], folder: Path | None = None) -> list[c
         return None
 
 
-#: :func:`one`'s results in this process, by the function's id and the cache folder
-#: (each with its function, so that the id stays its own)
+#: :func:`one`'s loaded functions in this process, by the function's id, the
+#: cache folder and the compiler (each with its function, so that the id stays its own)
 _ONE: dict = {}
+_ONE_LOCK = threading.Lock()
 
 
 def one(function: ca.Function) -> ca.Function:
     """``function`` compiled (:func:`compiled`) where that can be done here,
-    else as it is: the same numbers either way. Asked once a process for each
-    function: the audit maps one interval's kernel over every mesh size a
-    refinement or a search meets, and each lookup makes its key (5 ms)."""
-    key = (id(function), str(cache_dir()))
-    if key not in _ONE:
-        loaded = compiled([function])
+    else as it is: the same numbers either way. A library once loaded is kept
+    for the process: the audit maps one interval's kernel over every mesh size
+    a refinement or a search meets, and each lookup makes its key (5 ms). Where
+    it could not be compiled, it is asked again (a failed compiler is not)."""
+    key = (id(function), str(cache_dir()), compiler())
+    with _ONE_LOCK:
+        entry = _ONE.get(key)
+    if entry is not None:
+        return entry[1]
+    loaded = compiled([function])
+    if loaded is None:
+        return function
+    with _ONE_LOCK:
         while len(_ONE) >= 64:
             _ONE.pop(next(iter(_ONE)))
-        _ONE[key] = (function, function if loaded is None else loaded[0])
-    return _ONE[key][1]
+        _ONE[key] = (function, loaded[0])
+    return loaded[0]
 
 
 def _prune(folder: Path, keep: int | None = None) -> None:

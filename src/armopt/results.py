@@ -46,13 +46,15 @@ def write_text_atomic(path: Path, text: str) -> None:
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in its folder and a rename."""
+    """Write ``data`` to ``path`` through a temporary file in its folder and a
+    rename. An OSError names ``path``, not the temporary (which is removed)."""
     path = Path(path)
     try:
         _write_bytes_atomic(path, data)
     except OSError as error:
-        if error.filename:
-            raise
+        named = Path(error.filename) if error.filename else None
+        if named is not None and not (named.parent == path.parent and named.name.startswith(f".{path.name}.") and named.suffix == ".tmp"):
+            raise  # it names a file of the user's (a folder that cannot be made)
         raise OSError(error.errno, error.strerror or str(error), str(path)) from None
 
 
@@ -73,7 +75,12 @@ def _write_bytes_atomic(path: Path, data: bytes) -> None:
     else:
         raise FileExistsError(errno.EEXIST, "no free temporary name", str(path))
     try:
-        with os.fdopen(handle, "wb") as stream:
+        try:
+            stream = os.fdopen(handle, "wb")
+        except BaseException:
+            os.close(handle)
+            raise
+        with stream:
             stream.write(data)
         os.replace(temporary, path)
     except BaseException:
