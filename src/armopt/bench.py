@@ -529,7 +529,7 @@ def batch_throughput(goals_per_axis=20):
     same end states as armopt's: ``careful_goals``), before each batch and after
     the last (after one discarded pass): each row's reference (``careful_s``)
     is the mean of the two around it, since this machine's speed drifts within
-    a run (the script's mean over the 400 reaches measured 8.2 to 9.5 ms in
+    a run (the script's mean over the 400 reaches measured 8.2 to 10.0 ms in
     runs minutes apart)."""
     import tempfile
 
