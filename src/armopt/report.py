@@ -97,7 +97,7 @@ def describe_plan(plan, folder=None) -> str:
         )
         if audit.contact is not None:
             lines.append(f"  smallest clearance from the obstacles: {audit.contact.describe()}")
-        if plan.refinement and len(plan.refinement["meshes"]) > 1:
+        if refined:
             meshes = plan.refinement["meshes"]
             # a count repeated is the same count with its points moved (no new NLP)
             counts = " -> ".join(str(m["intervals"]) + (" (points moved)" if i and m["intervals"] == meshes[i - 1]["intervals"] else "")

@@ -52,8 +52,7 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
     try:
         _write_bytes_atomic(path, data)
     except OSError as error:
-        named = Path(error.filename) if error.filename else None
-        if named is not None and not (named.parent == path.parent and named.name.startswith(f".{path.name}.") and named.suffix == ".tmp"):
+        if error.filename:
             raise  # it names a file of the user's (a folder that cannot be made)
         raise OSError(error.errno, error.strerror or str(error), str(path)) from None
 
@@ -63,18 +62,20 @@ _TEMPORARIES = itertools.count()
 
 def _write_bytes_atomic(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    # The temporary is named here and opened exclusively with mode 0o666, so that
-    # the umask makes it an ordinary file (mkstemp's is private: it needed a chmod).
-    for _ in range(100):
-        temporary = path.parent / f".{path.name}.{os.getpid()}.{next(_TEMPORARIES)}.{os.urandom(3).hex()}.tmp"
-        try:
-            handle = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
-            break
-        except FileExistsError:
-            continue
-    else:
-        raise FileExistsError(errno.EEXIST, "no free temporary name", str(path))
+    temporary = None
     try:
+        # The temporary is named here and opened exclusively with mode 0o666, so that
+        # the umask makes it an ordinary file (mkstemp's is private: it needed a chmod).
+        for _ in range(100):
+            name = path.parent / f".{path.name}.{os.getpid()}.{next(_TEMPORARIES)}.{os.urandom(3).hex()}.tmp"
+            try:
+                handle = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+            except FileExistsError:
+                continue
+            temporary = name
+            break
+        else:
+            raise FileExistsError(errno.EEXIST, "no free temporary name")
         try:
             stream = os.fdopen(handle, "wb")
         except BaseException:
@@ -83,11 +84,14 @@ def _write_bytes_atomic(path: Path, data: bytes) -> None:
         with stream:
             stream.write(data)
         os.replace(temporary, path)
-    except BaseException:
-        try:
-            os.unlink(temporary)
-        except FileNotFoundError:
-            pass
+    except BaseException as error:
+        if temporary is not None:
+            try:
+                os.unlink(temporary)
+            except FileNotFoundError:
+                pass
+        if isinstance(error, OSError):  # about the temporary, so about ``path``: the caller names it
+            raise OSError(error.errno, error.strerror or str(error)) from None
         raise
 
 
