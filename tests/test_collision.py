@@ -215,7 +215,8 @@ def test_end_effector_collision_reproduces_the_costs_before(key):
         duration=1.2,
         obstacles=[{"center": [0.3, 0.45], "radius": 0.2}, {"center": [-1.0, -1.0], "radius": 0.3}],
         collision="end-effector",
-        transcription={"intervals": 20, "dynamics": "implicit", "refine": False},  # as before issue 12: no mesh refinement
+        # as before issue 12: no mesh refinement, and Hermite-Simpson's midpoints variables
+        transcription={"intervals": 20, "dynamics": "implicit", "refine": False, "form": "separated"},
     )
     guess = Guess("before", 1.2, winding, bump)
     built = nlp.build(structure_of(problem, solver))

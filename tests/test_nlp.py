@@ -23,6 +23,15 @@ CASES = {
         "limits": {"torque": [30, 30], "velocity": [8, 8], "elbow": [-3.0, 3.0]},
     },
     "explicit hermite-simpson": {"transcription": {"method": "hermite-simpson", "intervals": 6, "dynamics": "explicit"}},
+    # a local solve takes Hermite-Simpson compressed (armopt.localsolve.compressed): the other forms too
+    "separated hermite-simpson, free+limits": {
+        "duration": {"free": True, "min": 0.5, "max": 2.0},
+        "cost": {"effort": 1.0, "time": 3.0},
+        "limits": {"torque": [30, 30], "velocity": [8, 8], "elbow": [-3.0, 3.0]},
+        "transcription": {"method": "hermite-simpson", "intervals": 6, "form": "separated"},
+    },
+    "implicit hermite-simpson, compressed": {"transcription": {"method": "hermite-simpson", "intervals": 6, "dynamics": "implicit",
+                                                               "form": "compressed"}},
     "explicit radau, free": {
         "transcription": {"method": "radau", "intervals": 4, "dynamics": "explicit"},
         "duration": {"free": True, "min": 0.5, "max": 2.0},
@@ -41,6 +50,11 @@ CASES = {
             {"shape": "box", "center": [1.3, 0.6], "size": [0.3, 0.2], "angle": 0.4},
             {"shape": "wall", "point": [0.0, -1.1], "normal": [0.1, 1.0]},
         ],
+    },
+    "whole arm, separated": {
+        "arm": {"link_radius": [0.05, 0.03]},
+        "obstacles": [{"center": [0.1, 0.5], "radius": 0.1}, {"shape": "box", "center": [1.3, 0.6], "size": [0.3, 0.2], "angle": 0.4}],
+        "transcription": {"method": "hermite-simpson", "intervals": 6, "form": "separated"},
     },
     "whole arm, trapezoidal, free": {
         "obstacles": [{"center": [0.1, 0.5], "radius": 0.1}, {"shape": "box", "center": [-1.0, -0.6], "size": [0.4, 0.2]}],
@@ -133,3 +147,48 @@ def test_compiling_leaves_no_files_behind(tmp_path, monkeypatch):
     assert sorted(os.listdir(tmp_path)) == ["tmp"]
     assert glob.glob(os.path.join(tempfile.gettempdir(), "armopt-jit-*")) == []
     assert tempfile.gettempdir() == str(scratch)
+
+
+FORM_CASES = {
+    "basic reach": {},
+    "free duration, limits": {
+        "duration": {"free": True, "min": 0.5, "max": 2.0},
+        "cost": {"effort": 1.0, "time": 3.0},
+        "limits": {"torque": [30, 30], "velocity": [8, 8], "elbow": [-3.0, 3.0]},
+    },
+    "whole arm, two obstacles": {
+        "obstacles": [{"center": [0.1, 0.5], "radius": 0.1}, {"shape": "box", "center": [1.3, 0.6], "size": [0.3, 0.2]}],
+    },
+    "implicit dynamics": {"transcription": {"dynamics": "implicit"}},
+}
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
+@pytest.mark.parametrize("case", FORM_CASES, ids=list(FORM_CASES))
+def test_hermite_simpson_compressed_and_separated_are_the_same_nlp(case, solver):
+    """The compressed form (midpoint states the Hermite cubic's expressions) and
+    the separated one (variables held to it by rows) are one NLP in two sets of
+    variables: from the same guess, the same optimum, the same polynomial
+    trajectory; the compressed one has 4 variables and 4 rows an interval fewer."""
+    changes = dict(FORM_CASES[case])
+    transcription = {"intervals": 20, "refine": False, **changes.pop("transcription", {})}
+    plans, sizes = {}, {}
+    for form in ("compressed", "separated"):
+        problem = make_problem(**changes, transcription={**transcription, "form": form})
+        built = nlp.build(structure_of(problem, solver))
+        assert built.structure.compressed == (form == "compressed")
+        lbx, ubx = built.bounds(problem)
+        guess = candidate_guesses(problem, 1)[0]
+        p = built.pack(problem, guess.winding, guess.duration)
+        outcome = run(built, p, lbx, ubx, built.guess_vector(problem, guess))
+        assert outcome.status == "optimal", (form, outcome.message)
+        duration = built.duration(problem, outcome.x)
+        plans[form] = (outcome.f, built.trajectory(outcome.x, p, duration), duration)
+        sizes[form] = (built.nx, len(built.lbg))
+    (f1, one, d1), (f2, two, d2) = plans["compressed"], plans["separated"]
+    assert f1 == pytest.approx(f2, rel=1e-8) and d1 == pytest.approx(d2, rel=1e-7)
+    t = np.linspace(0.0, d1, 97)
+    np.testing.assert_allclose(one.state(t), two.state(t), atol=1e-6)
+    np.testing.assert_allclose(one.torque(t), two.torque(t), atol=1e-5 * (1 + np.abs(two.torque(t)).max()))
+    assert sizes["separated"][0] - sizes["compressed"][0] == 4 * 20
+    assert sizes["separated"][1] - sizes["compressed"][1] == 4 * 20

@@ -7,6 +7,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -275,8 +276,10 @@ def test_the_default_solve_swings_single_segments_and_each_matches_its_own_reach
     assert "phase" in turn and plan.cost < nearest.cost, (turn, plan.cost, nearest.cost)
     chosen = int(turn.split("phase ")[1].split()[0]) - 1
     for i, (segment, (a, b, rest_at), n) in enumerate(zip(plan.phases["segments"], legs, counts)):
+        # in the cycle's form (separated: armopt.localsolve.compressed); from one
+        # guess the compressed form of the same NLP can end in another optimum
         data = {"arm": ARM, "start": {"xy": a, "hold": True}, "goal": {"xy": b, "hold": True}, "duration": 1.0,
-                "transcription": {"intervals": int(n), "refine": False}}
+                "transcription": {"intervals": int(n), "refine": False, "form": "separated"}}
         single_problem = parse_problem(data, source="<test>", default_name="leg")
         k = base_winding(single_problem)[0] + (int(turn.split("turn ")[1]) if i == chosen else 0)  # the leg's class
         single = armopt.solve(single_problem, guess=Guess("leg", 1.0, (k, k)))
@@ -292,6 +295,16 @@ def test_a_plain_reach_builds_the_same_nlp_as_before():
     assert structure == planner.structure_of(plain.with_changes(via=()))
     layout = nlp.Parameters(structure.obstacles, structure.intervals)
     assert all(layout.slices[k].stop == layout.slices[k].start for k in ("junctions", "phase_total", "dwells"))
+
+
+def test_phases_take_hermite_simpson_separated_unless_asked():
+    """``form: auto``: the phases' starts were tuned on the separated form
+    (armopt.localsolve.compressed); a plain reach's local solve is compressed."""
+    via = [{"xy": [0.2, 1.2]}]
+    assert not planner.structure_of(via_problem(via)).compressed
+    assert planner.structure_of(via_problem([])).compressed
+    asked = via_problem(via).with_changes(transcription=replace(via_problem(via).transcription, form="compressed"))
+    assert planner.structure_of(asked).compressed
 
 
 def test_phases_are_solved_locally_and_the_summary_reports_them(tmp_path):

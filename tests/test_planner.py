@@ -1,6 +1,7 @@
 """The planner as optimal control: convergence order, optimality, symmetry, limits."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -59,7 +60,9 @@ def test_accuracy_targets(converged_cost):
     assert abs(radau.cost - converged_cost) / converged_cost < 1e-6
 
 
-def test_nodes_and_interpolant_agree_with_the_nlp_variables(basic):
+@pytest.mark.parametrize("form", ["compressed", "separated"])
+def test_nodes_and_interpolant_agree_with_the_nlp_variables(basic, form):
+    basic = basic.with_changes(transcription=replace(basic.transcription, form=form))
     plan = solve(basic)
     built = nlp.build(armopt.planner.structure_of(basic))
     # The plan's start and goal are the problem's states.
@@ -68,7 +71,10 @@ def test_nodes_and_interpolant_agree_with_the_nlp_variables(basic):
     np.testing.assert_allclose(plan.qd[[0, -1]], 0.0, atol=1e-9)
     # Hermite-Simpson's cubic passes through its own midpoint states.
     mid = plan.trajectory.state(plan.t[:-1] + plan.duration / plan.intervals / 2)
-    assert built.index["xm"].shape == (plan.intervals, 4)
+    if form == "separated":  # the midpoint states are variables, held to the cubic's
+        np.testing.assert_allclose(plan.solution[built.index["xm"]], mid, atol=1e-9)
+    else:  # the midpoint states are the cubic's by construction: no variables
+        assert "xm" not in built.index and built.nx == 8 * plan.intervals + 6  # x, u, u_m a stage and the last x, u
     # ... which satisfy the dynamics: the defect at the collocation points is ~0.
     u = plan.trajectory.torque(plan.t[:-1] + plan.duration / plan.intervals / 2) @ basic.arm.actuation_matrix.T
     rate = plan.trajectory.state_rate(plan.t[:-1] + plan.duration / plan.intervals / 2)

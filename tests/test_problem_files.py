@@ -67,6 +67,8 @@ BAD = [
     (GOOD + "transcription: {method: euler}\n", "transcription.method: expected one of trapezoidal, hermite-simpson, radau"),
     (GOOD + "transcription: {intervals: 2.5}\n", "transcription.intervals: expected a whole number"),
     (GOOD + "transcription: {method: trapezoidal, degree: 3}\n", "transcription.degree: degree goes with method: radau only"),
+    (GOOD + "transcription: {method: radau, form: compressed}\n", "transcription.form: form goes with method: hermite-simpson only"),
+    (GOOD + "transcription: {form: squeezed}\n", "transcription.form: expected one of auto, compressed, separated"),
     (GOOD + "transcription: {jit: yes please}\n", "transcription.jit: expected true, false or auto, got 'yes please'"),
     (GOOD + "limits: {torque: [10, 0]}\n", "limits.torque[1]: must be > 0"),
     (GOOD + "limits: {elbow: [2.0, 1.0]}\n", "limits.elbow: lower bound 2 is above upper bound 1"),

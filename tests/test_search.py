@@ -42,6 +42,22 @@ def test_the_global_search_finds_a_cheaper_class_than_a_local_solve(horizontal, 
     assert found.audit.max_violation <= 1e-9
 
 
+def test_the_search_solves_hermite_simpson_separated_and_a_local_solve_compressed(horizontal, horizontal_global):
+    """``transcription.form: auto`` (armopt.localsolve.compressed): the search's
+    NLPs in the separated form its starts were tuned on, a local solve in the
+    compressed one; a form asked for is kept by both."""
+    from dataclasses import replace
+
+    from armopt.localsolve import structure_of
+
+    assert horizontal.transcription.form == "auto"
+    assert not horizontal_global.structure.compressed
+    assert solve(horizontal, mode="local").structure.compressed
+    assert structure_of(horizontal).compressed and not structure_of(horizontal, searching=True).compressed
+    asked = horizontal.with_changes(transcription=replace(horizontal.transcription, form="compressed"))
+    assert structure_of(asked, searching=True).compressed
+
+
 def test_the_distinct_optima_are_distinct_and_each_passes_the_audit(horizontal, horizontal_global):
     optima = [o for o in horizontal_global.search.optima if o.status in search.SUCCESS]
     assert len(optima) >= 2 and optima[0].verdict == "ok"

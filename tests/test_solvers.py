@@ -63,7 +63,9 @@ def test_a_fatrop_plan_that_fails_its_audit_is_solved_again_with_ipopt():
     plan a one-off solve finds."""
     from conftest import make_problem
 
-    problem = make_problem(goal={"xy": [-0.8, 0.6], "elbow": "negative"}, search={"mode": "local"})
+    # (measured on the separated form; compressed, fatrop's plan from that guess is accurate)
+    problem = make_problem(goal={"xy": [-0.8, 0.6], "elbow": "negative"}, search={"mode": "local"},
+                           transcription={"form": "separated"})
     alone = solve(problem)
     batch = solve(problem, reuse=True)
     assert alone.success and alone.solver == "ipopt"

@@ -148,6 +148,8 @@ class StageLayout:
     next_given: bool
     explicit: bool
     free: bool
+    #: the midpoint state is the scheme's :meth:`~armopt.transcription.Scheme.midpoint_rule`, not a variable
+    midpoint_given: bool = False
 
 
 def stage_layout(structure, scheme: transcription.Scheme) -> StageLayout:
@@ -181,12 +183,16 @@ def stage_layout(structure, scheme: transcription.Scheme) -> StageLayout:
     next_given = not compact and not explicit and scheme.solves_next_node
     if next_given:
         control_parts = [c for c in control_parts if c.name != "xn"]
+    # Compressed Hermite-Simpson: the midpoint state is the scheme's expression.
+    midpoint_given = structure.compressed and scheme.midpoint_rule is not None
+    if midpoint_given:
+        control_parts = [c for c in control_parts if c.name != "xm"]
     state_offsets, n_state = _offsets(state_parts)
     control_offsets, n_stage = _offsets(control_parts, n_state)
     return StageLayout(
         components=components, state_offsets=state_offsets, control_offsets=control_offsets, n_state=n_state,
         n_stage=n_stage, aliases=aliases, next_names=next_names, compact=compact, next_given=next_given,
-        explicit=explicit, free=free,
+        explicit=explicit, free=free, midpoint_given=midpoint_given,
     )
 
 

@@ -54,7 +54,27 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
     return "fatrop" if fits and (starts > 1 or reuse) else "ipopt"
 
 
-def structure_of(problem: Problem, solver: str | None = None, options: tuple = (), expand: bool = False) -> nlp.Structure:
+def compressed(problem: Problem, searching: bool = False) -> bool:
+    """Whether Hermite-Simpson's midpoint states are expressions (``transcription.form``).
+
+    ``auto`` takes the compressed form for a local solve: the same NLP in fewer
+    variables and rows (the basic reach's IPOPT solve 4.8 -> 3.7 to 4.2 ms, the
+    same iterations and optimum; over 400 goals of the basic arm the same plan
+    on 394, cheaper on 5, dearer on 1). The global search (``searching``) and
+    via points or goal sequences keep the separated form their starts were
+    tuned on: from the same start the solver can end in another optimum (from
+    700 turned guesses, 469 the same, 116 cheaper, 115 dearer), and in the
+    compressed form the search lost free_duration_example's best (21.01 against
+    20.26) and the pick-and-place cycle its cheaper swing (460.5 against 352.2)."""
+    form = problem.transcription.form
+    if form == "auto":
+        return not searching and not phases.active(problem)
+    return form == "compressed"
+
+
+def structure_of(problem: Problem, solver: str | None = None, options: tuple = (), expand: bool = False,
+                 searching: bool = False) -> nlp.Structure:
+    """The NLP structure of ``problem``'s own mesh; ``searching``: for the global search (:func:`compressed`)."""
     tr = problem.transcription
     structure = nlp.Structure(
         method=tr.method,
@@ -73,6 +93,7 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         options=options,
         expand=expand,
         dynamics=tr.dynamics,
+        compressed=compressed(problem, searching),
         jit=compiles(problem, expand or phases.active(problem)),
     )
     return phases.structure(problem, structure) if phases.active(problem) else structure
@@ -200,7 +221,10 @@ def coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
     the screen's solver (:func:`armopt.search.screen_solver`; fatrop can spin
     past its iteration limit on wild starts, so the screen's workers are
     stopped at ``coarse_max_wall_s``), a loose tolerance
-    and few iterations: the refinement on the problem's mesh does the polishing."""
+    and few iterations: the refinement on the problem's mesh does the polishing.
+    Hermite-Simpson in ``fine``'s form: separated by default (:func:`compressed`;
+    compressed, 148 of swingup_serial_free's 196 starts converged against 157,
+    and the bench lost three problems' best)."""
     return replace(
         fine,
         intervals=min(fine.intervals, search.coarse_intervals(problem)),

@@ -65,6 +65,11 @@ class Structure:
     #: ``implicit``: accelerations are variables and ``M qdd + c + G = S tau`` holds
     #: at each point; ``explicit``: ``qdd = M^-1 (S tau - c - G)`` is substituted.
     dynamics: str = "explicit"
+    #: Hermite-Simpson in compressed form: each midpoint state is the Hermite
+    #: cubic's, an expression of the interval's ends, not a variable held to it
+    #: by a row (the same NLP in fewer variables and rows; which form a problem
+    #: gets: armopt.localsolve.compressed). No effect on the other schemes.
+    compressed: bool = False
     #: compile the per-stage functions (the hot part of every evaluation) to C
     #: with the system's compiler: ~1 s more to build, solves 1.2x to 1.4x faster.
     jit: bool = False

@@ -233,7 +233,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     :func:`_refined_best`: functions that make their plans, only if asked."""
     started = time.perf_counter()
     fine_solver = choose_solver(problem, solver, starts=1, reuse=reuse)
-    fine = LocalSolve(problem, structure_of(problem, fine_solver, options, expand))
+    fine = LocalSolve(problem, structure_of(problem, fine_solver, options, expand, searching=True))
     coarse = LocalSolve(problem, coarse_structure(problem, fine.structure), hold_first=False, bounded=True)
     rescue = None
     if coarse.structure.solver != "ipopt":  # the plain quintics fatrop misses, on IPOPT
@@ -244,7 +244,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     if fine.structure.solver == "fatrop" and not any(o.status in SUCCESS for o in report.optima):
         # fatrop lost every refinement: IPOPT refines the same coarse optima.
         fallback = "fatrop did not converge; refined again with ipopt"
-        fine = LocalSolve(problem, structure_of(problem, "ipopt", options, expand))
+        fine = LocalSolve(problem, structure_of(problem, "ipopt", options, expand, searching=True))
         report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason, screened=report)
     candidates = [(o.outcome, o.guess) for o in report.optima]
     if warm_start is not None and warm_start.structure == fine.structure and warm_start.solution is not None:

@@ -27,6 +27,8 @@ from .transcription import METHODS
 
 SOLVERS = ("auto", "ipopt", "fatrop")
 DYNAMICS = ("implicit", "explicit")
+#: how Hermite-Simpson holds its midpoint state (armopt.localsolve.compressed)
+FORMS = ("auto", "compressed", "separated")
 CONTROLLER_KINDS = ("virtual-spring", "joint-pd", "computed-torque")
 ENGINES = ("builtin", "mujoco")  # tracking.engine; mujoco is an optional extra
 
@@ -280,6 +282,10 @@ class Transcription:
     degree: int | None = None  # radau only; default 3
     solver: str = "auto"  # auto | ipopt | fatrop (see armopt.planner.choose_solver)
     dynamics: str = "explicit"  # explicit (qdd = M^-1 (S tau - c - G) substituted; the default) | implicit
+    #: Hermite-Simpson's midpoint state: ``compressed`` (the Hermite cubic's, an
+    #: expression), ``separated`` (a variable and its row), ``auto`` (see
+    #: armopt.localsolve.compressed)
+    form: str = "auto"
     #: compile the NLP's stage derivatives to C, kept in a cache (armopt.compiled):
     #: ``auto`` where there is a C compiler and a cache folder, ``True`` always
     #: (an error without a compiler), ``False`` never
@@ -819,11 +825,14 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     transcription = Transcription()
     r = top.sub("transcription")
     if r is not None:
-        r.known = ("method", "intervals", "degree", "solver", "dynamics", "jit", "tolerance", "refine", "max_intervals")
+        r.known = ("method", "intervals", "degree", "solver", "dynamics", "form", "jit", "tolerance", "refine", "max_intervals")
         method = r.choice("method", METHODS, default="hermite-simpson")
         degree = r.number("degree", minimum=1, maximum=9, integer=True)
         if degree is not None and method != "radau":
             r.fail("degree goes with method: radau only", "transcription.degree")
+        form = r.choice("form", FORMS, default="auto")
+        if form != "auto" and method != "hermite-simpson":
+            r.fail("form goes with method: hermite-simpson only", "transcription.form")
         intervals = r.number("intervals", default=50, minimum=1, maximum=5000, integer=True)
         cap = r.number("max_intervals", minimum=1, maximum=5000, integer=True)
         if cap is not None and cap < intervals:
@@ -837,6 +846,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
             degree=degree if degree is not None else (3 if method == "radau" else None),
             solver=r.choice("solver", SOLVERS, default="auto"),
             dynamics=r.choice("dynamics", DYNAMICS, default="explicit"),
+            form=form,
             jit=r.boolean_or_auto("jit", "auto"),
         )
         r.done()

@@ -223,6 +223,13 @@ KEYS: tuple[Key, ...] = (
     Key("transcription.dynamics", "choice", "", "explicit", "`explicit`: the accelerations substituted by forward "
         "dynamics, qdd = M^-1 (S tau - c - G); `implicit`: the accelerations are variables.", "implicit",
         choices=("implicit", "explicit")),
+    Key("transcription.form", "choice", "", "auto", "How Hermite-Simpson holds each midpoint state: `compressed`: "
+        "the Hermite cubic's midpoint, an expression of the interval's ends (fewer variables and rows: a local solve "
+        "of the basic reach about 20% faster); `separated`: a variable held to it by a row. The same NLP, the same "
+        "optima; from a given guess the solver may end in another of them. `auto`: compressed for a local solve, "
+        "separated for the global search and for via points and goal sequences, whose starts were tuned on it "
+        "(docs/transcription.md).", "separated", choices=("auto", "compressed", "separated"),
+        context=(("transcription.method", "hermite-simpson"),)),
     Key("transcription.jit", "boolean-or-auto", "", "auto", "Compile the NLP's derivatives to C with `$CC` (default "
         "gcc), solves about 20% faster: once per machine, 0.2 to 0.3 s for each kind of stage, kept in the cache folder (`$ARMOPT_CACHE_DIR`, "
         "default `~/.cache/armopt`; `off` turns it off). `auto`: where there is a compiler and a cache folder it can write; "

@@ -71,11 +71,14 @@ def stage(structure, scheme: transcription.Scheme, layout: Parameters, stages: S
 
     def substitute_accelerations(v):
         for xs, us, as_ in scheme.triples():
-            if explicit and xs in v and us in v:
+            if explicit and xs in v and us in v and as_ not in v:
                 x = v[xs]
                 v[as_] = dynamics.forward_dynamics(x[:2], x[2:], ca.mtimes(S, v[us]), arm)
 
     substitute_accelerations(blocks)
+    if stages.midpoint_given:
+        blocks["xm"] = scheme.midpoint_rule(blocks, h)
+        substitute_accelerations(blocks)
 
     def dynamics_residual(x, u, a):
         """``M(q) qdd + c + G - S tau``, docs/model.md eq. (EL), in implicit form."""
@@ -200,7 +203,7 @@ def stage(structure, scheme: transcription.Scheme, layout: Parameters, stages: S
         slope = [i * c for i, c in enumerate(u_coefficients)][1:]
         for b in transcription.bernstein(slope):
             point_ineq += [limit * h - b, limit * h + b]
-    collocation = ca.vertcat(*[ca.vec(r) for r in scheme.collocation(blocks, h, next_given)], *point_eq)
+    collocation = ca.vertcat(*[ca.vec(r) for r in scheme.collocation(blocks, h, next_given, stages.midpoint_given)], *point_eq)
     inequalities = ca.vertcat(*point_ineq) if point_ineq else ca.SX(0, 1)
     stage_fn = ca.Function(
         "stage",

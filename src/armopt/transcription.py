@@ -72,11 +72,18 @@ class Scheme:
         """Blocks of the stage's other variables ``w_k``."""
         raise NotImplementedError
 
-    def collocation(self, v, h, next_given: bool = False) -> list:
+    def collocation(self, v, h, next_given: bool = False, midpoint_given: bool = False) -> list:
         """Equality residuals of one interval (all == 0); ``v`` maps block names to
         symbols. With ``next_given`` the next node state is :meth:`next_node`'s
-        expression, and the rule that defines it is left out."""
+        expression, and the rule that defines it is left out; with
+        ``midpoint_given`` the midpoint state is :meth:`midpoint_rule`'s, and
+        so is its row."""
         raise NotImplementedError
+
+    #: ``midpoint_rule(v, h)``: the interior state as an expression of the
+    #: interval's end states and rates, for schemes that define it so
+    #: (Hermite-Simpson's compressed form); None for the others
+    midpoint_rule = None
 
     #: whether :meth:`next_node` solves the scheme's rule for the next node
     solves_next_node = False
@@ -163,7 +170,7 @@ class Trapezoidal(Scheme):
     def stage_controls(self):
         return list(_NEXT)
 
-    def collocation(self, v, h, next_given=False):
+    def collocation(self, v, h, next_given=False, midpoint_given=False):
         if next_given:
             return []
         return [v["xn"] - v["x"] - h / 2 * (_rate(v["x"], v["a"]) + _rate(v["xn"], v["an"]))]
@@ -195,10 +202,12 @@ class Trapezoidal(Scheme):
 
 
 class HermiteSimpson(Scheme):
-    """Hermite-Simpson collocation in separated form, with midpoint states and
-    torques: ``x_m = (x_k + x_{k+1})/2 + h/8 (f_k - f_{k+1})``,
+    """Hermite-Simpson collocation with midpoint torques:
+    ``x_m = (x_k + x_{k+1})/2 + h/8 (f_k - f_{k+1})``,
     ``x_{k+1} = x_k + h/6 (f_k + 4 f_m + f_{k+1})``; torques quadratic in time,
-    effort by Simpson's rule. Fourth order."""
+    effort by Simpson's rule. Fourth order. In separated form ``x_m`` is a
+    variable and the first equation a row; in compressed form
+    (``Structure.compressed``) it is that expression."""
 
     name = "hermite-simpson"
     order = 4
@@ -214,12 +223,14 @@ class HermiteSimpson(Scheme):
             Component("am", "accel", NU, 0.5),
         ] + _NEXT
 
-    def collocation(self, v, h, next_given=False):
+    def midpoint_rule(self, v, h):
+        """The Hermite cubic's midpoint: the compressed form's ``x_m``."""
+        return (v["x"] + v["xn"]) / 2 + h / 8 * (_rate(v["x"], v["a"]) - _rate(v["xn"], v["an"]))
+
+    def collocation(self, v, h, next_given=False, midpoint_given=False):
         fk, fm, fn = _rate(v["x"], v["a"]), _rate(v["xm"], v["am"]), _rate(v["xn"], v["an"])
-        midpoint = v["xm"] - (v["x"] + v["xn"]) / 2 - h / 8 * (fk - fn)
-        if next_given:
-            return [midpoint]
-        return [midpoint, v["xn"] - v["x"] - h / 6 * (fk + 4 * fm + fn)]
+        rows = [] if midpoint_given else [v["xm"] - (v["x"] + v["xn"]) / 2 - h / 8 * (fk - fn)]
+        return rows if next_given else rows + [v["xn"] - v["x"] - h / 6 * (fk + 4 * fm + fn)]
 
     def next_node(self, v, h):
         # Simpson's rule for the rates; for the angles, Simpson's rule with the
@@ -295,7 +306,7 @@ class Radau(Scheme):
             + [Component(f"A{j}", "accel", NU, s[j - 1]) for j in d]
         )
 
-    def collocation(self, v, h, next_given=False):
+    def collocation(self, v, h, next_given=False, midpoint_given=False):
         d = self.degree
         states = [v["x"]] + [v[f"X{j}"] for j in range(1, d + 1)]
         rows = [
