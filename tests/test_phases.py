@@ -302,7 +302,7 @@ def test_phases_take_hermite_simpson_separated_unless_asked():
     (armopt.localsolve.compressed); a plain reach's local solve is compressed."""
     via = [{"xy": [0.2, 1.2]}]
     assert not planner.structure_of(via_problem(via)).compressed
-    assert planner.structure_of(via_problem([])).compressed
+    assert planner.structure_of(via_problem([])).compressed == planner.structure_of(via_problem([])).jit
     asked = via_problem(via).with_changes(transcription=replace(via_problem(via).transcription, form="compressed"))
     assert planner.structure_of(asked).compressed
 

@@ -48,12 +48,15 @@ def test_the_search_solves_hermite_simpson_separated_and_a_local_solve_compresse
     compressed one; a form asked for is kept by both."""
     from dataclasses import replace
 
+    from armopt import compiled
     from armopt.localsolve import structure_of
 
     assert horizontal.transcription.form == "auto"
     assert not horizontal_global.structure.compressed
-    assert solve(horizontal, mode="local").structure.compressed
-    assert structure_of(horizontal).compressed and not structure_of(horizontal, searching=True).compressed
+    local = solve(horizontal, mode="local").structure
+    assert local.compressed == local.jit  # compressed where the functions are compiled
+    assert structure_of(horizontal).compressed == compiled.available() and not structure_of(horizontal, searching=True).compressed
+    assert not structure_of(horizontal.with_changes(transcription=replace(horizontal.transcription, jit=False))).compressed
     asked = horizontal.with_changes(transcription=replace(horizontal.transcription, form="compressed"))
     assert structure_of(asked, searching=True).compressed
 

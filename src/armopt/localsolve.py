@@ -54,21 +54,24 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
     return "fatrop" if fits and (starts > 1 or reuse) else "ipopt"
 
 
-def compressed(problem: Problem, searching: bool = False) -> bool:
+def compressed(problem: Problem, jit: bool, searching: bool = False) -> bool:
     """Whether Hermite-Simpson's midpoint states are expressions (``transcription.form``).
 
-    ``auto`` takes the compressed form for a local solve: the same NLP in fewer
-    variables and rows (the basic reach's IPOPT solve 4.8 -> 3.7 to 4.2 ms, the
-    same iterations and optimum; over 400 goals of the basic arm the same plan
-    on 394, cheaper on 5, dearer on 1). The global search (``searching``) and
-    via points or goal sequences keep the separated form their starts were
-    tuned on: from the same start the solver can end in another optimum (from
-    700 turned guesses, 469 the same, 116 cheaper, 115 dearer), and in the
-    compressed form the search lost free_duration_example's best (21.01 against
-    20.26) and the pick-and-place cycle its cheaper swing (460.5 against 352.2)."""
+    ``auto`` takes the compressed form for a local solve whose functions are
+    compiled (``jit``): the same NLP in fewer variables and rows, a denser
+    Hessian. Compiled, IPOPT's solve of the basic reach is 0.78x to 0.79x the
+    separated form's at N = 50 and 200 (the same iterations and optimum; over
+    400 goals of the basic arm the same plan on 394, cheaper on 5, dearer on
+    1); interpreted it is 1.33x to 1.37x, expanded 1.46x to 1.62x. The global
+    search (``searching``) and via points or goal sequences keep the separated
+    form their starts were tuned on: from the same start the solver can end in
+    another optimum (from 700 turned guesses, 469 the same, 116 cheaper, 115
+    dearer), and in the compressed form the search lost free_duration_example's
+    best (21.01 against 20.26) and the pick-and-place cycle its cheaper swing
+    (460.5 against 352.2)."""
     form = problem.transcription.form
     if form == "auto":
-        return not searching and not phases.active(problem)
+        return jit and not searching and not phases.active(problem)
     return form == "compressed"
 
 
@@ -76,6 +79,7 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
                  searching: bool = False) -> nlp.Structure:
     """The NLP structure of ``problem``'s own mesh; ``searching``: for the global search (:func:`compressed`)."""
     tr = problem.transcription
+    jit = compiles(problem, expand or phases.active(problem))
     structure = nlp.Structure(
         method=tr.method,
         intervals=tr.intervals,
@@ -93,8 +97,8 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         options=options,
         expand=expand,
         dynamics=tr.dynamics,
-        compressed=compressed(problem, searching),
-        jit=compiles(problem, expand or phases.active(problem)),
+        compressed=compressed(problem, jit, searching),
+        jit=jit,
     )
     return phases.structure(problem, structure) if phases.active(problem) else structure
 
