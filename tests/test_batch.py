@@ -209,3 +209,24 @@ def test_a_batch_into_a_pipe_draws_no_progress_bar(tmp_path):
                           capture_output=True, timeout=600)  # bytes: text mode would turn the bar's \r into newlines
     assert done.returncode == 0, done.stderr
     assert b"\r" not in done.stderr and b"problem/s" not in done.stderr
+
+
+def test_a_result_is_reused_only_where_the_machine_gives_the_same_form(monkeypatch):
+    """``transcription.form: auto`` solves Hermite-Simpson compressed where the
+    functions compile and separated where they do not, and the forms can end in
+    different optima: the batch's key of a result tells the two apart, and a form
+    asked for (or another scheme) does not depend on the machine."""
+    from armopt import localsolve
+    from armopt.batch import Options, content_hash
+    from armopt.problem import parse_problem
+    from armopt.sweep import Point
+
+    def key(data, compiles):
+        monkeypatch.setattr(localsolve, "compiles", lambda problem, *a: compiles)
+        return content_hash(Point("p", "<test>", (), parse_problem(data, source="<test>")), Options())
+
+    auto = dict(BASE)
+    assert key(auto, True) != key(auto, False)
+    for pinned in ({"form": "compressed"}, {"method": "radau"}):
+        data = dict(BASE, transcription=dict(BASE["transcription"], **pinned))
+        assert key(data, True) == key(data, False)

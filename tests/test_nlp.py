@@ -8,21 +8,23 @@ import numpy as np
 import pytest
 
 from armopt import nlp
-from armopt.planner import candidate_guesses, structure_of
+from armopt.planner import candidate_guesses, solve, structure_of
 from armopt.run import run
 
 from conftest import make_problem
 
 CASES = {
-    "hermite-simpson": {},
+    # Hermite-Simpson's form pinned (auto's depends on the machine's compiler): compressed here, separated below
+    "hermite-simpson": {"transcription": {"method": "hermite-simpson", "intervals": 6, "form": "compressed"}},
     "trapezoidal": {"transcription": {"method": "trapezoidal", "intervals": 7}},
     "radau": {"transcription": {"method": "radau", "intervals": 5, "degree": 3}},
     "free+limits": {
         "duration": {"free": True, "min": 0.5, "max": 2.0},
         "cost": {"effort": 1.0, "time": 3.0},
         "limits": {"torque": [30, 30], "velocity": [8, 8], "elbow": [-3.0, 3.0]},
+        "transcription": {"method": "hermite-simpson", "intervals": 6, "form": "compressed"},
     },
-    "explicit hermite-simpson": {"transcription": {"method": "hermite-simpson", "intervals": 6, "dynamics": "explicit"}},
+    "explicit hermite-simpson": {"transcription": {"method": "hermite-simpson", "intervals": 6, "dynamics": "explicit", "form": "compressed"}},
     # a local solve takes Hermite-Simpson compressed (armopt.localsolve.compressed): the other forms too
     "separated hermite-simpson, free+limits": {
         "duration": {"free": True, "min": 0.5, "max": 2.0},
@@ -50,6 +52,7 @@ CASES = {
             {"shape": "box", "center": [1.3, 0.6], "size": [0.3, 0.2], "angle": 0.4},
             {"shape": "wall", "point": [0.0, -1.1], "normal": [0.1, 1.0]},
         ],
+        "transcription": {"method": "hermite-simpson", "intervals": 6, "form": "compressed"},
     },
     "whole arm, separated": {
         "arm": {"link_radius": [0.05, 0.03]},
@@ -160,6 +163,11 @@ FORM_CASES = {
         "obstacles": [{"center": [0.1, 0.5], "radius": 0.1}, {"shape": "box", "center": [1.3, 0.6], "size": [0.3, 0.2]}],
     },
     "implicit dynamics": {"transcription": {"dynamics": "implicit"}},
+    # limits that bind at the optimum (the separated form also bounds its midpoint
+    # state variables; the compressed one holds them through the dense rows alone)
+    "elbow range, binding": {"limits": {"elbow": [0.8, 2.2]}},
+    "elbow range, binding, implicit": {"limits": {"elbow": [0.8, 2.2]}, "transcription": {"dynamics": "implicit"}},
+    "joint ranges, binding": {"limits": {"angles": [[-1.35, 1.4], [-1.0, 2.8]]}},
 }
 
 
@@ -172,6 +180,7 @@ def test_hermite_simpson_compressed_and_separated_are_the_same_nlp(case, solver)
     trajectory; the compressed one has 4 variables and 4 rows an interval fewer."""
     changes = dict(FORM_CASES[case])
     transcription = {"intervals": 20, "refine": False, **changes.pop("transcription", {})}
+    unbounded = make_problem(**{k: v for k, v in changes.items() if k != "limits"}, transcription=transcription)
     plans, sizes = {}, {}
     for form in ("compressed", "separated"):
         problem = make_problem(**changes, transcription={**transcription, "form": form})
@@ -187,6 +196,8 @@ def test_hermite_simpson_compressed_and_separated_are_the_same_nlp(case, solver)
         sizes[form] = (built.nx, len(built.lbg))
     (f1, one, d1), (f2, two, d2) = plans["compressed"], plans["separated"]
     assert f1 == pytest.approx(f2, rel=1e-8) and d1 == pytest.approx(d2, rel=1e-7)
+    if "binding" in case:  # the limits shape the optimum: dearer than without them
+        assert f2 > 1.01 * solve(unbounded, mode="local").cost
     t = np.linspace(0.0, d1, 97)
     np.testing.assert_allclose(one.state(t), two.state(t), atol=1e-6)
     np.testing.assert_allclose(one.torque(t), two.torque(t), atol=1e-5 * (1 + np.abs(two.torque(t)).max()))

@@ -215,3 +215,30 @@ def test_every_bundled_problem_solves_and_passes_its_audit(path):
     assert plan.audit.max_violation <= 1e-6 * (1 + max(problem.limits.torque or (1.0,)))
     assert plan.replay_error < 2e-2
     assert np.all(np.isfinite(plan.tau))
+
+
+def test_a_warm_start_crosses_hermite_simpsons_forms(basic):
+    """A batch's searched points are solved in the separated form, its local ones in
+    the compressed form (where compiled): a neighbour's plan in one form starts the
+    other from its polynomials, and lands on the same optimum at once."""
+    from armopt import results
+    from armopt.planner import _warm_vector
+
+    separated = basic.with_changes(transcription=replace(basic.transcription, form="separated", refine=False))
+    compressed = basic.with_changes(transcription=replace(basic.transcription, form="compressed", refine=False))
+    plan = solve(separated, mode="local")
+    assert plan.success and not plan.structure.compressed and results.summary(plan)["form"] == "separated"
+    built = nlp.build(armopt.planner.structure_of(compressed))
+    assert built.structure.compressed and built.structure != plan.structure
+    x0 = _warm_vector(plan, built, compressed)
+    assert x0 is not None and x0.shape == (built.nx,)
+    lbx, ubx = built.bounds(compressed)
+    warm = armopt.run.run(built, built.pack(compressed, armopt.search.base_winding(compressed), plan.duration), lbx, ubx, x0)
+    assert warm.status == "optimal" and warm.iterations <= 3
+    assert warm.f == pytest.approx(plan.cost, rel=1e-8)
+    again = solve(compressed, mode="local", warm_start=plan)
+    assert again.best_start == "warm start" and again.cost == pytest.approx(plan.cost, rel=1e-8)
+    assert results.summary(again)["form"] == "compressed"
+    # another NLP (another mesh) is no warm start
+    other = nlp.build(armopt.planner.structure_of(compressed.with_changes(transcription=replace(compressed.transcription, intervals=40))))
+    assert _warm_vector(plan, other, compressed) is None

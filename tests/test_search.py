@@ -49,7 +49,7 @@ def test_the_search_solves_hermite_simpson_separated_and_a_local_solve_compresse
     from dataclasses import replace
 
     from armopt import compiled
-    from armopt.localsolve import structure_of
+    from armopt.localsolve import coarse_structure, structure_of
 
     assert horizontal.transcription.form == "auto"
     assert not horizontal_global.structure.compressed
@@ -59,6 +59,12 @@ def test_the_search_solves_hermite_simpson_separated_and_a_local_solve_compresse
     assert not structure_of(horizontal.with_changes(transcription=replace(horizontal.transcription, jit=False))).compressed
     asked = horizontal.with_changes(transcription=replace(horizontal.transcription, form="compressed"))
     assert structure_of(asked, searching=True).compressed
+    # the screen takes the form of the search's own mesh
+    assert coarse_structure(asked, structure_of(asked, searching=True)).compressed
+    assert not coarse_structure(horizontal, structure_of(horizontal, searching=True)).compressed
+    # the other schemes have one form: one structure whatever the mode
+    radau = horizontal.with_changes(transcription=replace(horizontal.transcription, method="radau", degree=3))
+    assert not structure_of(radau).compressed and structure_of(radau) == structure_of(radau, searching=True)
 
 
 def test_the_distinct_optima_are_distinct_and_each_passes_the_audit(horizontal, horizontal_global):

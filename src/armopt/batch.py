@@ -162,6 +162,12 @@ def content_hash(point: Point, options: Options) -> str:
     }
     if options.jit:  # compiled functions give the same plan; a run with them is still its own
         payload["jit"] = True
+    if problem is not None and problem.transcription.method == "hermite-simpson" and problem.transcription.form == "auto":
+        # auto's form follows whether this machine compiles (armopt.localsolve.compressed),
+        # and the two forms can end in different optima
+        from .localsolve import compiles
+
+        payload["compiles"] = compiles(problem)
     if problem is not None:
         payload["problem"].pop("source", None)
         payload["problem"]["name"] = point.name

@@ -57,8 +57,9 @@ def choose_solver(problem: Problem, solver: str | None = None, starts: int = 1, 
 def compressed(problem: Problem, jit: bool, searching: bool = False) -> bool:
     """Whether Hermite-Simpson's midpoint states are expressions (``transcription.form``).
 
-    ``auto`` takes the compressed form for a local solve whose functions are
-    compiled (``jit``): the same NLP in fewer variables and rows, a denser
+    ``auto`` takes the compressed form for a local solve whose stage functions
+    are compiled (``jit``, and not expanded: CasADi then differentiates the
+    whole NLP): the same NLP in fewer variables and rows, a denser
     Hessian. Compiled, IPOPT's solve of the basic reach is 0.78x to 0.79x the
     separated form's at N = 50 and 200 (the same iterations and optimum; over
     400 goals of the basic arm the same plan on 394, cheaper on 5, dearer on
@@ -69,10 +70,12 @@ def compressed(problem: Problem, jit: bool, searching: bool = False) -> bool:
     dearer), and in the compressed form the search lost free_duration_example's
     best (21.01 against 20.26) and the pick-and-place cycle its cheaper swing
     (460.5 against 352.2)."""
-    form = problem.transcription.form
-    if form == "auto":
+    tr = problem.transcription
+    if tr.method != "hermite-simpson":
+        return False  # the other schemes have no such form: one structure, one cache entry
+    if tr.form == "auto":
         return jit and not searching and not phases.active(problem)
-    return form == "compressed"
+    return tr.form == "compressed"
 
 
 def structure_of(problem: Problem, solver: str | None = None, options: tuple = (), expand: bool = False,
@@ -97,7 +100,7 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         options=options,
         expand=expand,
         dynamics=tr.dynamics,
-        compressed=compressed(problem, jit, searching),
+        compressed=compressed(problem, jit and not (expand or phases.active(problem)), searching),
         jit=jit,
     )
     return phases.structure(problem, structure) if phases.active(problem) else structure

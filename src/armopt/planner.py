@@ -247,10 +247,11 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
         fine = LocalSolve(problem, structure_of(problem, "ipopt", options, expand, searching=True))
         report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason, screened=report)
     candidates = [(o.outcome, o.guess) for o in report.optima]
-    if warm_start is not None and warm_start.structure == fine.structure and warm_start.solution is not None:
+    warm_x = _warm_vector(warm_start, fine.built, problem)
+    if warm_x is not None:
         duration = float(warm_start.duration) if problem.duration.free else problem.duration.value
         warm_guess = Guess("warm start", duration, base_winding(problem))
-        warm = run(fine.built, fine.built.pack(problem, warm_guess.winding, duration), fine.lbx, fine.ubx, warm_start.solution)
+        warm = run(fine.built, fine.built.pack(problem, warm_guess.winding, duration), fine.lbx, fine.ubx, warm_x)
         fine.solve_time_s += warm.solve_time_s
         candidates.append((warm, warm_guess))
     if not candidates:  # not one start converged on the coarse mesh: the local solve's own guesses
@@ -291,11 +292,12 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
     solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)
     local = LocalSolve(problem, structure_of(problem, solver, options, expand))
     built, lbx, ubx, build_time = local.built, local.lbx, local.ubx, local.build_time_s
-    if warm_start is not None and warm_start.structure == built.structure and warm_start.solution is not None:
+    warm_x = _warm_vector(warm_start, built, problem)
+    if warm_x is not None:
         # A neighbour's solution as the one initial guess; the default guesses if it fails.
         k0 = base_winding(problem)
         duration = problem.duration.value if not problem.duration.free else float(warm_start.duration)
-        warm = run(built, built.pack(problem, k0, duration), lbx, ubx, warm_start.solution)
+        warm = run(built, built.pack(problem, k0, duration), lbx, ubx, warm_x)
         if warm.status in SUCCESS:
             label = Guess("warm start", duration, k0)
             info = [StartOutcome(label.label, warm.status, warm.f, duration, warm.iterations, warm.solve_time_s)]
@@ -325,6 +327,20 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
     plan = make_plan(built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
     plan.obstacle_margins = None if margins is None else margins.tolist()
     return mark_collision(plan)
+
+
+def _warm_vector(warm_start: Plan | None, built, problem: Problem):
+    """A neighbour's solution as an initial vector of ``built``: as it is on the
+    same structure; on the same NLP in Hermite-Simpson's other form (a batch's
+    searched and locally solved points differ so), its polynomials on this
+    layout; else None."""
+    if warm_start is None or warm_start.solution is None or warm_start.structure is None:
+        return None
+    if warm_start.structure == built.structure:
+        return warm_start.solution
+    if replace(warm_start.structure, compressed=built.structure.compressed) == built.structure:
+        return built.initial_vector(warm_start.trajectory.motion, float(warm_start.duration), built.mesh(problem), problem)
+    return None
 
 
 def _refined(problem: Problem, plan: Plan) -> Plan:

@@ -138,6 +138,8 @@ def summary(plan: Plan) -> dict:
         "jit": plan.jit,
         "fallback": plan.fallback,
         "method": plan.method,
+        # Hermite-Simpson's midpoint states: expressions or variables (transcription.form)
+        "form": _form(plan),
         "intervals": plan.intervals,
         "degree": plan.degree,
         "actuation": problem.arm.actuation,
@@ -179,6 +181,13 @@ def summary(plan: Plan) -> dict:
         "distinct_optima": plan.search.distinct if plan.search is not None and plan.search.optima else len(plan.distinct_optima()),
         "search": plan.search.to_dict() if plan.search is not None else None,
     }
+
+
+def _form(plan: Plan) -> str | None:
+    """``compressed`` or ``separated`` for Hermite-Simpson (docs/transcription.md), else None."""
+    if plan.method != "hermite-simpson" or plan.structure is None:
+        return None
+    return "compressed" if plan.structure.compressed else "separated"
 
 
 def _phases_summary(plan: Plan) -> dict:

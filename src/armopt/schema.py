@@ -223,12 +223,12 @@ KEYS: tuple[Key, ...] = (
     Key("transcription.dynamics", "choice", "", "explicit", "`explicit`: the accelerations substituted by forward "
         "dynamics, qdd = M^-1 (S tau - c - G); `implicit`: the accelerations are variables.", "implicit",
         choices=("implicit", "explicit")),
-    Key("transcription.form", "choice", "", "auto", "How Hermite-Simpson holds each midpoint state: `compressed`: "
+    Key("transcription.form", "choice", "", "auto", "With `method: hermite-simpson` only: how it holds each midpoint state: `compressed`: "
         "the Hermite cubic's midpoint, an expression of the interval's ends (fewer variables and rows, a denser "
         "Hessian: compiled, a solve of the basic reach about 20% faster; interpreted, 1.3x slower); `separated`: a "
         "variable held to it by a row. The same NLP, the same optima; from a given guess the solver may end in "
-        "another of them. `auto`: compressed for a local solve with compiled functions (`jit`), separated otherwise "
-        "and for the global search and via points and goal sequences, whose starts were tuned on it "
+        "another of them. `auto`: compressed for a local solve with compiled functions (`jit`, not expanded), separated "
+        "otherwise and for the global search and via points and goal sequences, whose starts were tuned on it "
         "(docs/transcription.md).", "separated", choices=("auto", "compressed", "separated"),
         context=(("transcription.method", "hermite-simpson"),)),
     Key("transcription.jit", "boolean-or-auto", "", "auto", "Compile the NLP's derivatives to C with `$CC` (default "

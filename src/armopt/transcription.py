@@ -76,8 +76,8 @@ class Scheme:
         """Equality residuals of one interval (all == 0); ``v`` maps block names to
         symbols. With ``next_given`` the next node state is :meth:`next_node`'s
         expression, and the rule that defines it is left out; with
-        ``midpoint_given`` the midpoint state is :meth:`midpoint_rule`'s, and
-        so is its row."""
+        ``midpoint_given`` the midpoint state is :meth:`midpoint_rule`'s
+        expression, and its row is left out."""
         raise NotImplementedError
 
     #: ``midpoint_rule(v, h)``: the interior state as an expression of the
