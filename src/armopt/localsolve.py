@@ -82,7 +82,8 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
                  searching: bool = False) -> nlp.Structure:
     """The NLP structure of ``problem``'s own mesh; ``searching``: for the global search (:func:`compressed`)."""
     tr = problem.transcription
-    jit = compiles(problem, expand or phases.active(problem))
+    differentiates = expand or phases.active(problem)  # CasADi differentiates the whole NLP
+    jit = compiles(problem, differentiates)
     structure = nlp.Structure(
         method=tr.method,
         intervals=tr.intervals,
@@ -100,7 +101,7 @@ def structure_of(problem: Problem, solver: str | None = None, options: tuple = (
         options=options,
         expand=expand,
         dynamics=tr.dynamics,
-        compressed=compressed(problem, jit and not (expand or phases.active(problem)), searching),
+        compressed=compressed(problem, jit and not differentiates, searching),
         jit=jit,
     )
     return phases.structure(problem, structure) if phases.active(problem) else structure

@@ -108,10 +108,10 @@ def csv_text(header: list[str], rows) -> str:
     return buffer.getvalue()
 
 
-def _angle_extent(plan: Plan, t: np.ndarray | None = None) -> list:
+def _angle_extent(plan: Plan, t: np.ndarray) -> list:
     """``[[q1 lowest, q1 highest], [q2 lowest, q2 highest]]`` [rad] along the state
-    polynomial at ``t`` (default: :meth:`Trajectory.sample` of 10 an interval)."""
-    q = plan.trajectory.state(plan.trajectory.sample(10) if t is None else t)[:, :2]
+    polynomial at the times ``t``."""
+    q = plan.trajectory.state(t)[:, :2]
     return [[float(q[:, i].min()), float(q[:, i].max())] for i in range(2)]
 
 
