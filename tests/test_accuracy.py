@@ -100,6 +100,27 @@ def test_an_under_resolved_plan_is_refined_until_it_meets_the_tolerance():
     assert [m["intervals"] for m in plan.refinement["meshes"]][0] == 6
 
 
+def test_a_refinement_with_an_iteration_cap_keeps_each_re_solve_to_it_and_the_plans_structure():
+    """The cap the planner gives a rival's refinement (planner.RIVAL_MAX_ITER):
+    each re-solve stops at it, and a plan refined under it keeps its structure
+    (options included), so that it warm-starts a neighbour as any plan does."""
+    coarse = solve(make_problem(transcription={"intervals": 6, "refine": False}))
+    free = refine(coarse.problem, coarse)
+    assert free.success and max(m["intervals"] for m in free.refinement["meshes"]) > 6
+    iterations = free.iterations - coarse.iterations  # the re-solves'
+    assert iterations > 2 * (len(free.refinement["meshes"]) - 1)  # more than 2 a re-solve on average
+    capped = refine(coarse.problem, coarse, max_iter=2)
+    history = capped.refinement["meshes"]
+    # the first re-solve stops at 2 iterations, unconverged: the last converged plan stays, inaccurate
+    assert len(history) == 2 and history[1]["status"] == "max-iterations"
+    assert capped is not free and capped.status == "inaccurate" and capped.intervals == 6
+    assert "did not converge" in capped.warnings[-1]
+    # Refined under a cap that does not bind, the plan is the uncapped one's, structure and all.
+    loose = refine(coarse.problem, coarse, max_iter=500)
+    assert loose.cost == free.cost and loose.intervals == free.intervals
+    assert loose.structure == free.structure and dict(loose.structure.options).get("max_iter") is None
+
+
 @pytest.fixture(scope="module")
 def converged_cost():
     """The basic reach's cost from a fine Radau mesh (error ~1e-10 relative)."""

@@ -175,6 +175,12 @@ def _solve_mesh(problem: Problem, request: _Request) -> Plan:
 #: bench/global (swing-ups over 3 to 6 s): a 60-interval optimum 5% ahead can
 #: end 10% behind once both are accurate.
 RIVALS_MOVED, RIVALS_WITHIN, RIVALS = 1e-3, 0.3, 3
+#: The solver's iterations in each re-solve of a rival's refinement (the plan's
+#: own refinement has the structure's). Measured on bench/global's five problems
+#: that refine rivals: their converged re-solves took 4 to 73 iterations but one,
+#: swingup_serial_free's rival (0, 2), which spent 338 (1.9 s) on its first mesh
+#: on the way to 22.10 against the plan's 17.17; capped, it stops at 150 and drops out.
+RIVAL_MAX_ITER = 150
 
 
 def _refined_best(problem: Problem, plan: Plan, rivals: list, workers: int = 1) -> Plan:
@@ -218,9 +224,10 @@ def _call(job):
 
 
 def _rival_refined(problem: Problem, make) -> tuple:
-    """A rival's plan, and that plan refined to the tolerance (None if it did not converge)."""
+    """A rival's plan, and that plan refined to the tolerance, each re-solve at
+    most :data:`RIVAL_MAX_ITER` iterations (None if it did not converge)."""
     rival = make()
-    return rival, (_refined(problem, rival) if rival.converged else None)
+    return rival, (_refined(problem, rival, RIVAL_MAX_ITER) if rival.converged else None)
 
 
 def _rank(outcome: Outcome) -> tuple:
@@ -343,13 +350,14 @@ def _warm_vector(warm_start: Plan | None, built, problem: Problem):
     return None
 
 
-def _refined(problem: Problem, plan: Plan) -> Plan:
-    """The plan on a mesh refined to meet ``transcription.tolerance`` (see :mod:`armopt.refine`)."""
+def _refined(problem: Problem, plan: Plan, max_iter: int | None = None) -> Plan:
+    """The plan on a mesh refined to meet ``transcription.tolerance`` (see :mod:`armopt.refine`;
+    ``max_iter``: each re-solve's cap, if any)."""
     from .refine import refine
 
     if not problem.transcription.refine:
         return plan
-    return phases.refine(problem, plan) if phases.active(problem) else refine(problem, plan)
+    return phases.refine(problem, plan) if phases.active(problem) else refine(problem, plan, max_iter=max_iter)
 
 
 class _Planner(types.ModuleType):

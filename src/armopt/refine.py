@@ -89,14 +89,16 @@ def elbow_cuts(problem: Problem, trajectory, samples: int = 20) -> np.ndarray:
     return np.maximum(0.0, [float((low - theta).max()), float((theta - high).max())])
 
 
-def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=None) -> Plan:
+def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=None, max_iter: int | None = None) -> Plan:
     """Solve ``problem`` on ``mesh`` (fractions), warm started from ``previous``.
 
     Keeps the previous plan's solver (IPOPT above ``FATROP_MAX_INTERVALS``
     when the choice was automatic), turn and obstacle margins; limits stay dense
     and obstacles are cleared densely again on the new mesh. ``elbow_margin``
     [rad] (lower, upper) tightens the elbow limits at the collocation points,
-    so that the path between them keeps within the real ones.
+    so that the path between them keeps within the real ones. ``max_iter``: the
+    solver's iterations, if fewer than the structure's own (the plan keeps its
+    structure: the cap changes no layout).
     """
     N = len(mesh)
     tr = dataclasses.replace(problem.transcription, intervals=N, mesh=tuple(float(f) for f in mesh))
@@ -110,7 +112,7 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     structure = dataclasses.replace(previous.structure, intervals=N)
     if structure.solver == "fatrop" and problem.transcription.solver == "auto" and N > FATROP_MAX_INTERVALS:
         structure = dataclasses.replace(structure, solver="ipopt")
-    built, build_time = built_for(structure, problem)
+    built, build_time = built_for(_capped(structure, max_iter), problem)
     lbx, ubx = built.bounds(meshed)
     winding = _turns(previous, problem)
     duration = float(previous.duration)
@@ -119,7 +121,8 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
     outcome = run(built, p, lbx, ubx, x0)
     if outcome.status not in SUCCESS and structure.solver == "fatrop":
-        built, extra_build = built_for(dataclasses.replace(structure, solver="ipopt"), problem)
+        structure = dataclasses.replace(structure, solver="ipopt")
+        built, extra_build = built_for(_capped(structure, max_iter), problem)
         build_time += extra_build
         lbx, ubx = built.bounds(meshed)
         x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
@@ -132,9 +135,19 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
         outcome, margins, extra = clear_densely(built, data, guess, outcome, lbx, ubx)
         solve_time += extra
     plan = make_plan(built, meshed, outcome, guess, build_time, solve_time, previous.starts, previous.fallback)
+    plan.structure = structure  # not the cap's: the same layout, and what a warm start compares
     plan.obstacle_margins = None if margins is None else np.asarray(margins).tolist()
     plan.search = previous.search
     return plan
+
+
+def _capped(structure, max_iter: int | None):
+    """``structure`` with the solver's iterations capped at ``max_iter`` (None: as it is)."""
+    if max_iter is None:
+        return structure
+    options = dict(structure.options)
+    options["max_iter"] = min(int(options.get("max_iter", max_iter)), int(max_iter))
+    return dataclasses.replace(structure, options=tuple(sorted(options.items())))
 
 
 def refine(
@@ -144,11 +157,13 @@ def refine(
     tolerance: float | None = None,
     max_intervals: int | None = None,
     rounds: int = 6,
+    max_iter: int | None = None,
 ) -> Plan:
     """Refine ``plan`` (a solution of ``problem``) until every interval's local
     error is within ``tolerance`` [rad] (default ``transcription.tolerance``),
     on at most ``max_intervals`` intervals (default ``transcription.max_intervals``,
-    else ``max(400, intervals)``), in at most ``rounds`` re-solves.
+    else ``max(400, intervals)``), in at most ``rounds`` re-solves, each of at
+    most ``max_iter`` solver iterations if given.
 
     Returns the last converged plan: accurate, or ``inaccurate`` with its
     warnings when the cap or the rounds ran out. ``plan.refinement`` records
@@ -194,7 +209,7 @@ def refine(
         # The elbow is bounded at the collocation points: bound it there by more
         # than the path cuts between them (as the planner clears obstacles).
         elbow_margin = elbow_margin + np.where(cuts > 0, 1.5 * cuts + 1e-6, 0.0)
-        candidate = resolve(problem, current, mesh, elbow_margin)
+        candidate = resolve(problem, current, mesh, elbow_margin, max_iter)
         history.append({
             "intervals": candidate.intervals,
             "local_error": candidate.audit.local_error if candidate.audit else None,
