@@ -396,3 +396,92 @@ def test_the_screen_runs_no_start_twice():
         assert len(motions) == len(starts)
         if name == "two_obstacles_fixed":
             assert any("obstacle" in g.label for g in starts)  # the sides with a bump are still there
+
+
+# ---------------------------------------------------------------------- mirror symmetry
+HALF_PI = math.pi / 2
+SWING_UP = dict(start={"q": [-HALF_PI, -HALF_PI]}, goal={"q": [HALF_PI, HALF_PI]}, duration=3.0,
+                limits={"torque": [12.0, 6.0]}, transcription={"intervals": 30}, search={"mode": "global"})
+
+
+def swing_up(**changes):
+    """A swing-up from hanging to upright under weak motors, its keys replaced by ``changes``."""
+    from armopt.bench import BASIC
+    from armopt.problem import parse_problem
+
+    return parse_problem({**BASIC, **SWING_UP, **changes}, source="<test>", default_name="swing_up")
+
+
+def test_mirror_symmetry_is_recognised_only_where_the_reflection_maps_the_problem_onto_itself():
+    problem = swing_up()
+    # hanging -> upright: class w's mirror image ends at 2 q_start - q_goal - 2 pi w = q_goal + 2 pi ((-1, -1) - w)
+    assert search.mirror(problem) == (-1, -1)
+    assert search.mirror(swing_up(**{"goal": {"q": [-HALF_PI, HALF_PI]}})) == (0, -1)  # folded upwards
+    assert search.mirror(swing_up(**{"limits": {"torque": [12.0, 6.0], "elbow": [-1.0, 1.0]}})) == (-1, -1)
+    # Without gravity any line through the shoulder is a mirror; under gravity only the vertical.
+    arm = {"lengths": [1.0, 1.0], "masses": [1.0, 1.0]}
+    flat = {"start": {"q": [0.0, 0.0]}, "goal": {"q": [math.pi, math.pi]}, "arm": {**arm, "gravity": 0.0}}
+    assert search.mirror(swing_up(**flat)) == (-1, -1)
+    assert search.mirror(swing_up(**{**flat, "arm": {**arm, "gravity": 9.81}})) is None
+    not_symmetric = {
+        "a reach between points": dict(start={"xy": [1.2, -0.6]}, goal={"xy": [-0.4, 1.3]}),
+        "a goal off the line": dict(goal={"q": [HALF_PI, 1.0]}),
+        "links of the start on two lines": dict(start={"q": [-HALF_PI, 0.0]}, goal={"q": [HALF_PI, 0.0]}),
+        "a moving start": dict(start={"q": [-HALF_PI, -HALF_PI], "velocity": [0.5, 0.0]}),
+        "an elbow range with a side": dict(limits={"torque": [12.0, 6.0], "elbow": [-0.5, 1.0]}),
+        "joint ranges with a side": dict(limits={"torque": [12.0, 6.0], "angles": [[-3.0, 8.0], [-3.0, 8.0]]}),
+        "an obstacle": dict(obstacles=[{"center": [1.2, 1.0], "radius": 0.1}]),
+    }
+    for what, changes in not_symmetric.items():
+        assert search.mirror(swing_up(**changes)) is None, what
+
+
+def test_the_mirror_image_of_an_optimum_is_an_optimum_of_its_mirror_class_at_the_same_cost():
+    """Two independent local solves, one from a guess and one from its mirror
+    image: the reflection q -> 2 q_start - q, tau -> -tau maps one optimum onto
+    the other, which is what lets the search screen one class of each pair."""
+    problem = swing_up()
+    m = search.mirror(problem)
+    guess = search._shaped(problem, 3.0, (0, 1), "back-swing", 2.0)
+    twin = search.Guess("mirror image", 3.0, (m[0] - 0, m[1] - 1), tuple(-v for v in guess.bump), tuple(-v for v in guess.wave))
+    a, b = solve(problem, guess=guess), solve(problem, guess=twin)
+    assert a.converged and b.converged
+    assert a.winding == (0, 1) and b.winding == (-1, -2)
+    assert b.cost == pytest.approx(a.cost, rel=1e-7)
+    t = np.linspace(0.0, 3.0, 41)
+    q_start = np.array(problem.start.q)
+    np.testing.assert_allclose(b.trajectory.state(t)[:, :2], 2 * q_start - a.trajectory.state(t)[:, :2], atol=1e-5)
+    np.testing.assert_allclose(b.trajectory.torque(t), -a.trajectory.torque(t), atol=1e-4 * np.abs(a.tau).max())
+
+
+def test_a_mirror_symmetric_search_screens_one_class_of_each_pair_and_names_the_other(tmp_path):
+    problem = swing_up()
+    m, k0 = search.mirror(problem), search.base_winding(problem)
+    every = search.winding_classes(problem)
+    screened = search.screened_classes(problem)
+    twin = lambda c: (m[0] - c[0], m[1] - c[1])  # noqa: E731
+    assert k0 in screened  # the local solve's class
+    assert all(c in screened or twin(c) in screened for c in every)  # every class, or its mirror image
+    assert not any(twin(c) in screened for c in screened)  # never both of a pair
+    assert len(screened) < len(every)
+    assert search.screened_classes(problem, replace_defaults(mirror=False)) == every
+    plan = solve(problem, starts=24, seed=2)
+    report = plan.search
+    assert report.mirrored and {g.turns for g, _ in report.outcomes} <= set(screened)
+    for o in report.optima:
+        absolute = (o.winding[0] + k0[0], o.winding[1] + k0[1])
+        assert (o.mirror_class[0] + k0[0], o.mirror_class[1] + k0[1]) == twin(absolute)
+    assert report.to_dict()["mirrored"] and report.to_dict()["optima"][0]["mirror_class"] == list(report.optima[0].mirror_class)
+    from armopt.report import describe_plan
+
+    text = describe_plan(plan)
+    assert "mirror-symmetric" in text and "(its mirror image: class" in text
+    # Not symmetric: every class, no mirror named.
+    reach = solve(make_problem(duration={"free": True, "min": 0.5, "max": 2.0, "guess": 1.0}), mode="global", starts=12, seed=2)
+    assert not reach.search.mirrored and all(o.mirror_class is None for o in reach.search.optima)
+
+
+def replace_defaults(**changes):
+    from dataclasses import replace
+
+    return replace(search.DEFAULTS, **changes)

@@ -332,9 +332,12 @@ def _search_section(search: dict | None) -> str:
         return f"<h2>Search</h2><p>global search: {_e(search.get('reason') or 'no optimum found')}</p>"
     head = (f"<h2>Search</h2><p>global search: {_e(search.get('starts'))} starts ran on a {_e(search.get('coarse_intervals'))}-interval mesh, "
             f"{_e(search.get('converged'))} converged, {_e(search.get('distinct'))} distinct optima, each refined on the problem's mesh "
-            f"(costs there; the plan's own cost is after its mesh refinement), best first.</p>")
+            f"(costs there; the plan's own cost is after its mesh refinement), best first."
+            + (" The problem is mirror-symmetric: one class of each mirror pair was screened, and each optimum's mirror image,"
+               " in the class named, costs the same." if search.get("mirrored") else "") + "</p>")
     rows = "".join(
-        f"<tr><td>{_e(','.join(f'{v:+d}' for v in o.get('class') or []))}</td><td>{_num(o.get('duration'))}</td><td>{_num(o.get('cost'), 8)}</td>"
+        f"<tr><td>{_e(','.join(f'{v:+d}' for v in o.get('class') or []))}"
+        f"{_e(' (mirror ' + ','.join(f'{v:+d}' for v in o['mirror_class']) + ')') if o.get('mirror_class') else ''}</td><td>{_num(o.get('duration'))}</td><td>{_num(o.get('cost'), 8)}</td>"
         f"<td>{_e(o.get('status'))}</td><td>{_e(o.get('verdict') or '')}</td><td>{_e(o.get('start'))}</td></tr>"
         for o in search["optima"]
     )

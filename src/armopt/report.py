@@ -66,6 +66,7 @@ def describe_plan(plan, folder=None) -> str:
             + (f" ({len(report.optima) - report.distinct} refinements failed)" if len(report.optima) > report.distinct else "")
             + f", {report.time_s:.2f} s"
             + (" (budget spent: not every start ran)" if report.budget_exhausted else "")
+            + ("; mirror-symmetric, so one class of each mirror pair was screened" if report.mirrored else "")
         )
         shown = min(4, len(report.optima))
         intervals = next((len(o.trajectory.state_poly.breaks) - 1 for o in report.optima if getattr(o, "trajectory", None) is not None), None)
@@ -73,7 +74,8 @@ def describe_plan(plan, folder=None) -> str:
         after = " (the plan's cost above: after its mesh refinement)" if refined else ""
         lines.append(f"  the best {shown} on {mesh}{after}:" if shown > 1 else f"  the best on {mesh}{after}:")
         for o in report.optima[:4]:
-            lines.append(f"    cost {_g(o.cost, 8)}  T {_g(o.duration)} s  class {o.winding[0]:+d},{o.winding[1]:+d}  from '{o.start}'")
+            twin = f" (its mirror image: class {o.mirror_class[0]:+d},{o.mirror_class[1]:+d})" if o.mirror_class is not None else ""
+            lines.append(f"    cost {_g(o.cost, 8)}  T {_g(o.duration)} s  class {o.winding[0]:+d},{o.winding[1]:+d}{twin}  from '{o.start}'")
     elif report is not None and report.mode == "global":
         lines.append(f"  global search: {report.reason}")
     elif len(plan.starts) > 1:

@@ -72,6 +72,11 @@ class SearchDefaults:
     refine_within: float = 0.05
     #: whole turns per joint tried around the nearest class
     turns: int = 2
+    #: a mirror-symmetric problem (:func:`mirror`) screens one class of each
+    #: mirror pair: the other's optima are the mirror images, at the same cost.
+    #: Measured on bench/global's three swing-ups: 104 of the 196 structured
+    #: starts, the same best plans (swingup_weak_fixed 19.5727 -> 19.5725)
+    mirror: bool = True
     #: ... of which only the classes whose total rotation |dq1| + |dq2| is within
     #: this of the least are kept [rad] (None: all of them). Measured on
     #: bench/global: the best plans of two_obstacles_fixed and serial_free_velocity
@@ -231,6 +236,65 @@ def winding_classes(problem: Problem, turns: int = DEFAULTS.turns, extra_rotatio
         least = rotation(classes[0])
         classes = [c for c in classes if rotation(c) <= least + extra_rotation + 1e-9]
     return passable(problem, classes)
+
+
+def mirror(problem: Problem) -> tuple[int, int] | None:
+    """The problem's mirror symmetry, if it has one: ``m`` such that the mirror
+    image of a motion of class ``w`` (the goal's whole turns, as
+    :attr:`Guess.winding`) is a motion of class ``m - w``, at the same cost.
+
+    Reflecting the plane in a line through the shoulder maps each absolute link
+    angle ``q`` to ``c - q`` (one ``c`` for both links) and each torque to its
+    negative. The arm's energies depend on ``q2 - q1`` and, under gravity, on
+    ``sin q``, so they are unchanged, under gravity when the line is vertical
+    (``c = pi`` modulo 2 pi). ``q -> 2 q_start - q`` fixes the start; it is such
+    a reflection when the start's two links lie on one line (``q1 = q2`` modulo
+    pi), vertical under gravity, and it maps the goal onto itself, turned, when
+    the goal's links lie on that line too: a swing-up from hanging to upright.
+    The problem is symmetric when, besides, both ends are at rest and nothing in
+    it has a side: no obstacles, no via points, elbow and joint ranges symmetric
+    about the start's angles (torque, torque-rate and velocity limits bound
+    magnitudes). None otherwise."""
+    if problem.obstacles or problem.via or problem.goals:
+        return None
+    if any(problem.start.velocity) or any(problem.goal.velocity):
+        return None
+    qs, qg = np.array(problem.start.q, dtype=float), np.array(problem.goal.q, dtype=float)
+
+    def whole(x) -> bool:  # a multiple of 2 pi
+        return abs(x / TWO_PI - round(x / TWO_PI)) < 1e-9
+
+    c = 2 * qs
+    if not whole(c[0] - c[1]) or (problem.arm.gravity > 0 and not whole(c[0] - math.pi)):
+        return None
+    turns = (c - 2 * qg) / TWO_PI
+    if not all(whole(x) for x in c - 2 * qg):
+        return None
+    limits = problem.limits
+    if limits.elbow is not None and abs(sum(limits.elbow) - (c[1] - c[0])) > 1e-9:
+        return None
+    if limits.angles is not None and any(abs(lo + hi - ci) > 1e-9 for (lo, hi), ci in zip(limits.angles, c)):
+        return None
+    return int(round(turns[0])), int(round(turns[1]))
+
+
+def screened_classes(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> list[tuple[int, int]]:
+    """The classes the screen tries: :func:`winding_classes`; of a mirror-symmetric
+    problem (:func:`mirror`, ``defaults.mirror``) one of each mirror pair, the one
+    fewer turns from the base class (so the base class itself), which covers the
+    mirror images of the classes too."""
+    classes = winding_classes(problem, defaults.turns, defaults.extra_rotation)
+    m = mirror(problem) if defaults.mirror else None
+    if m is None:
+        return classes
+    k0 = base_winding(problem)
+    kept = []
+    for c in classes:
+        twin = (m[0] - c[0], m[1] - c[1])
+        nearer = min(tuple(c), twin, key=lambda w: (abs(w[0] - k0[0]) + abs(w[1] - k0[1]), w))
+        if nearer not in kept:
+            kept.append(nearer)
+    return kept
 
 
 def passable(problem: Problem, items: list, winding=lambda item: item) -> list:
@@ -503,7 +567,7 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     back-swing shapes only (measured: the winners of the bench set came from
     the guess's duration or the straight and back-swing shapes)."""
     durations = _durations(problem, defaults.durations)
-    classes = _classes_worth_trying(problem, winding_classes(problem, defaults.turns, defaults.extra_rotation), durations, defaults)
+    classes = _classes_worth_trying(problem, screened_classes(problem, defaults), durations, defaults)
     guesses: list[Guess] = []
     for shape in SHAPES:
         for duration in durations:
@@ -531,7 +595,7 @@ def random_guesses(problem: Problem, count: int, seed: int, defaults: SearchDefa
     """``count`` seeded random starts: a random allowed class (nearer ones likelier),
     random bump and wave, and for a free duration a log-uniform duration."""
     rng = np.random.default_rng(seed)
-    classes = winding_classes(problem, defaults.turns, defaults.extra_rotation)
+    classes = screened_classes(problem, defaults)
     weights = np.array([1.0 / (1 + i) for i in range(len(classes))])
     weights /= weights.sum()
     d = problem.duration
@@ -640,10 +704,13 @@ class Optimum:
     #: the audit's verdict on that trajectory (``ok``, ``inaccurate``, ``violates-limits``;
     #: the plan itself is then refined to the tolerance, the other optima are not)
     verdict: str | None = None
+    #: a mirror-symmetric problem's (:func:`mirror`): the class of this optimum's
+    #: mirror image, an optimum of the same cost that the search did not solve again
+    mirror_class: tuple[int, int] | None = None
 
     def to_dict(self) -> dict:
         return {"class": list(self.winding), "duration": self.duration, "cost": self.cost, "start": self.start, "status": self.status,
-                "verdict": self.verdict}
+                "verdict": self.verdict, "mirror_class": None if self.mirror_class is None else list(self.mirror_class)}
 
 
 @dataclass
@@ -661,6 +728,9 @@ class SearchReport:
     #: the best and its rivals refined to the tolerance, when the best's cost moved
     #: in its refinement (planner._refined_best): class, cost on the problem's mesh, refined cost, intervals, status
     refined: list = field(default_factory=list)
+    #: whether the problem is mirror-symmetric and one class of each mirror pair
+    #: was screened (each optimum's ``mirror_class`` names the other)
+    mirrored: bool = False
 
     @property
     def distinct(self) -> int:
@@ -681,6 +751,7 @@ class SearchReport:
             "budget_exhausted": self.budget_exhausted,
             "optima": [o.to_dict() for o in self.optima],
             "refined": self.refined,
+            "mirrored": self.mirrored,
         }
 
 
@@ -851,6 +922,10 @@ def global_search(
     good = [o for o in optima if o.status in SUCCESS and math.isfinite(o.cost)]
     rest = [o for o in optima if o not in good]
     good = _distinct(good, key_cost=lambda o: o.cost, key_class=lambda o: o.winding, rel=defaults.distinct_rel)
+    m = mirror(problem) if defaults.mirror else None
+    if m is not None:  # class w's mirror image is class m - w; relative to the base k0: (m - 2 k0) - (w - k0)
+        for o in optima:
+            o.mirror_class = (int(m[0] - 2 * k0[0] - o.winding[0]), int(m[1] - 2 * k0[1] - o.winding[1]))
     return SearchReport(
         mode="global",
         reason=reason,
@@ -862,4 +937,5 @@ def global_search(
         budget_exhausted=exhausted,
         seed=seed,
         outcomes=ran,
+        mirrored=m is not None,
     )
