@@ -322,7 +322,9 @@ def draw_alternatives(plan: Plan, axes=None, count: int = 4, snapshots: int = 5)
         ax.plot(*tip[-1], "*", color="tab:red", ms=10, zorder=4)
         a, b = optimum.winding
         extra = "  (chosen)" if optimum is optima[0] else f"  (+{(optimum.cost / best - 1) * 100:.0f}%)"
-        ax.set_title(f"class {a:+d},{b:+d}, T = {optimum.duration:.2f} s\ncost {optimum.cost:.4g}{extra}", fontsize=9)
+        twin = getattr(optimum, "mirror_class", None)
+        mirrored = f"; mirror {twin[0]:+d},{twin[1]:+d}" if twin is not None else ""
+        ax.set_title(f"class {a:+d},{b:+d}, T = {optimum.duration:.2f} s\ncost {optimum.cost:.4g}{extra}{mirrored}", fontsize=9)
         ax.tick_params(labelsize=7)
         if ax is not axes[0]:
             ax.set_ylabel("")
@@ -330,7 +332,9 @@ def draw_alternatives(plan: Plan, axes=None, count: int = 4, snapshots: int = 5)
         axes[0].text(0.5, 0.5, "no distinct optima", ha="center", va="center", transform=axes[0].transAxes)
     fig.suptitle(f"{problem.name}: the best distinct optima of the global search", fontsize=10)
     fig.text(0.5, 0.005, "end-effector path from the start (green) to the goal (red star); the arm drawn light (start) to dark (end); "
-             "class: whole turns of q1, q2 beyond the nearest class", ha="center", fontsize=7, color="0.3")
+             "class: whole turns of q1, q2 beyond the nearest class"
+             + ("; mirror: its mirror image's class (the same cost)" if plan.search is not None and plan.search.mirrored else ""),
+             ha="center", fontsize=7, color="0.3")
     return fig
 
 
