@@ -121,6 +121,19 @@ def test_a_refinement_with_an_iteration_cap_keeps_each_re_solve_to_it_and_the_pl
     assert loose.structure == free.structure and dict(loose.structure.options).get("max_iter") is None
 
 
+def test_a_fatrop_re_solve_stopped_by_the_cap_does_not_go_on_to_ipopt():
+    from armopt.refine import next_mesh, resolve
+
+    coarse = solve(make_problem(transcription={"intervals": 6, "refine": False, "solver": "fatrop"}))
+    assert coarse.converged and coarse.solver == "fatrop"
+    mesh = next_mesh(coarse.mesh, coarse.audit.local_errors, coarse.problem.transcription.tolerance, 4, 400)
+    stopped = resolve(coarse.problem, coarse, mesh, max_iter=1)
+    assert not stopped.converged and stopped.solver == "fatrop"  # fatrop, stopped at the cap: no IPOPT after it
+    assert stopped.structure.solver == "fatrop" and "max_iter" not in dict(stopped.structure.options)
+    free = resolve(coarse.problem, coarse, mesh)
+    assert free.converged and free.cost < coarse.cost + 1.0
+
+
 @pytest.fixture(scope="module")
 def converged_cost():
     """The basic reach's cost from a fine Radau mesh (error ~1e-10 relative)."""

@@ -431,24 +431,35 @@ def test_mirror_symmetry_is_recognised_only_where_the_reflection_maps_the_proble
         "an elbow range with a side": dict(limits={"torque": [12.0, 6.0], "elbow": [-0.5, 1.0]}),
         "joint ranges with a side": dict(limits={"torque": [12.0, 6.0], "angles": [[-3.0, 8.0], [-3.0, 8.0]]}),
         "an obstacle": dict(obstacles=[{"center": [1.2, 1.0], "radius": 0.1}]),
+        "a moving goal": dict(goal={"q": [HALF_PI, HALF_PI], "velocity": [0.0, 0.3]}),
+        "a via point": dict(via=[{"xy": [0.5, 0.5]}]),
     }
     for what, changes in not_symmetric.items():
         assert search.mirror(swing_up(**changes)) is None, what
 
 
-def test_the_mirror_image_of_an_optimum_is_an_optimum_of_its_mirror_class_at_the_same_cost():
+@pytest.mark.parametrize("changes", [
+    {},
+    # motors at the joints, a load at the tip, a free duration with a time price, a goal held against gravity
+    dict(arm={"lengths": [1.0, 0.8], "masses": [1.2, 0.7], "gravity": 9.81, "actuation": "relative", "payload": {"mass": 0.3, "inertia": 0.01}},
+         duration={"free": True, "min": 1.5, "max": 5.0, "guess": 3.0}, cost={"effort": 1.0, "time": 2.0},
+         goal={"q": [HALF_PI, HALF_PI], "hold": True}),
+], ids=["absolute", "relative-payload-free-hold"])
+def test_the_mirror_image_of_an_optimum_is_an_optimum_of_its_mirror_class_at_the_same_cost(changes):
     """Two independent local solves, one from a guess and one from its mirror
     image: the reflection q -> 2 q_start - q, tau -> -tau maps one optimum onto
     the other, which is what lets the search screen one class of each pair."""
-    problem = swing_up()
+    problem = swing_up(**changes)
     m = search.mirror(problem)
+    assert m == (-1, -1)
     guess = search._shaped(problem, 3.0, (0, 1), "back-swing", 2.0)
     twin = search.Guess("mirror image", 3.0, (m[0] - 0, m[1] - 1), tuple(-v for v in guess.bump), tuple(-v for v in guess.wave))
     a, b = solve(problem, guess=guess), solve(problem, guess=twin)
     assert a.converged and b.converged
     assert a.winding == (0, 1) and b.winding == (-1, -2)
     assert b.cost == pytest.approx(a.cost, rel=1e-7)
-    t = np.linspace(0.0, 3.0, 41)
+    assert b.duration == pytest.approx(a.duration, rel=1e-7)
+    t = np.linspace(0.0, float(a.duration), 41)
     q_start = np.array(problem.start.q)
     np.testing.assert_allclose(b.trajectory.state(t)[:, :2], 2 * q_start - a.trajectory.state(t)[:, :2], atol=1e-5)
     np.testing.assert_allclose(b.trajectory.torque(t), -a.trajectory.torque(t), atol=1e-4 * np.abs(a.tau).max())
@@ -462,7 +473,7 @@ def test_a_mirror_symmetric_search_screens_one_class_of_each_pair_and_names_the_
     twin = lambda c: (m[0] - c[0], m[1] - c[1])  # noqa: E731
     assert k0 in screened  # the local solve's class
     assert all(c in screened or twin(c) in screened for c in every)  # every class, or its mirror image
-    assert not any(twin(c) in screened for c in screened)  # never both of a pair
+    assert not any(twin(c) != c and twin(c) in screened for c in screened)  # never both of a pair
     assert len(screened) < len(every)
     assert search.screened_classes(problem, replace_defaults(mirror=False)) == every
     plan = solve(problem, starts=24, seed=2)
@@ -485,3 +496,25 @@ def replace_defaults(**changes):
     from dataclasses import replace
 
     return replace(search.DEFAULTS, **changes)
+
+
+def test_the_mirrored_screen_covers_every_structured_start_or_its_mirror_image():
+    """Each structured start of the unmirrored screen is screened, or its mirror
+    image is: also where a shape's direction does not follow the reflection (the
+    folded reach's shoulder, which ends where it started)."""
+    from armopt.search import Guess, structured_guesses
+
+    for problem in (swing_up(), swing_up(goal={"q": [-HALF_PI, HALF_PI]})):
+        m = search.mirror(problem)
+        full = structured_guesses(problem, replace_defaults(mirror=False))
+        reduced = structured_guesses(problem)
+        assert len(reduced) < len(full)
+
+        def image(g):
+            return Guess(g.label, g.duration, (m[0] - g.turns[0], m[1] - g.turns[1]), tuple(-v for v in g.bump), tuple(-v for v in g.wave))
+
+        def screened(g):
+            return any(search._same_motion(g, r) for r in reduced)
+
+        missing = [g.label for g in full if not screened(g) and not screened(image(g))]
+        assert not missing, (problem.goal.q, missing)

@@ -98,7 +98,8 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     [rad] (lower, upper) tightens the elbow limits at the collocation points,
     so that the path between them keeps within the real ones. ``max_iter``: the
     solver's iterations, if fewer than the structure's own (the plan keeps its
-    structure: the cap changes no layout).
+    structure: the cap changes no layout); a fatrop solve stopped by it does not
+    go on to IPOPT.
     """
     N = len(mesh)
     tr = dataclasses.replace(problem.transcription, intervals=N, mesh=tuple(float(f) for f in mesh))
@@ -120,7 +121,9 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     p = built.pack(data, winding, duration, margins)
     x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
     outcome = run(built, p, lbx, ubx, x0)
-    if outcome.status not in SUCCESS and structure.solver == "fatrop":
+    # The cap bound it (fatrop says so as an unknown return after max_iter + 1): no second solver.
+    stopped_by_cap = max_iter is not None and outcome.status not in SUCCESS and outcome.iterations >= max_iter
+    if outcome.status not in SUCCESS and structure.solver == "fatrop" and not stopped_by_cap:
         structure = dataclasses.replace(structure, solver="ipopt")
         built, extra_build = built_for(_capped(structure, max_iter), problem)
         build_time += extra_build

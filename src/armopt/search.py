@@ -74,8 +74,8 @@ class SearchDefaults:
     turns: int = 2
     #: a mirror-symmetric problem (:func:`mirror`) screens one class of each
     #: mirror pair: the other's optima are the mirror images, at the same cost.
-    #: Measured on bench/global's three swing-ups: 104 of the 196 structured
-    #: starts, the same best plans (swingup_weak_fixed 19.5727 -> 19.5725)
+    #: Measured on bench/global's three swing-ups: 108 of 180 structured starts
+    #: (60 of 100), the same best plans (swingup_weak_fixed 19.5727 -> 19.5725)
     mirror: bool = True
     #: ... of which only the classes whose total rotation |dq1| + |dq2| is within
     #: this of the least are kept [rad] (None: all of them). Measured on
@@ -281,8 +281,8 @@ def mirror(problem: Problem) -> tuple[int, int] | None:
 def screened_classes(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> list[tuple[int, int]]:
     """The classes the screen tries: :func:`winding_classes`; of a mirror-symmetric
     problem (:func:`mirror`, ``defaults.mirror``) one of each mirror pair, the one
-    fewer turns from the base class (so the base class itself), which covers the
-    mirror images of the classes too."""
+    fewer turns from the base class (so the base class itself; on a tie the one
+    among the classes), which covers the mirror images of the classes too."""
     classes = winding_classes(problem, defaults.turns, defaults.extra_rotation)
     m = mirror(problem) if defaults.mirror else None
     if m is None:
@@ -291,7 +291,7 @@ def screened_classes(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> l
     kept = []
     for c in classes:
         twin = (m[0] - c[0], m[1] - c[1])
-        nearer = min(tuple(c), twin, key=lambda w: (abs(w[0] - k0[0]) + abs(w[1] - k0[1]), w))
+        nearer = min(tuple(c), twin, key=lambda w: (abs(w[0] - k0[0]) + abs(w[1] - k0[1]), w not in classes, w))
         if nearer not in kept:
             kept.append(nearer)
     return kept
@@ -546,14 +546,33 @@ def _shaped(problem: Problem, duration: float, winding, shape: str, amplitude: f
     return Guess(label, duration, tuple(winding), tuple(bump * direction), tuple(wave * direction))
 
 
+def _class_shapes(problem: Problem, duration: float, winding, shape: str, defaults: SearchDefaults, m=None) -> list[Guess]:
+    """The ``shape`` start of class ``winding``; of a mirror-symmetric problem (``m``
+    from :func:`mirror`), also the mirror image of its twin class's ``shape`` start
+    (the twin is not screened), where that is another motion: a shape's direction
+    follows each joint's motion in its class, the mirror image's the reverse, except
+    for a joint that barely moves (the folded reach's shoulder), which takes the
+    shoulder's or, that too still, a fixed one."""
+    guesses = [_shaped(problem, duration, winding, shape, defaults.amplitude)]
+    twin = None if m is None else (m[0] - winding[0], m[1] - winding[1])
+    if twin is not None and twin != tuple(winding):
+        other = _shaped(problem, duration, twin, shape, defaults.amplitude)
+        image = Guess(_label(duration, winding, base_winding(problem), f"{shape}, mirrored"), duration, tuple(winding),
+                      tuple(-v for v in other.bump), tuple(-v for v in other.wave))
+        if not _same_motion(image, guesses[0]):
+            guesses.append(image)
+    return guesses
+
+
 def _classes_worth_trying(problem: Problem, classes, durations, defaults: SearchDefaults) -> list:
     """The classes whose cheapest start (any shape, any screened duration) costs
     at most ``defaults.class_prune`` times the cheapest class's to follow (guess
     costs bound their optima from above at 2x to 7x, measured). Over every
     duration: on the issue's example the best class costs 14x the cheapest to
     follow at the guessed 1 s, and is the cheapest at 3.9 s."""
+    m = mirror(problem) if defaults.mirror else None
     cost = {
-        w: min(guess_cost(problem, _shaped(problem, d, w, shape, defaults.amplitude)) for shape in SHAPES for d in durations)
+        w: min(guess_cost(problem, g) for shape in SHAPES for d in durations for g in _class_shapes(problem, d, w, shape, defaults, m))
         for w in classes
     }
     best = min(cost.values())
@@ -568,13 +587,14 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     the guess's duration or the straight and back-swing shapes)."""
     durations = _durations(problem, defaults.durations)
     classes = _classes_worth_trying(problem, screened_classes(problem, defaults), durations, defaults)
+    m = mirror(problem) if defaults.mirror else None
     guesses: list[Guess] = []
     for shape in SHAPES:
         for duration in durations:
             if duration != durations[0] and shape not in defaults.window_shapes:
                 continue
             for winding in classes:
-                guesses.append(_shaped(problem, duration, winding, shape, defaults.amplitude))
+                guesses += _class_shapes(problem, duration, winding, shape, defaults, m)
     if problem.obstacles:
         for duration in durations[:2]:
             for winding in classes[:2]:
@@ -654,12 +674,15 @@ def has_alternatives(problem: Problem) -> str | None:
         # 105.07 against 110.99; only the search finds it.
         return "the elbow may wind (a class with a net elbow turn)"
     direct = guess_cost(problem, Guess("direct", duration, k0))
-    for winding in classes:
+    # A mirror twin's guesses are its class's mirror images, at the same cost: judged there.
+    m = mirror(problem) if DEFAULTS.mirror else None
+    for winding in screened_classes(problem):
         for shape in SHAPES:
-            if winding == k0 and shape == "straight":
-                continue
-            if guess_cost(problem, _shaped(problem, duration, winding, shape, DEFAULTS.amplitude)) < COMPETITIVE * direct:
-                return f"class {winding[0] - k0[0]:+d},{winding[1] - k0[1]:+d} {shape} is competitive"
+            for guess in _class_shapes(problem, duration, winding, shape, DEFAULTS, m):
+                if winding == k0 and not any(guess.bump) and not any(guess.wave):
+                    continue  # the direct reach itself
+                if guess_cost(problem, guess) < COMPETITIVE * direct:
+                    return f"class {winding[0] - k0[0]:+d},{winding[1] - k0[1]:+d} {shape} is competitive"
     return None
 
 
