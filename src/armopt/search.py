@@ -85,8 +85,15 @@ class SearchDefaults:
     extra_rotation: float | None = 4 * math.pi
     #: amplitude of the shaped starts [rad]
     amplitude: float = 2.0
-    #: durations of a free window screened (log-spaced, end points included)
+    #: durations of a free window screened (log-spaced, end points included), besides the guess
     durations: int = 3
+    #: ... the window's lower end among them. Measured on bench/global's eight
+    #: free windows: 2 to 17 of its 24 to 30 starts converged, and they gave none
+    #: of the ten hop parents on seven (on obstacle_mars_free one, from 10 cheap
+    #: IPOPT starts), for 15% to 20% of the screen's iterations; left out, the same
+    #: 16 plans (free_duration_example 20.2645 -> 20.2646) in 6% less time. The
+    #: guess, the hops and the random starts still start short
+    short_end: bool = False
     #: the shapes screened at a free window's other durations
     window_shapes: tuple = ("straight", "back-swing")
     #: classes whose cheapest start costs more than this multiple of the
@@ -523,7 +530,9 @@ def candidate_guesses(problem: Problem, starts: int | None = None) -> list[Guess
 
 
 # ---------------------------------------------------------------------- the global search's starts
-def _durations(problem: Problem, count: int) -> list[float]:
+def _durations(problem: Problem, count: int, short_end: bool = True) -> list[float]:
+    """The user's guess, then ``count`` durations log-spaced across the whole window
+    (``short_end`` False: but its lower end)."""
     d = problem.duration
     if not d.free:
         return [float(d.value)]
@@ -531,6 +540,8 @@ def _durations(problem: Problem, count: int) -> list[float]:
     # start is not on a bound; the user's guess first.
     lo, hi = d.min * 1.03, d.max * 0.97
     grid = [float(v) for v in np.geomspace(lo, hi, count)] if hi > lo else [float(d.guess)]
+    if not short_end and len(grid) > 1:
+        grid = grid[1:]
     return [float(d.guess)] + [v for v in grid if not math.isclose(v, d.guess, rel_tol=0.1)]
 
 
@@ -585,7 +596,7 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     their cost to follow. A free window's other durations get the straight and
     back-swing shapes only (measured: the winners of the bench set came from
     the guess's duration or the straight and back-swing shapes)."""
-    durations = _durations(problem, defaults.durations)
+    durations = _durations(problem, defaults.durations, defaults.short_end)
     classes = _classes_worth_trying(problem, screened_classes(problem, defaults), durations, defaults)
     m = mirror(problem) if defaults.mirror else None
     guesses: list[Guess] = []
