@@ -72,17 +72,17 @@ class SearchDefaults:
     refine_within: float = 0.05
     #: whole turns per joint tried around the nearest class
     turns: int = 2
-    #: a mirror-symmetric problem (:func:`mirror`) screens one class of each
-    #: mirror pair: the other's optima are the mirror images, at the same cost.
-    #: Measured on bench/global's three swing-ups: 108 of 180 structured starts
-    #: (60 of 100), the same best plans (swingup_weak_fixed 19.5727 -> 19.5725)
-    mirror: bool = True
     #: ... of which only the classes whose total rotation |dq1| + |dq2| is within
     #: this of the least are kept [rad] (None: all of them). Measured on
     #: bench/global: the best plans of two_obstacles_fixed and serial_free_velocity
     #: turn q2 twice backwards (class (-1, -2)), which one turn never tries;
     #: all 25 classes of two turns would nearly triple the screen
     extra_rotation: float | None = 4 * math.pi
+    #: a mirror-symmetric problem (:func:`mirror`) screens one class of each
+    #: mirror pair: the other's optima are the mirror images, at the same cost.
+    #: Measured on bench/global's three swing-ups: 108 of 180 structured starts
+    #: (60 of 100), the same best plans (swingup_weak_fixed 19.5727 -> 19.5725)
+    mirror: bool = True
     #: amplitude of the shaped starts [rad]
     amplitude: float = 2.0
     #: durations of a free window screened (log-spaced, end points included), besides the guess
