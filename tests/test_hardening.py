@@ -438,11 +438,15 @@ DEEP = "a: " + "[" * 5000 + "]" * 5000 + "\n"
         (GOOD_TEXT.replace("duration: 1.0", "duration: 1.0e+308"), "duration: must be <= 600"),
         (GOOD_TEXT.replace("duration: 1.0", "duration: " + "9" * 400), "duration: expected a number of sensible size, got an integer of 400 digits"),
         (GOOD_TEXT.replace("start: {xy: [1.2, -0.6]}", "start: {q: [" + "9" * 400 + ", 0]}"), "start.q[0]: expected a number of sensible size"),
+        # 1.0e+300 rad overflowed the guess into NaNs; 1.0e+16 spent 20 s on hopeless solves
+        (GOOD_TEXT.replace("start: {xy: [1.2, -0.6]}", "start: {q: [1.0e+300, 0.0]}"), "start.q[0]: must be <= 1e+06"),
+        (GOOD_TEXT.replace("goal: {xy: [-0.4, 1.3]}", "goal: {q: [0.0, -1.0e+16]}"), "goal.q[1]: must be >= -1e+06"),
         (GOOD_TEXT + "tracking: {seed: " + "9" * 5000 + "}\n", "invalid YAML"),
         (GOOD_TEXT + DEEP, "nested deeper than 32 levels"),
         (GOOD_TEXT + "x: " + "{a: " * 3000 + "1" + "}" * 3000 + "\n", "nested deeper than 32 levels"),
     ],
-    ids=["1e308", "1.0e+308", "400 digits", "400 digits in a pair", "5000 digits", "deep lists", "deep maps"],
+    ids=["1e308", "1.0e+308", "400 digits", "400 digits in a pair", "a start angle of 1e300", "a goal angle of -1e16", "5000 digits",
+         "deep lists", "deep maps"],
 )
 def test_6_extreme_numbers_and_nesting_are_one_line(tmp_path, text, message):
     path = tmp_path / "p.yaml"

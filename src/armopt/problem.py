@@ -51,6 +51,9 @@ MAX_SETTLE = 60.0  # [s] tracking.settle
 MAX_TICKS = 500_000  # control ticks of one tracked run: (duration + settle) * rate_hz
 MAX_GAIN = 1e9  # controller gains
 MAX_SPEED = 1e4  # [rad/s] start and goal velocities
+#: [rad] start and goal angles: 1e6 (the hardening tests' huge start) still solves or fails
+#: as data; 1e16 spent 20 s on hopeless solves and 1e300 overflowed the guess into NaNs
+MAX_ENDPOINT_ANGLE = 1e6
 MAX_FORCE = 1e6  # [N] a disturbance's force
 MAX_WEIGHT = 1e9  # cost.effort and cost.time
 MAX_DISTANCE = 1e4  # [m] obstacle centres and radii (ten times the longest arm)
@@ -600,7 +603,7 @@ def _endpoint(r: _Reader, arm: Arm) -> Endpoint:
     if has_q:
         if r.has("elbow"):
             r.fail("elbow goes with xy only", r.key("elbow"))
-        q = r.pair("q")
+        q = r.pair("q", minimum=-MAX_ENDPOINT_ANGLE, maximum=MAX_ENDPOINT_ANGLE)
         return Endpoint(q=q, velocity=velocity, hold=hold)
     xy = r.pair("xy")
     elbow = r.choice("elbow", ELBOWS, default="positive")

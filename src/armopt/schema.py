@@ -117,7 +117,7 @@ KEYS: tuple[Key, ...] = (
                 + ("" if which == "start" else " Not with `goals`.")),
             Key(f"{which}.xy", "pair", "m", "-", "End-effector point (x, y), solved by inverse kinematics.", [0.8, 0.9]),
             Key(f"{which}.q", "pair", "rad", "-", "Absolute link angles (q1, q2) from the +x axis, anticlockwise; "
-                "instead of `xy`.", [0.3, 1.2], context=((f"{which}.xy", None), (f"{which}.elbow", None))),
+                "instead of `xy`.", [0.3, 1.2], minimum=-1e6, maximum=1e6, context=((f"{which}.xy", None), (f"{which}.elbow", None))),
             Key(f"{which}.elbow", "choice", "", "positive",
                 "IK branch, the sign of q2 - q1 (with `xy` only).", "negative", choices=ELBOWS),
             Key(f"{which}.velocity", "pair", "rad/s", "[0, 0]", "Absolute angular velocities (qd1, qd2).", [0.1, 0.0]),
