@@ -169,10 +169,7 @@ class LocalSolve:
         duration starts free at that solution's); from the guess itself when
         that fails, or when the outcome is ``None``. In up to ``workers``
         processes, each solve at most :data:`POLISH_MAX_ITER` iterations."""
-        options = dict(self.structure.options)
-        options["max_iter"] = min(int(options.get("max_iter", POLISH_MAX_ITER)), POLISH_MAX_ITER)
-        options["max_wall_time"] = min(float(options.get("max_wall_time", POLISH_MAX_WALL_S)), POLISH_MAX_WALL_S)
-        capped = LocalSolve(self.problem, replace(self.structure, options=tuple(sorted(options.items()))), self.hold_first)
+        capped = LocalSolve(self.problem, capped_structure(self.structure, POLISH_MAX_ITER, POLISH_MAX_WALL_S), self.hold_first)
         self.build_time_s += capped.build_time_s
         # IPOPT keeps to the wall-time limit itself; fatrop is stopped by the pool,
         # in a worker of its own even where one process would do (a batch worker).
@@ -222,6 +219,18 @@ def _polish_one(fine: LocalSolve, source: LocalSolve, pair) -> Outcome:
         again.solve_time_s += result.solve_time_s
         return again
     return result
+
+
+def capped_structure(structure: nlp.Structure, max_iter: int | None = None, max_wall_time: float | None = None) -> nlp.Structure:
+    """``structure`` with its solver's iterations and wall time [s] at most these
+    (its own where lower; None: as they are). The layout is the same."""
+    if max_iter is None and max_wall_time is None:
+        return structure
+    options = dict(structure.options)
+    for key, limit, kind in (("max_iter", max_iter, int), ("max_wall_time", max_wall_time, float)):
+        if limit is not None:
+            options[key] = min(kind(options.get(key, limit)), kind(limit))
+    return replace(structure, options=tuple(sorted(options.items())))
 
 
 def coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from .clearance import clear_densely
-from .localsolve import FATROP_MAX_INTERVALS, built_for
+from .localsolve import FATROP_MAX_INTERVALS, built_for, capped_structure
 from .plan import Plan, make_plan
 from .layout import node_fractions
 from .run import SUCCESS, run
@@ -113,7 +113,7 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     structure = dataclasses.replace(previous.structure, intervals=N)
     if structure.solver == "fatrop" and problem.transcription.solver == "auto" and N > FATROP_MAX_INTERVALS:
         structure = dataclasses.replace(structure, solver="ipopt")
-    built, build_time = built_for(_capped(structure, max_iter), problem)
+    built, build_time = built_for(capped_structure(structure, max_iter), problem)
     lbx, ubx = built.bounds(meshed)
     winding = _turns(previous, problem)
     duration = float(previous.duration)
@@ -125,7 +125,7 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     stopped_by_cap = max_iter is not None and outcome.status not in SUCCESS and outcome.iterations >= max_iter
     if outcome.status not in SUCCESS and structure.solver == "fatrop" and not stopped_by_cap:
         structure = dataclasses.replace(structure, solver="ipopt")
-        built, extra_build = built_for(_capped(structure, max_iter), problem)
+        built, extra_build = built_for(capped_structure(structure, max_iter), problem)
         build_time += extra_build
         lbx, ubx = built.bounds(meshed)
         x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
@@ -142,15 +142,6 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     plan.obstacle_margins = None if margins is None else np.asarray(margins).tolist()
     plan.search = previous.search
     return plan
-
-
-def _capped(structure, max_iter: int | None):
-    """``structure`` with the solver's iterations capped at ``max_iter`` (None: as it is)."""
-    if max_iter is None:
-        return structure
-    options = dict(structure.options)
-    options["max_iter"] = min(int(options.get("max_iter", max_iter)), int(max_iter))
-    return dataclasses.replace(structure, options=tuple(sorted(options.items())))
 
 
 def refine(
