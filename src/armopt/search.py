@@ -285,19 +285,29 @@ def mirror(problem: Problem) -> tuple[int, int] | None:
     return int(round(turns[0])), int(round(turns[1]))
 
 
+def _mirror_used(problem: Problem, defaults: SearchDefaults) -> tuple[int, int] | None:
+    """:func:`mirror`, where the search uses it (``defaults.mirror``)."""
+    return mirror(problem) if defaults.mirror else None
+
+
+def _twin(m: tuple[int, int], winding) -> tuple[int, int]:
+    """The class of the mirror image of a motion of class ``winding`` (:func:`mirror`'s ``m``)."""
+    return (int(m[0] - winding[0]), int(m[1] - winding[1]))
+
+
 def screened_classes(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> list[tuple[int, int]]:
     """The classes the screen tries: :func:`winding_classes`; of a mirror-symmetric
     problem (:func:`mirror`, ``defaults.mirror``) one of each mirror pair, the one
     fewer turns from the base class (so the base class itself; on a tie the one
     among the classes), which covers the mirror images of the classes too."""
     classes = winding_classes(problem, defaults.turns, defaults.extra_rotation)
-    m = mirror(problem) if defaults.mirror else None
+    m = _mirror_used(problem, defaults)
     if m is None:
         return classes
     k0 = base_winding(problem)
     kept = []
     for c in classes:
-        twin = (m[0] - c[0], m[1] - c[1])
+        twin = _twin(m, c)
         nearer = min(tuple(c), twin, key=lambda w: (abs(w[0] - k0[0]) + abs(w[1] - k0[1]), w not in classes, w))
         if nearer not in kept:
             kept.append(nearer)
@@ -565,7 +575,7 @@ def _class_shapes(problem: Problem, duration: float, winding, shape: str, defaul
     for a joint that barely moves (the folded reach's shoulder), which takes the
     shoulder's or, that too still, a fixed one."""
     guesses = [_shaped(problem, duration, winding, shape, defaults.amplitude)]
-    twin = None if m is None else (m[0] - winding[0], m[1] - winding[1])
+    twin = None if m is None else _twin(m, winding)
     if twin is not None and twin != tuple(winding):
         other = _shaped(problem, duration, twin, shape, defaults.amplitude)
         image = Guess(_label(duration, winding, base_winding(problem), f"{shape}, mirrored"), duration, tuple(winding),
@@ -581,7 +591,7 @@ def _classes_worth_trying(problem: Problem, classes, durations, defaults: Search
     costs bound their optima from above at 2x to 7x, measured). Over every
     duration: on the issue's example the best class costs 14x the cheapest to
     follow at the guessed 1 s, and is the cheapest at 3.9 s."""
-    m = mirror(problem) if defaults.mirror else None
+    m = _mirror_used(problem, defaults)
     cost = {
         w: min(guess_cost(problem, g) for shape in SHAPES for d in durations for g in _class_shapes(problem, d, w, shape, defaults, m))
         for w in classes
@@ -598,7 +608,7 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     the guess's duration or the straight and back-swing shapes)."""
     durations = _durations(problem, defaults.durations, defaults.short_end)
     classes = _classes_worth_trying(problem, screened_classes(problem, defaults), durations, defaults)
-    m = mirror(problem) if defaults.mirror else None
+    m = _mirror_used(problem, defaults)
     guesses: list[Guess] = []
     for shape in SHAPES:
         for duration in durations:
@@ -686,11 +696,11 @@ def has_alternatives(problem: Problem) -> str | None:
         return "the elbow may wind (a class with a net elbow turn)"
     direct = guess_cost(problem, Guess("direct", duration, k0))
     # A mirror twin's guesses are its class's mirror images, at the same cost: judged there.
-    m = mirror(problem) if DEFAULTS.mirror else None
+    m = _mirror_used(problem, DEFAULTS)
     for winding in screened_classes(problem):
         for shape in SHAPES:
             for guess in _class_shapes(problem, duration, winding, shape, DEFAULTS, m):
-                if winding == k0 and not any(guess.bump) and not any(guess.wave):
+                if winding == k0 and _plain(guess):
                     continue  # the direct reach itself
                 if guess_cost(problem, guess) < COMPETITIVE * direct:
                     return f"class {winding[0] - k0[0]:+d},{winding[1] - k0[1]:+d} {shape} is competitive"
@@ -956,10 +966,10 @@ def global_search(
     good = [o for o in optima if o.status in SUCCESS and math.isfinite(o.cost)]
     rest = [o for o in optima if o not in good]
     good = _distinct(good, key_cost=lambda o: o.cost, key_class=lambda o: o.winding, rel=defaults.distinct_rel)
-    m = mirror(problem) if defaults.mirror else None
-    if m is not None:  # class w's mirror image is class m - w; relative to the base k0: (m - 2 k0) - (w - k0)
+    m = _mirror_used(problem, defaults)
+    if m is not None:  # each optimum's mirror image, in classes relative to the base k0 as its own
         for o in optima:
-            o.mirror_class = (int(m[0] - 2 * k0[0] - o.winding[0]), int(m[1] - 2 * k0[1] - o.winding[1]))
+            o.mirror_class = tuple(int(v) for v in np.array(_twin(m, np.array(o.winding) + k0)) - k0)
     return SearchReport(
         mode="global",
         reason=reason,

@@ -229,7 +229,7 @@ class HermiteSimpson(Scheme):
 
     def collocation(self, v, h, next_given=False, midpoint_given=False):
         fk, fm, fn = _rate(v["x"], v["a"]), _rate(v["xm"], v["am"]), _rate(v["xn"], v["an"])
-        rows = [] if midpoint_given else [v["xm"] - (v["x"] + v["xn"]) / 2 - h / 8 * (fk - fn)]
+        rows = [] if midpoint_given else [v["xm"] - self.midpoint_rule(v, h)]
         return rows if next_given else rows + [v["xn"] - v["x"] - h / 6 * (fk + 4 * fm + fn)]
 
     def next_node(self, v, h):
