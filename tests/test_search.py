@@ -183,6 +183,36 @@ def test_starts_k_runs_exactly_k_starts(horizontal, count):
         assert any("random" in label for label in labels)
 
 
+def test_the_second_round_hops_from_the_best_optima_of_all_screened_before_it(horizontal_global):
+    """Round 2 perturbs the cheapest distinct coarse optima of the screen and
+    the first round's hops together: each of its parents is one of those."""
+    d = search.DEFAULTS
+    outcomes = horizontal_global.search.outcomes
+    second = [i for i, (g, _) in enumerate(outcomes) if "of round 2" in g.label]
+    assert 0 < len(second) <= d.rehop_from * d.rehops
+    before = outcomes[: second[0]]
+    assert all("of round 2" not in g.label for g, _ in before)
+    assert any(" hop " in g.label for g, _ in before)  # the first round ran before it
+    converged = [(g, o) for g, o in before if o.status in ("optimal", "acceptable") and math.isfinite(o.f)]
+    best = search._distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)[: d.rehop_from]
+    parents = {round(float(o.f), 9) for _, o in best}
+    for i in second:
+        guess = outcomes[i][0]
+        rank = int(guess.label.rsplit("coarse optimum ", 1)[1])
+        assert rank < d.rehop_from
+        assert guess.turns == best[rank][0].turns  # the hop stays in its parent's class
+        assert guess.base is not None
+    assert len(parents) == len(best)
+
+
+def test_hops_are_a_quarter_of_k_starts_shared_as_the_rounds_are():
+    d = search.DEFAULTS
+    assert search.hop_rounds(None) == (d.hop_from * d.hops, d.rehop_from * d.rehops)
+    first, second = search.hop_rounds(400)
+    assert first + second == min(400 // 4, search.hop_count(None)) and second > 0
+    assert search.hop_rounds(7) == (0, 0)
+
+
 def test_winding_classes_are_per_joint():
     problem = make_problem(search={"mode": "global"})
     classes = search.winding_classes(problem)

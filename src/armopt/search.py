@@ -53,12 +53,14 @@ class SearchDefaults:
     #: the screen's tolerance: its optima are polished on the problem's mesh
     coarse_tol: float = 1e-4
     #: wall time allowed to one screening start [s]: a bound far above the
-    #: 60 iterations' need (under 0.3 s), so that the screen, and the plan, do
-    #: not depend on the machine's load (at 2 s, a loaded machine cut starts
-    #: and changed the plan of free_duration_example), and what a start that
-    #: spins costs: fatrop spun past its 60 iterations on a goal of the goal
-    #: map, (-1.8, -0.4), until stopped (at 20 s, a third of that search's time)
-    coarse_max_wall_s: float = 5.0
+    #: 60 iterations' need, so that the screen, and the plan, do not depend on
+    #: the machine's load, and what a start that spins costs. Measured on
+    #: bench/global over seeds 0, 1, 2: the slowest start that ended by itself
+    #: took 0.15 s (IPOPT with obstacles; fatrop 0.14 s); one fatrop hop of
+    #: free_duration_example (seed 2) spun without an iteration until stopped,
+    #: which at 5 s took that search from 2.0 to 7.0 s (fatrop spun likewise on
+    #: a goal of the goal map, (-1.8, -0.4))
+    coarse_max_wall_s: float = 1.0
     #: the screen's solver: ``fatrop`` (in workers that the pool stops at
     #: ``coarse_max_wall_s``) or ``ipopt``; with obstacles always IPOPT (see
     #: :func:`screen_solver`)
@@ -66,8 +68,10 @@ class SearchDefaults:
     #: distinct coarse optima refined on the problem's mesh: the coarse costs
     #: rank the fine ones loosely on long swings, and a fine solve from a coarse
     #: optimum costs a few coarse starts (measured: 4 missed swingup_serial_free's
-    #: 17.72 and returned 20.33)
-    refine: int = 12
+    #: 17.72 and returned 20.33; over seeds 0, 1, 2 of bench/global, 12 missed
+    #: free_duration_example's best at seed 1, its 6th coarse optimum by cost
+    #: among those that refined, and 16 found it)
+    refine: int = 16
     #: ... and any other within this relative cost of the best coarse one
     refine_within: float = 0.05
     #: whole turns per joint tried around the nearest class
@@ -106,7 +110,14 @@ class SearchDefaults:
     #: basin-hopping: the best few distinct coarse optima, each perturbed this
     #: many times (seeded) and screened again
     hop_from: int = 10
-    hops: int = 8
+    hops: int = 6
+    #: ... then a second round around the incumbents: the best few distinct
+    #: coarse optima after the first round's hops, each perturbed this many
+    #: times. Measured on bench/global over seeds 0, 1, 2 (docs/search.md): with
+    #: one round of 8 hops a parent, 42 of the 48 searches reached the
+    #: brute-force best; with 6 and then 3 x 8, 44, in 4% more time
+    rehop_from: int = 3
+    rehops: int = 8
     #: spread of a hop's bump and wave [rad], and of its log-duration
     hop_spread: float = 1.5
     hop_duration_spread: float = 0.25
@@ -812,33 +823,47 @@ def _distinct(items, key_cost, key_class, rel: float):
 
 
 def hop_count(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> int:
-    """How many of a search's starts are hops: all of them by default, else a
-    quarter of ``starts`` at most (none below 8 starts)."""
-    full = defaults.hop_from * defaults.hops
+    """How many of a search's starts are hops (both rounds): all of them by
+    default, else a quarter of ``starts`` at most (none below 8 starts)."""
+    full = defaults.hop_from * defaults.hops + defaults.rehop_from * defaults.rehops
     if starts is None:
         return full
     return 0 if starts < 8 else min(full, int(starts) // 4)
 
 
+def hop_rounds(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> tuple[int, int]:
+    """The hops of the first and the second round: :func:`hop_count` shared
+    out as the full rounds are (by default 60 and 24)."""
+    count = hop_count(starts, defaults)
+    full = defaults.hop_from * defaults.hops + defaults.rehop_from * defaults.rehops
+    second = count * defaults.rehop_from * defaults.rehops // full if full else 0
+    return count - second, second
+
+
 def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, count: int, defaults: SearchDefaults = DEFAULTS,
-                exact: bool = True) -> list[Guess]:
+                exact: bool = True, second: bool = False) -> list[Guess]:
     """``count`` seeded perturbations of the best ``defaults.hop_from`` distinct
     converged coarse optima of ``ran`` ((guess, outcome) pairs), shared out in
     turn: each one's trajectory, its duration scaled (a free window) and a
     random bump and wave added. With no converged optimum, random starts instead.
     Not ``exact``: at most ``defaults.hops`` a parent (fewer parents, fewer hops:
-    elbow_obstacle_fixed has one, and spent 3.3 s of its 4.2 s on 80 hops of it)."""
+    elbow_obstacle_fixed has one, and spent 3.3 s of its 4.2 s on 80 hops of it).
+    ``second``: the second round, from the best ``defaults.rehop_from``, at
+    most ``defaults.rehops`` a parent, on random numbers of its own."""
     if count <= 0:
         return []
+    n_parents, per_parent = (defaults.rehop_from, defaults.rehops) if second else (defaults.hop_from, defaults.hops)
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
-    parents = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)[: defaults.hop_from]
-    rng = np.random.default_rng([seed, 1])
+    parents = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)[:n_parents]
+    rng = np.random.default_rng([seed, 2 if second else 1])
     d = problem.duration
-    if not parents:
-        return random_guesses(problem, count, seed + 1, defaults, first=10_000)
+    if not parents:  # random starts instead (the second round only where K starts must run)
+        if second and not exact:
+            return []
+        return random_guesses(problem, count, seed + (2 if second else 1), defaults, first=20_000 if second else 10_000)
     bases = [coarse.trajectory_of(outcome, guess) for guess, outcome in parents]
     if not exact:
-        count = min(count, defaults.hops * len(parents))
+        count = min(count, per_parent * len(parents))
     hops = []
     for i in range(count):
         rank = i % len(parents)
@@ -848,7 +873,8 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
             duration = float(np.clip(duration * np.exp(rng.normal(0.0, defaults.hop_duration_spread)), d.min * 1.03, d.max * 0.97))
         bump = tuple(float(v) for v in rng.normal(0.0, defaults.hop_spread, 2))
         wave = tuple(float(v) for v in rng.normal(0.0, defaults.hop_spread, 2))
-        label = f"T={duration:.3g}s, class {_class_text(problem, guess.winding)}, hop {i // len(parents)} from coarse optimum {rank}"
+        hop = f"hop {i // len(parents)}" + (" of round 2" if second else "")
+        label = f"T={duration:.3g}s, class {_class_text(problem, guess.winding)}, {hop} from coarse optimum {rank}"
         hops.append(Guess(label, duration, tuple(guess.winding), bump, wave, base=base))
     return hops
 
@@ -876,8 +902,8 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     [time.monotonic()]. ``rescue``: the same mesh on another solver, for the
     plain quintics that ``coarse`` did not converge. Returns the (guess,
     outcome) pairs that ran and whether the deadline cut some off."""
-    n_hops = hop_count(starts, defaults)
-    guesses = global_starts(problem, None if starts is None else int(starts) - n_hops, seed, defaults)
+    n_hops, n_rehops = hop_rounds(starts, defaults)
+    guesses = global_starts(problem, None if starts is None else int(starts) - n_hops - n_rehops, seed, defaults)
     if starts is None and direct is not None and not any(_same_motion(g, direct) for g in guesses):
         guesses.insert(0, direct)
     outcomes = coarse.solve_guesses(guesses, workers, deadline)
@@ -895,12 +921,16 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
             if o is not None and o.status in SUCCESS:
                 outcomes[i] = coarse.adopt(rescue, o, guesses[i])
     ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
-    # Basin-hopping: perturb the best distinct coarse optima and screen again.
-    hops = hop_guesses(problem, coarse, ran, seed, n_hops, defaults, exact=starts is not None)
-    if hops and time.monotonic() < deadline:
-        hop_outcomes = coarse.solve_guesses(hops, workers, deadline)
-        ran += [(g, o) for g, o in zip(hops, hop_outcomes) if o is not None]
-    return ran, len(ran) < len(guesses) + len(hops)
+    # Basin-hopping: perturb the best distinct coarse optima and screen again,
+    # then the best few of all once more (the incumbents, hops' finds among them).
+    hopped = 0
+    for count, second in ((n_hops, False), (n_rehops, True)):
+        hops = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=starts is not None, second=second)
+        hopped += len(hops)
+        if hops and time.monotonic() < deadline:
+            hop_outcomes = coarse.solve_guesses(hops, workers, deadline)
+            ran += [(g, o) for g, o in zip(hops, hop_outcomes) if o is not None]
+    return ran, len(ran) < len(guesses) + hopped
 
 
 def global_search(
