@@ -680,6 +680,8 @@ def test_low_duplicate_keys_are_an_error(tmp_path, text, message):
         (["batch", "FILE", "-j", "two"], "argument -j/--jobs: expected a whole number"),
         (["track", "FILE", "--rate", "0"], "argument --rate: must lie in [1, 100000] Hz"),
         (["batch", "FILE", "--max-problems", "0"], "argument --max-problems: must lie in [1,"),
+        (["bench", "--global", "--seeds", "0,x"], "argument --seeds: expected seeds 0 to 4294967295 separated by commas"),
+        (["bench", "--global", "--seeds", ",".join(map(str, range(17)))], "argument --seeds: at most 16 seeds, got 17"),
     ],
 )
 def test_low_bad_arguments_are_one_line_and_exit_code_2(tmp_path, args, message):

@@ -276,11 +276,16 @@ def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path):
     for name in names:
         (tmp_path / f"{name}.yaml").write_text((ROOT / "bench" / "global" / f"{name}.yaml").read_text())
     (tmp_path / "reference.json").write_text(json.dumps({"problems": {n: stored["problems"][n] for n in names}}))
-    table, rows = run_global(tmp_path, tmp_path / "out", progress=None)
+    table, rows = run_global(tmp_path, tmp_path / "out", progress=None, seeds=(0, 3))
     assert sorted(r["name"] for r in rows) == sorted(names)
     for r in rows:
         assert r["hit"], r  # within 1e-3 of 300 random starts' best, or better
         assert r["cost"] <= r["local_cost"] * (1 + 1e-9)
+        assert [run["seed"] for run in r["runs"]] == [0, 3]  # each seed searched once, the row is the first's
+        assert r["runs"][0]["cost"] == r["cost"]
+        assert all(run["hit"] == (run["gap"] <= 1e-3) for run in r["runs"])
+    hits = sum(run["hit"] for r in rows for run in r["runs"])
+    assert f"Over seeds 0, 3: {hits} of 4 searches reached it" in table
     by_name = {r["name"]: r for r in rows}
     assert by_name["single_class_reach"]["starts"] == 1  # nothing to search
     assert by_name["horizontal_classes"]["cost"] < 0.8 * by_name["horizontal_classes"]["local_cost"]

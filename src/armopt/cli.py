@@ -56,6 +56,17 @@ def _within(low: float, high: float, unit: str = ""):
     return parse
 
 
+def _seed_list(text: str) -> tuple[int, ...]:
+    """``0,1,2``: distinct whole seeds, at most 16 of them."""
+    parts = [part.strip() for part in text.split(",")]
+    if not all(part.isdigit() and int(part) <= 2**32 - 1 for part in parts):
+        raise argparse.ArgumentTypeError(f"expected seeds 0 to {2**32 - 1} separated by commas, got {text[:40]!r}")
+    seeds = tuple(dict.fromkeys(int(part) for part in parts))
+    if len(seeds) > 16:
+        raise argparse.ArgumentTypeError(f"at most 16 seeds, got {len(seeds)}")
+    return seeds
+
+
 def _folder(text: str) -> str:
     if not text.strip():
         raise argparse.ArgumentTypeError("expected a folder, got an empty path")
@@ -297,7 +308,7 @@ def _cmd_bench(args) -> int:
     if args.global_search:
         from .globalbench import run_global
 
-        table, _ = run_global(Path(args.set), Path(args.out))
+        table, _ = run_global(Path(args.set), Path(args.out), seeds=args.seeds)
         print(table)
         print(f"wrote {args.out}/global_bench.md")
         return EXIT_OK
@@ -586,6 +597,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="measure the default global search against the brute-force best of each problem of --set instead",
     )
     bench.add_argument("--set", default="bench/global", metavar="DIR", help="the --global problem set and its reference.json (default: bench/global)")
+    bench.add_argument(
+        "--seeds", type=_seed_list, default=(0,), metavar="S,S,...",
+        help="--global: run each search once per seed (default: 0); the table says how the other seeds did",
+    )
     bench.set_defaults(func=_cmd_bench)
     return parser
 

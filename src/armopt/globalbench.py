@@ -10,6 +10,11 @@ starts found for each, computed once by ``bench/global/brute_force.py``
 - one local solve of the same problem (``search: {mode: local}`` with one
   start) for the ratio of the two wall times. Both start with an empty NLP
   cache, so both include their construction.
+
+With ``seeds`` (``--seeds 0,1,2``) each problem's search runs once per seed:
+the table's row is the first seed's, and a column and the summary say how the
+others did. One seed's hit can be luck (the random starts and the hops differ
+from seed to seed); the share over several seeds is the search's hit rate.
 """
 
 from __future__ import annotations
@@ -27,10 +32,14 @@ from .problem import load_problem
 HIT = 1e-3
 
 
-def run_global(folder: Path = Path("bench/global"), out: Path | None = None, names: list[str] | None = None, progress=print) -> tuple[str, list[dict]]:
-    """Measure every problem of ``folder`` (or those in ``names``); returns the
-    markdown table and the rows. Writes ``out/global_bench.md`` if ``out``."""
+def run_global(folder: Path = Path("bench/global"), out: Path | None = None, names: list[str] | None = None, progress=print,
+               seeds: tuple[int, ...] = (0,)) -> tuple[str, list[dict]]:
+    """Measure every problem of ``folder`` (or those in ``names``), the search
+    once per seed of ``seeds``; returns the markdown table and the rows (the
+    first seed's, each with ``runs``: every seed's). Writes
+    ``out/global_bench.md`` if ``out``."""
     folder = Path(folder)
+    seeds = tuple(int(s) for s in seeds) or (0,)
     reference = json.loads((folder / "reference.json").read_text())["problems"]
     rows = []
     for path in sorted(folder.glob("*.yaml")):
@@ -43,11 +52,15 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
         started = time.perf_counter()
         local = solve(problem, mode="local", starts=1)
         local_wall = time.perf_counter() - started
-        nlp.build.cache_clear()
-        started = time.perf_counter()
-        plan = solve(problem)
-        wall = time.perf_counter() - started
-        gap = (plan.cost - best) / abs(best) if math.isfinite(plan.cost) else math.inf
+        runs = []
+        for seed in seeds:
+            nlp.build.cache_clear()
+            started = time.perf_counter()
+            plan = solve(problem, seed=seed)
+            wall = time.perf_counter() - started
+            gap = (plan.cost - best) / abs(best) if math.isfinite(plan.cost) else math.inf
+            runs.append({"seed": seed, "plan": plan, "cost": plan.cost, "gap": gap, "hit": gap <= HIT, "wall_s": wall})
+        plan, gap, wall = runs[0]["plan"], runs[0]["gap"], runs[0]["wall_s"]
         report = plan.search
         row = {
             "name": name,
@@ -66,10 +79,12 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
             "local_success": local.success,
             "local_wall_s": local_wall,
             "ratio": wall / local_wall,
+            "runs": [{k: v for k, v in run.items() if k != "plan"} for run in runs],
         }
         rows.append(row)
         if progress:
-            progress(f"{name}: cost {plan.cost:.4f} (best {best:.4f}, gap {gap:+.2e}), {report.starts_run} starts, {wall:.2f} s ({row['ratio']:.1f}x one local solve)")
+            others = "".join(f"; seed {r['seed']}: {r['cost']:.4f} ({r['gap']:+.2e}), {r['wall_s']:.2f} s" for r in row["runs"][1:])
+            progress(f"{name}: cost {plan.cost:.4f} (best {best:.4f}, gap {gap:+.2e}), {report.starts_run} starts, {wall:.2f} s ({row['ratio']:.1f}x one local solve){others}")
     table = _table(rows)
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
@@ -84,15 +99,19 @@ def _local(row: dict) -> str:
     return text if row.get("local_success", True) else f"{text} ({row['local_status']})"
 
 
+def _others(row: dict) -> str:
+    """The other seeds' costs and wall times, a miss marked."""
+    return ", ".join(f"{r['seed']}: {r['cost']:.4f}{'' if r['hit'] else ' (miss)'} in {r['wall_s']:.2f} s" for r in row.get("runs", [])[1:])
+
+
 def _table(rows: list[dict]) -> str:
-    lines = [
-        "| problem | brute-force best | default cost | gap | local solve cost | starts | converged | distinct | wall [s] | x one local solve |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    several = any(len(r.get("runs", [])) > 1 for r in rows)
+    head = "| problem | brute-force best | default cost | gap | local solve cost | starts | converged | distinct | wall [s] | x one local solve |"
+    lines = [head + (" other seeds |" if several else ""), "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if several else "")]
     for r in rows:
         lines.append(
             f"| {r['name']} | {r['best']:.4f} | {r['cost']:.4f} | {r['gap']:+.1e} | {_local(r)} | {r['starts']} | "
-            f"{r['converged']} | {r['distinct']} | {r['wall_s']:.2f} | {r['ratio']:.1f} |"
+            f"{r['converged']} | {r['distinct']} | {r['wall_s']:.2f} | {r['ratio']:.1f} |" + (f" {_others(r)} |" if several else "")
         )
     hits = sum(r["hit"] for r in rows)
     walls = sorted(r["wall_s"] for r in rows)
@@ -103,5 +122,14 @@ def _table(rows: list[dict]) -> str:
             f"Reached the brute-force best (within {HIT:g} relative, or better) on {hits} of {len(rows)}; "
             f"wall time median {walls[len(walls) // 2]:.2f} s, max {walls[-1]:.2f} s; "
             f"x one local solve median {ratios[len(ratios) // 2]:.1f}, max {ratios[-1]:.1f}."
+        )
+    if several:
+        runs = [run for r in rows for run in r["runs"]]
+        seeds = sorted({run["seed"] for run in runs})
+        per_seed = ", ".join(f"{sum(run['hit'] for run in runs if run['seed'] == s)} at seed {s}" for s in seeds)
+        every = sorted(run["wall_s"] for run in runs)
+        lines.append(
+            f"Over seeds {', '.join(map(str, seeds))}: {sum(run['hit'] for run in runs)} of {len(runs)} searches reached it ({per_seed}); "
+            f"wall time median {every[len(every) // 2]:.2f} s, max {every[-1]:.2f} s, {sum(w > 3.0 for w in every)} over 3 s."
         )
     return "\n".join(lines)
