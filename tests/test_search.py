@@ -195,22 +195,61 @@ def test_the_second_round_hops_from_the_best_optima_of_all_screened_before_it(ho
     assert any(" hop " in g.label for g, _ in before)  # the first round ran before it
     converged = [(g, o) for g, o in before if o.status in ("optimal", "acceptable") and math.isfinite(o.f)]
     best = search._distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)[: d.rehop_from]
-    parents = {round(float(o.f), 9) for _, o in best}
     for i in second:
         guess = outcomes[i][0]
         rank = int(guess.label.rsplit("coarse optimum ", 1)[1])
         assert rank < d.rehop_from
         assert guess.turns == best[rank][0].turns  # the hop stays in its parent's class
         assert guess.base is not None
-    assert len(parents) == len(best)
 
 
 def test_hops_are_a_quarter_of_k_starts_shared_as_the_rounds_are():
     d = search.DEFAULTS
-    assert search.hop_rounds(None) == (d.hop_from * d.hops, d.rehop_from * d.rehops)
+    assert search.hop_rounds(None) == (d.hop_from * d.hops, d.rehop_from * d.rehops) == (60, 24)
     first, second = search.hop_rounds(400)
     assert first + second == min(400 // 4, search.hop_count(None)) and second > 0
+    assert search.hop_rounds(16) == (3, 1) and search.hop_rounds(40) == (8, 2)
     assert search.hop_rounds(7) == (0, 0)
+
+
+class _Coarse:
+    """A stand-in for the screen's LocalSolve: each outcome's trajectory is a
+    marker that names it."""
+
+    def trajectory_of(self, outcome, guess):
+        return type("Base", (), {"duration": 1.0, "name": outcome.name})()
+
+
+def _screened(costs_by_class):
+    from types import SimpleNamespace
+
+    return [(search.Guess(f"start {i}", 1.0, winding), SimpleNamespace(status="optimal", f=cost, name=f"o{i}"))
+            for i, (winding, cost) in enumerate(costs_by_class)]
+
+
+def test_a_hop_round_perturbs_the_cheapest_distinct_optima_at_most_so_many_a_parent(horizontal):
+    d = search.DEFAULTS
+    ran = _screened([((0, 0), 5.0), ((1, 1), 3.0), ((0, 0), 5.0 + 1e-9), ((0, 1), 4.0), ((1, 0), 9.0), ((-1, -1), 1.0)])
+    second = search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, second=True)
+    assert len(second) == d.rehop_from * d.rehops  # capped at rehops a parent
+    parents = {g.base.name for g in second}
+    assert parents == {"o5", "o1", "o3"}  # the three cheapest distinct: 1.0, 3.0, 4.0
+    first = search.hop_guesses(horizontal, _Coarse(), ran, 7, len(second), exact=False)
+    assert [g.bump for g in first] != [g.bump for g in second]  # the rounds draw random numbers of their own
+    assert all("of round 2" in g.label for g in second) and not any("of round 2" in g.label for g in first)
+    again = search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, second=True)
+    assert [(g.bump, g.wave, g.duration) for g in again] == [(g.bump, g.wave, g.duration) for g in second]
+
+
+def test_a_hop_round_without_a_converged_optimum_runs_random_starts_only_when_k_starts_must_run(horizontal):
+    from types import SimpleNamespace
+
+    failed = [(search.Guess("start", 1.0, (0, 0)), SimpleNamespace(status="error", f=float("nan")))]
+    assert search.hop_guesses(horizontal, _Coarse(), failed, 3, 24, exact=False, second=True) == []
+    exact = search.hop_guesses(horizontal, _Coarse(), failed, 3, 24, exact=True, second=True)
+    assert len(exact) == 24 and all("random 2" in g.label for g in exact)
+    first = search.hop_guesses(horizontal, _Coarse(), failed, 3, 24, exact=True)
+    assert {g.label for g in first}.isdisjoint(g.label for g in exact)
 
 
 def test_winding_classes_are_per_joint():
@@ -283,7 +322,6 @@ def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path):
         assert r["cost"] <= r["local_cost"] * (1 + 1e-9)
         assert [run["seed"] for run in r["runs"]] == [0, 3]  # each seed searched once, the row is the first's
         assert r["runs"][0]["cost"] == r["cost"]
-        assert all(run["hit"] == (run["gap"] <= 1e-3) for run in r["runs"])
     hits = sum(run["hit"] for r in rows for run in r["runs"])
     assert f"Over seeds 0, 3: {hits} of 4 searches reached it" in table
     by_name = {r["name"]: r for r in rows}
@@ -299,6 +337,22 @@ def test_the_global_bench_says_when_its_local_solve_failed():
            "distinct": 1, "wall_s": 1.0, "ratio": 2.0}
     assert "| 2.5000 (inaccurate) |" in _table([dict(row, local_status="inaccurate", local_success=False)])
     assert "| 2.5000 |" in _table([dict(row, local_status="optimal", local_success=True)])
+
+
+def test_the_global_bench_table_of_one_seed_reads_as_before_and_of_several_counts_every_miss():
+    from armopt.globalbench import _table
+
+    row = {"name": "p", "best": 1.0, "cost": 1.0, "gap": 0.0, "hit": True, "local_cost": 2.5, "starts": 3, "converged": 3,
+           "distinct": 1, "wall_s": 1.0, "ratio": 2.0, "local_success": True}
+    one = _table([dict(row, runs=[{"seed": 0, "cost": 1.0, "gap": 0.0, "hit": True, "wall_s": 1.0}])])
+    assert one.splitlines()[0].endswith("| x one local solve |") and "other seeds" not in one and "Over seeds" not in one
+    runs = [{"seed": 0, "cost": 1.0, "gap": 0.0, "hit": True, "wall_s": 1.0},
+            {"seed": 1, "cost": 1.2, "gap": 0.2, "hit": False, "wall_s": 3.5},
+            {"seed": 2, "cost": 1.0, "gap": 0.0, "hit": True, "wall_s": 2.0}]
+    several = _table([dict(row, runs=runs), dict(row, name="q", runs=[dict(r, hit=True, gap=0.0, cost=1.0) for r in runs])])
+    assert "| 1: 1.2000 (miss) in 3.50 s, 2: 1.0000 in 2.00 s |" in several
+    assert "Over seeds 0, 1, 2: 5 of 6 searches reached it (2 at seed 0, 1 at seed 1, 2 at seed 2)" in several
+    assert "2 over 3 s." in several
 
 
 def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import signal
 import sys
 import warnings
@@ -59,7 +60,7 @@ def _within(low: float, high: float, unit: str = ""):
 def _seed_list(text: str) -> tuple[int, ...]:
     """``0,1,2``: distinct whole seeds, at most 16 of them."""
     parts = [part.strip() for part in text.split(",")]
-    if not all(part.isdigit() and int(part) <= 2**32 - 1 for part in parts):
+    if not all(re.fullmatch(r"[0-9]{1,10}", part) and int(part) <= 2**32 - 1 for part in parts):
         raise argparse.ArgumentTypeError(f"expected seeds 0 to {2**32 - 1} separated by commas, got {text[:40]!r}")
     seeds = tuple(dict.fromkeys(int(part) for part in parts))
     if len(seeds) > 16:
@@ -594,12 +595,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--batch", action="store_true", help="measure batch throughput instead (400 goals, 1 and 2 workers)")
     bench.add_argument(
         "--global", dest="global_search", action="store_true",
-        help="measure the default global search against the brute-force best of each problem of --set instead",
+        help="measure the default global search against the best known plan (the brute-force best, or cheaper) of each problem of --set instead",
     )
     bench.add_argument("--set", default="bench/global", metavar="DIR", help="the --global problem set and its reference.json (default: bench/global)")
     bench.add_argument(
-        "--seeds", type=_seed_list, default=(0,), metavar="S,S,...",
-        help="--global: run each search once per seed (default: 0); the table says how the other seeds did",
+        "--seeds", type=_seed_list, default=None, metavar="S,S,...",
+        help="--global: run each search once per seed (default: once, at each problem's own search.seed, else 0); the table says how the other seeds did",
     )
     bench.set_defaults(func=_cmd_bench)
     return parser

@@ -56,10 +56,14 @@ class SearchDefaults:
     #: 60 iterations' need, so that the screen, and the plan, do not depend on
     #: the machine's load, and what a start that spins costs. Measured on
     #: bench/global over seeds 0, 1, 2: the slowest start that ended by itself
-    #: took 0.15 s (IPOPT with obstacles; fatrop 0.14 s); one fatrop hop of
-    #: free_duration_example (seed 2) spun without an iteration until stopped,
-    #: which at 5 s took that search from 2.0 to 7.0 s (fatrop spun likewise on
-    #: a goal of the goal map, (-1.8, -0.4))
+    #: took 0.15 s (IPOPT with obstacles; fatrop 0.14 s), 0.21 s with two busy
+    #: loops beside the search on the 2 cores; one fatrop hop of
+    #: free_duration_example (seed 2) spun in its restoration phase until
+    #: stopped, which at 5 s took that search from 2.0 to 7.0 s (fatrop spun
+    #: likewise on a goal of the goal map, (-1.8, -0.4)). Before the screen was
+    #: compiled and on fatrop, a 2 s bound cut starts on a loaded machine and
+    #: changed free_duration_example's plan: a machine 5x slower than this one
+    #: loaded could do so at 1 s
     coarse_max_wall_s: float = 1.0
     #: the screen's solver: ``fatrop`` (in workers that the pool stops at
     #: ``coarse_max_wall_s``) or ``ipopt``; with obstacles always IPOPT (see
@@ -69,8 +73,8 @@ class SearchDefaults:
     #: rank the fine ones loosely on long swings, and a fine solve from a coarse
     #: optimum costs a few coarse starts (measured: 4 missed swingup_serial_free's
     #: 17.72 and returned 20.33; over seeds 0, 1, 2 of bench/global, 12 missed
-    #: free_duration_example's best at seed 1, its 6th coarse optimum by cost
-    #: among those that refined, and 16 found it)
+    #: free_duration_example's best at seed 1, past the 12th distinct coarse
+    #: optimum by coarse cost, and 16 found it)
     refine: int = 16
     #: ... and any other within this relative cost of the best coarse one
     refine_within: float = 0.05
@@ -115,7 +119,8 @@ class SearchDefaults:
     #: coarse optima after the first round's hops, each perturbed this many
     #: times. Measured on bench/global over seeds 0, 1, 2 (docs/search.md): with
     #: one round of 8 hops a parent, 42 of the 48 searches reached the
-    #: brute-force best; with 6 and then 3 x 8, 44, in 4% more time
+    #: brute-force best; with 6 and then 3 x 8, 44, in 0% to 2% more time than
+    #: 79769ce's one round of 8 with 12 refined (41)
     rehop_from: int = 3
     rehops: int = 8
     #: spread of a hop's bump and wave [rad], and of its log-duration
@@ -643,7 +648,7 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     return head + rest
 
 
-def random_guesses(problem: Problem, count: int, seed: int, defaults: SearchDefaults = DEFAULTS, first: int = 0) -> list[Guess]:
+def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: SearchDefaults = DEFAULTS, first: int = 0) -> list[Guess]:
     """``count`` seeded random starts: a random allowed class (nearer ones likelier),
     random bump and wave, and for a free duration a log-uniform duration."""
     rng = np.random.default_rng(seed)
@@ -860,7 +865,7 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
     if not parents:  # random starts instead (the second round only where K starts must run)
         if second and not exact:
             return []
-        return random_guesses(problem, count, seed + (2 if second else 1), defaults, first=20_000 if second else 10_000)
+        return random_guesses(problem, count, (seed, 3) if second else seed + 1, defaults, first=20_000 if second else 10_000)
     bases = [coarse.trajectory_of(outcome, guess) for guess, outcome in parents]
     if not exact:
         count = min(count, per_parent * len(parents))
