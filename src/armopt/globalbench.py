@@ -1,4 +1,4 @@
-"""``armopt bench --global``: the default search against a brute-force best.
+"""``armopt bench --global``: the default search against the best known plan.
 
 The set lives in ``bench/global/``: multi-modal problems (``*.yaml``) and
 ``reference.json``, the best optimum that at least 300 seeded random local
@@ -6,7 +6,8 @@ starts found for each, computed once by ``bench/global/brute_force.py``
 (see its README). For each problem this measures, in one run:
 
 - the default ``armopt.solve`` (the global search): its cost, the relative gap
-  to the brute-force best, the starts it ran and its wall time;
+  to the best known (``best_known_cost``: the brute-force best, or a cheaper
+  accurate plan that a later default found), the starts it ran and its wall time;
 - one local solve of the same problem (``search: {mode: local}`` with one
   start) for the ratio of the two wall times. Both start with an empty NLP
   cache, so both include their construction.
@@ -28,18 +29,19 @@ from . import nlp
 from .planner import solve
 from .problem import load_problem
 
-#: A search reaches the brute-force best when its cost is within this (relative).
+#: A search reaches the best known when its cost is within this (relative).
 HIT = 1e-3
 
 
 def run_global(folder: Path = Path("bench/global"), out: Path | None = None, names: list[str] | None = None, progress=print,
-               seeds: tuple[int, ...] = (0,)) -> tuple[str, list[dict]]:
+               seeds: tuple[int, ...] | None = None) -> tuple[str, list[dict]]:
     """Measure every problem of ``folder`` (or those in ``names``), the search
-    once per seed of ``seeds``; returns the markdown table and the rows (the
-    first seed's, each with ``runs``: every seed's). Writes
-    ``out/global_bench.md`` if ``out``."""
+    once per seed of ``seeds`` (None: once, at the problem's own
+    ``search.seed``); returns the markdown table and the rows (the first
+    seed's, each with ``runs``: every seed's). Writes ``out/global_bench.md``
+    if ``out``."""
     folder = Path(folder)
-    seeds = tuple(int(s) for s in seeds) or (0,)
+    seeds = (None,) if not seeds else tuple(int(s) for s in seeds)
     reference = json.loads((folder / "reference.json").read_text())["problems"]
     rows = []
     for path in sorted(folder.glob("*.yaml")):
@@ -59,7 +61,7 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
             plan = solve(problem, seed=seed)
             wall = time.perf_counter() - started
             gap = (plan.cost - best) / abs(best) if math.isfinite(plan.cost) else math.inf
-            runs.append({"seed": seed, "plan": plan, "cost": plan.cost, "gap": gap, "hit": gap <= HIT, "wall_s": wall})
+            runs.append({"seed": plan.search.seed if seed is None else seed, "plan": plan, "cost": plan.cost, "gap": gap, "hit": gap <= HIT, "wall_s": wall})
         plan, gap, wall = runs[0]["plan"], runs[0]["gap"], runs[0]["wall_s"]
         report = plan.search
         row = {
@@ -106,7 +108,7 @@ def _others(row: dict) -> str:
 
 def _table(rows: list[dict]) -> str:
     several = any(len(r.get("runs", [])) > 1 for r in rows)
-    head = "| problem | brute-force best | default cost | gap | local solve cost | starts | converged | distinct | wall [s] | x one local solve |"
+    head = "| problem | best known | default cost | gap | local solve cost | starts | converged | distinct | wall [s] | x one local solve |"
     lines = [head + (" other seeds |" if several else ""), "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if several else "")]
     for r in rows:
         lines.append(
@@ -119,7 +121,7 @@ def _table(rows: list[dict]) -> str:
     if rows:
         lines.append("")
         lines.append(
-            f"Reached the brute-force best (within {HIT:g} relative, or better) on {hits} of {len(rows)}; "
+            f"Reached the best known (reference.json's best_known_cost: the brute-force best, or a cheaper accurate plan found since; within {HIT:g} relative, or better) on {hits} of {len(rows)}; "
             f"wall time median {walls[len(walls) // 2]:.2f} s, max {walls[-1]:.2f} s; "
             f"x one local solve median {ratios[len(ratios) // 2]:.1f}, max {ratios[-1]:.1f}."
         )
