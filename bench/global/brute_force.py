@@ -283,12 +283,22 @@ def run_problem(path: Path, starts: int, seed: int, log, workers: int = 1, refin
     return record, rows
 
 
-def finalize(record: dict) -> dict:
-    """Derived fields: the best known cost, the smaller of the brute force's best and
-    today's default (the default's few guesses sometimes find what random starts miss),
-    and the default's gap to it. Needs no solve: ``--finalize`` reapplies it to a file."""
+#: the sources of a best known cost that a run of this script computes; any other
+#: is a plan found since (recorded by hand, with its run) and is kept while lower
+OWN_SOURCES = ("brute-force", "default")
+
+
+def finalize(record: dict, earlier: dict | None = None) -> dict:
+    """Derived fields: the best known cost, the smallest of the brute force's best,
+    today's default (the default's few guesses sometimes find what random starts miss)
+    and a cheaper plan found since (``earlier``'s, else the record's own, when its
+    source is neither), and the default's gap to it. Needs no solve: ``--finalize``
+    reapplies it to a file."""
     best, default = record["best_cost"], record["default"]["cost"]
     candidates = [(c, s) for c, s in ((best, "brute-force"), (default, "default")) if c is not None]
+    found = earlier if earlier is not None else record
+    if found.get("best_known_cost") is not None and found.get("best_known_source") not in OWN_SOURCES:
+        candidates.append((found["best_known_cost"], found["best_known_source"]))
     cost, source = min(candidates) if candidates else (None, None)
     record["best_known_cost"], record["best_known_source"] = cost, source
     record["default_gap_to_best_known"] = None if default is None or cost is None else (default - cost) / abs(cost)
@@ -322,6 +332,8 @@ def main(argv=None):
     files.sort(key=lambda f: f.stem != "free_duration_example")
     out, starts_dir = Path(args.out), Path(args.starts_dir)
     starts_dir.mkdir(parents=True, exist_ok=True)
+    # Plans found since the last run (best_known_source not this script's) are kept.
+    earlier = json.loads(out.read_text())["problems"] if out.exists() else {}
     reference = {
         "armopt_commit": git("rev-parse", "HEAD"),
         "armopt_src_clean": git("status", "--porcelain", "--", "src") == "",
@@ -340,6 +352,8 @@ def main(argv=None):
     total0 = time.perf_counter()
     for path in files:
         record, rows = run_problem(path, args.starts, args.seed, lambda s: print(s, flush=True), args.workers, args.refine_top)
+        if record["name"] in earlier:
+            finalize(record, earlier[record["name"]])
         reference["problems"][record["name"]] = record
         with open(starts_dir / f"{record['name']}.csv", "w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
