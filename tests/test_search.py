@@ -328,6 +328,12 @@ def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path):
     assert by_name["single_class_reach"]["starts"] == 1  # nothing to search
     assert by_name["horizontal_classes"]["cost"] < 0.8 * by_name["horizontal_classes"]["local_cost"]
     assert "on 2 of 2" in table and (tmp_path / "out" / "global_bench.md").exists()
+    # Without seeds, each problem runs once at its own search.seed, and the table has no seed column.
+    single = tmp_path / "single_class_reach.yaml"
+    single.write_text(single.read_text() + "search: {seed: 5}\n")
+    table, rows = run_global(tmp_path, None, names=["single_class_reach"], progress=None)
+    assert [run["seed"] for run in rows[0]["runs"]] == [5]
+    assert "other seeds" not in table and "Over seeds" not in table
 
 
 def test_the_global_bench_says_when_its_local_solve_failed():
