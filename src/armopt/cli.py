@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import signal
 import sys
 import warnings
@@ -58,11 +57,12 @@ def _within(low: float, high: float, unit: str = ""):
 
 
 def _seed_list(text: str) -> tuple[int, ...]:
-    """``0,1,2``: distinct whole seeds, at most 16 of them."""
-    parts = [part.strip() for part in text.split(",")]
-    if not all(re.fullmatch(r"[0-9]{1,10}", part) and int(part) <= 2**32 - 1 for part in parts):
-        raise argparse.ArgumentTypeError(f"expected seeds 0 to {2**32 - 1} separated by commas, got {text[:40]!r}")
-    seeds = tuple(dict.fromkeys(int(part) for part in parts))
+    """``0,1,2``: distinct whole seeds (each as ``--seed`` takes it), at most 16 of them."""
+    seed = _whole(0, 2**32 - 1)
+    try:
+        seeds = tuple(dict.fromkeys(seed(part) for part in text.split(",")))
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected seeds 0 to {2**32 - 1} separated by commas, got {text[:40]!r}") from None
     if len(seeds) > 16:
         raise argparse.ArgumentTypeError(f"at most 16 seeds, got {len(seeds)}")
     return seeds

@@ -322,7 +322,7 @@ def draw_alternatives(plan: Plan, axes=None, count: int = 4, snapshots: int = 5)
         ax.plot(*tip[-1], "*", color="tab:red", ms=10, zorder=4)
         a, b = optimum.winding
         extra = "  (chosen)" if optimum is optima[0] else f"  (+{(optimum.cost / best - 1) * 100:.0f}%)"
-        twin = getattr(optimum, "mirror_class", None)
+        twin = optimum.mirror_class
         mirrored = f"; mirror {twin[0]:+d},{twin[1]:+d}" if twin is not None else ""
         ax.set_title(f"class {a:+d},{b:+d}, T = {optimum.duration:.2f} s\ncost {optimum.cost:.4g}{extra}{mirrored}", fontsize=9)
         ax.tick_params(labelsize=7)

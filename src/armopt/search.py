@@ -290,15 +290,15 @@ def mirror(problem: Problem) -> tuple[int, int] | None:
     c = 2 * qs
     if not whole(c[0] - c[1]) or (problem.arm.gravity > 0 and not whole(c[0] - math.pi)):
         return None
-    turns = (c - 2 * qg) / TWO_PI
-    if not all(whole(x) for x in c - 2 * qg):
+    gap = c - 2 * qg  # the goal's image's angles minus the goal's: whole turns
+    if not all(whole(x) for x in gap):
         return None
     limits = problem.limits
     if limits.elbow is not None and abs(sum(limits.elbow) - (c[1] - c[0])) > 1e-9:
         return None
     if limits.angles is not None and any(abs(lo + hi - ci) > 1e-9 for (lo, hi), ci in zip(limits.angles, c)):
         return None
-    return int(round(turns[0])), int(round(turns[1]))
+    return int(round(gap[0] / TWO_PI)), int(round(gap[1] / TWO_PI))
 
 
 def _mirror_used(problem: Problem, defaults: SearchDefaults) -> tuple[int, int] | None:
@@ -839,8 +839,7 @@ def hop_count(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> int:
 def hop_rounds(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> tuple[int, int]:
     """The hops of the first and the second round: :func:`hop_count` shared
     out as the full rounds are (by default 60 and 24)."""
-    count = hop_count(starts, defaults)
-    full = defaults.hop_from * defaults.hops + defaults.rehop_from * defaults.rehops
+    count, full = hop_count(starts, defaults), hop_count(None, defaults)
     second = count * defaults.rehop_from * defaults.rehops // full if full else 0
     return count - second, second
 
