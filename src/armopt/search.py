@@ -74,8 +74,10 @@ class SearchDefaults:
     #: optimum costs a few coarse starts (measured: 4 missed swingup_serial_free's
     #: 17.72 and returned 20.33; over seeds 0, 1, 2 of bench/global, 12 missed
     #: free_duration_example's best at seed 1, past the 12th distinct coarse
-    #: optimum by coarse cost, and 16 found it)
-    refine: int = 16
+    #: optimum by coarse cost, and 16 found it; with a third round of hops, whose
+    #: finds crowd the cheapest coarse optima, 16 lost it again at seed 1, past
+    #: the 19th, and 24 kept it: docs/search.md)
+    refine: int = 24
     #: ... and any other within this relative cost of the best coarse one
     refine_within: float = 0.05
     #: whole turns per joint tried around the nearest class
@@ -115,14 +117,15 @@ class SearchDefaults:
     #: many times (seeded) and screened again
     hop_from: int = 10
     hops: int = 6
-    #: ... then a second round around the incumbents: the best few distinct
-    #: coarse optima after the first round's hops, each perturbed this many
-    #: times. Measured on bench/global over seeds 0, 1, 2 (docs/search.md): with
-    #: one round of 8 hops a parent, 42 of the 48 searches reached the
-    #: brute-force best; with 6 and then 3 x 8, 44, in 0% to 2% more time than
-    #: 79769ce's one round of 8 with 12 refined (41)
+    #: ... then rounds around the incumbents: the best few distinct coarse
+    #: optima of everything screened before the round, each perturbed this many
+    #: times. Measured on bench/global over seeds 0 to 5 (96 searches,
+    #: docs/search.md): one round of 3 x 8 after the first, 78 of 96 reached the
+    #: best known plan; two rounds (with 24 refined), 84, in 13% more time;
+    #: three, 83 in 24% more
     rehop_from: int = 3
     rehops: int = 8
+    rehop_rounds: int = 2
     #: spread of a hop's bump and wave [rad], and of its log-duration
     hop_spread: float = 1.5
     hop_duration_spread: float = 0.25
@@ -828,43 +831,50 @@ def _distinct(items, key_cost, key_class, rel: float):
 
 
 def hop_count(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> int:
-    """How many of a search's starts are hops (both rounds): all of them by
+    """How many of a search's starts are hops (all rounds): all of them by
     default, else a quarter of ``starts`` at most (none below 8 starts)."""
-    full = defaults.hop_from * defaults.hops + defaults.rehop_from * defaults.rehops
+    full = sum(hop_rounds(None, defaults))
     if starts is None:
         return full
     return 0 if starts < 8 else min(full, int(starts) // 4)
 
 
-def hop_rounds(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> tuple[int, int]:
-    """The hops of the first and the second round: :func:`hop_count` shared
-    out as the full rounds are (by default 60 and 24)."""
-    count, full = hop_count(starts, defaults), hop_count(None, defaults)
-    second = count * defaults.rehop_from * defaults.rehops // full if full else 0
-    return count - second, second
+def hop_rounds(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> tuple[int, ...]:
+    """The hops of each round, the first and then ``defaults.rehop_rounds``
+    around the incumbents: by default 60 and 24; for ``starts`` K,
+    :func:`hop_count` shared out as the full rounds are."""
+    full = (defaults.hop_from * defaults.hops,) + (defaults.rehop_from * defaults.rehops,) * defaults.rehop_rounds
+    if starts is None:
+        return full
+    count, total = hop_count(starts, defaults), sum(full)
+    later = [count * n // total if total else 0 for n in full[1:]]
+    return (count - sum(later), *later)
 
 
 def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, count: int, defaults: SearchDefaults = DEFAULTS,
-                exact: bool = True, second: bool = False) -> list[Guess]:
+                exact: bool = True, round_no: int = 1) -> list[Guess]:
     """``count`` seeded perturbations of the best ``defaults.hop_from`` distinct
     converged coarse optima of ``ran`` ((guess, outcome) pairs), shared out in
     turn: each one's trajectory, its duration scaled (a free window) and a
     random bump and wave added. With no converged optimum, random starts instead.
     Not ``exact``: at most ``defaults.hops`` a parent (fewer parents, fewer hops:
     elbow_obstacle_fixed has one, and spent 3.3 s of its 4.2 s on 80 hops of it).
-    ``second``: the second round, from the best ``defaults.rehop_from``, at
-    most ``defaults.rehops`` a parent, on random numbers of its own."""
+    ``round_no`` 2 or more: a round around the incumbents, from the best
+    ``defaults.rehop_from``, at most ``defaults.rehops`` a parent; each round
+    draws random numbers of its own."""
     if count <= 0:
         return []
+    second = round_no > 1
     n_parents, per_parent = (defaults.rehop_from, defaults.rehops) if second else (defaults.hop_from, defaults.hops)
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
     parents = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)[:n_parents]
-    rng = np.random.default_rng([seed, 2 if second else 1])
+    rng = np.random.default_rng([seed, 1] if round_no == 1 else [seed, 2] if round_no == 2 else [seed, 2, round_no])
     d = problem.duration
     if not parents:  # random starts instead (the second round only where K starts must run)
         if second and not exact:
             return []
-        return random_guesses(problem, count, (seed, 3) if second else seed + 1, defaults, first=20_000 if second else 10_000)
+        stream = seed + 1 if round_no == 1 else (seed, 3) if round_no == 2 else (seed, 3, round_no)
+        return random_guesses(problem, count, stream, defaults, first=10_000 * round_no)
     bases = [coarse.trajectory_of(outcome, guess) for guess, outcome in parents]
     if not exact:
         count = min(count, per_parent * len(parents))
@@ -877,7 +887,7 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
             duration = float(np.clip(duration * np.exp(rng.normal(0.0, defaults.hop_duration_spread)), d.min * 1.03, d.max * 0.97))
         bump = tuple(float(v) for v in rng.normal(0.0, defaults.hop_spread, 2))
         wave = tuple(float(v) for v in rng.normal(0.0, defaults.hop_spread, 2))
-        hop = f"hop {i // len(parents)}" + (" of round 2" if second else "")
+        hop = f"hop {i // len(parents)}" + (f" of round {round_no}" if second else "")
         label = f"T={duration:.3g}s, class {_class_text(problem, guess.winding)}, {hop} from coarse optimum {rank}"
         hops.append(Guess(label, duration, tuple(guess.winding), bump, wave, base=base))
     return hops
@@ -906,8 +916,8 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     [time.monotonic()]. ``rescue``: the same mesh on another solver, for the
     plain quintics that ``coarse`` did not converge. Returns the (guess,
     outcome) pairs that ran and whether the deadline cut some off."""
-    n_hops, n_rehops = hop_rounds(starts, defaults)
-    guesses = global_starts(problem, None if starts is None else int(starts) - n_hops - n_rehops, seed, defaults)
+    rounds = hop_rounds(starts, defaults)
+    guesses = global_starts(problem, None if starts is None else int(starts) - sum(rounds), seed, defaults)
     if starts is None and direct is not None and not any(_same_motion(g, direct) for g in guesses):
         guesses.insert(0, direct)
     outcomes = coarse.solve_guesses(guesses, workers, deadline)
@@ -928,8 +938,8 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     # Basin-hopping: perturb the best distinct coarse optima and screen again,
     # then the best few of all once more (the incumbents, hops' finds among them).
     hopped = 0
-    for count, second in ((n_hops, False), (n_rehops, True)):
-        hops = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=starts is not None, second=second)
+    for round_no, count in enumerate(rounds, start=1):
+        hops = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=starts is not None, round_no=round_no)
         hopped += len(hops)
         if hops and time.monotonic() < deadline:
             hop_outcomes = coarse.solve_guesses(hops, workers, deadline)
