@@ -203,7 +203,11 @@ def test_each_later_round_hops_from_the_best_optima_of_all_screened_before_it(ho
         assert not any(f"of round {later}" in g.label for g, _ in before for later in range(round_no, 2 + d.rehop_rounds))
         assert any(" hop " in g.label and (round_no == 2 or f"of round {round_no - 1}" in g.label) for g, _ in before)  # the round before it ran
         converged = [(g, o) for g, o in before if o.status in ("optimal", "acceptable") and math.isfinite(o.f)]
-        best = search._distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)[: d.rehop_from]
+        best = search._distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
+        if d.class_round and round_no == 1 + d.rehop_rounds:  # the last: the best of each of the cheapest classes
+            best = [go for i, go in enumerate(best) if all(go[0].turns != other[0].turns for other in best[:i])]
+            assert len({go[0].turns for go in best[: d.rehop_from]}) == min(d.rehop_from, len(best))
+        best = best[: d.rehop_from]
         for i in hops:
             guess = outcomes[i][0]
             rank = int(guess.label.rsplit("coarse optimum ", 1)[1])
@@ -243,6 +247,8 @@ def _screened(costs_by_class):
 
 
 def test_a_hop_round_perturbs_the_cheapest_distinct_optima_at_most_so_many_a_parent(horizontal):
+    from types import SimpleNamespace
+
     d = search.DEFAULTS
     ran = _screened([((0, 0), 5.0), ((1, 1), 3.0), ((0, 0), 5.0 + 1e-9), ((0, 1), 4.0), ((1, 0), 9.0), ((-1, -1), 1.0)])
     second = search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, round_no=2)
@@ -254,6 +260,13 @@ def test_a_hop_round_perturbs_the_cheapest_distinct_optima_at_most_so_many_a_par
     assert all("of round 2" in g.label for g in second) and not any("of round 2" in g.label for g in first)
     third = search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, round_no=3)
     assert [g.bump for g in third] != [g.bump for g in second] and all("of round 3" in g.label for g in third)
+    # A second optimum of the cheapest class: round 2 takes it, the last round
+    # (one parent a class) the next class's best instead.
+    ran.append((search.Guess("start 6", 1.0, (-1, -1)), SimpleNamespace(status="optimal", f=1.5, name="o6")))
+    assert {g.base.name for g in search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, round_no=2)} == {"o5", "o6", "o1"}
+    last = 1 + d.rehop_rounds
+    assert d.class_round and last == 3
+    assert {g.base.name for g in search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, round_no=last)} == {"o5", "o1", "o3"}
     again = search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, round_no=2)
     assert [(g.bump, g.wave, g.duration) for g in again] == [(g.bump, g.wave, g.duration) for g in second]
 

@@ -126,6 +126,11 @@ class SearchDefaults:
     rehop_from: int = 3
     rehops: int = 8
     rehop_rounds: int = 2
+    #: ... the last of which takes the cheapest optimum of each of the cheapest
+    #: classes, not the cheapest optima whatever their class. Measured likewise:
+    #: 87 of 96 against 84 (serial_free_velocity's best is in class (-1, -2),
+    #: behind incumbents of (-1, -1) at two seeds), in the same time
+    class_round: bool = True
     #: spread of a hop's bump and wave [rad], and of its log-duration
     hop_spread: float = 1.5
     hop_duration_spread: float = 0.25
@@ -860,14 +865,18 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
     Not ``exact``: at most ``defaults.hops`` a parent (fewer parents, fewer hops:
     elbow_obstacle_fixed has one, and spent 3.3 s of its 4.2 s on 80 hops of it).
     ``round_no`` 2 or more: a round around the incumbents, from the best
-    ``defaults.rehop_from``, at most ``defaults.rehops`` a parent; each round
-    draws random numbers of its own."""
+    ``defaults.rehop_from``, at most ``defaults.rehops`` a parent, the last
+    (``defaults.class_round``) from the best of each of the cheapest classes;
+    each round draws random numbers of its own."""
     if count <= 0:
         return []
     second = round_no > 1
     n_parents, per_parent = (defaults.rehop_from, defaults.rehops) if second else (defaults.hop_from, defaults.hops)
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
-    parents = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)[:n_parents]
+    parents = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
+    if second and defaults.class_round and round_no == 1 + defaults.rehop_rounds:
+        parents = [go for i, go in enumerate(parents) if all(go[0].turns != other[0].turns for other in parents[:i])]
+    parents = parents[:n_parents]
     rng = np.random.default_rng([seed, 1] if round_no == 1 else [seed, 2] if round_no == 2 else [seed, 2, round_no])
     d = problem.duration
     if not parents:  # random starts instead (the second round only where K starts must run)
