@@ -2,6 +2,7 @@
 its optima are distinct and sound, it respects the elbow range, it is
 reproducible, and it runs the starts it is asked to."""
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -79,12 +80,13 @@ def test_the_distinct_optima_are_distinct_and_each_passes_the_audit(horizontal, 
         check = audit(horizontal, a.trajectory, goal)
         # Each optimum reaches its own class's goal, its reported verdict is the
         # independent audit's, and it meets the dynamics on the problem's mesh
-        # (the plan alone is then refined to the tolerance, 1e-5 rad): to 1e-3 rad
-        # over an interval within twice the plan's cost, to 1e-2 beyond. The
-        # discretisation error grows with a motion's accelerations. Measured:
-        # 4.5e-6 for the plan, 1.2e-4 to 1.6e-4 at 1.4x and 1.6x its cost, up to
-        # 6.8e-3 for fast motions at 4.3x, which the search lists (with their
-        # verdict, "inaccurate") but never refines.
+        # (only the plan, and up to 3 rivals within 30% of it, are then refined to
+        # the tolerance, 1e-5 rad; the others keep the problem's mesh and are
+        # "inaccurate" by it): to 1e-3 rad over an interval within twice the
+        # plan's cost, and as a sanity bound 1e-2 beyond, since the discretisation
+        # error grows with a motion's accelerations. Measured: 4.5e-6 for the plan,
+        # 1.2e-4 to 1.6e-4 at 1.4x and 1.6x its cost, up to 6.8e-3 for the fast
+        # motions at 4.3x that the search lists once it polishes 24 optima.
         np.testing.assert_allclose(a.trajectory.state([a.trajectory.duration])[0], goal, atol=1e-8)
         assert a.verdict == check.verdict, a
         assert check.local_error < (1e-3 if a.cost <= 2 * optima[0].cost else 1e-2), a
@@ -206,7 +208,6 @@ def test_each_later_round_hops_from_the_best_optima_of_all_screened_before_it(ho
         best = search._distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
         if d.class_round and round_no == 1 + d.rehop_rounds:  # the last: the best of each of the cheapest classes
             best = [go for i, go in enumerate(best) if all(go[0].turns != other[0].turns for other in best[:i])]
-            assert len({go[0].turns for go in best[: d.rehop_from]}) == min(d.rehop_from, len(best))
         best = best[: d.rehop_from]
         for i in hops:
             guess = outcomes[i][0]
@@ -219,16 +220,18 @@ def test_each_later_round_hops_from_the_best_optima_of_all_screened_before_it(ho
 def test_hops_are_a_quarter_of_k_starts_shared_as_the_rounds_are():
     d = search.DEFAULTS
     full = search.hop_rounds(None)
-    assert full == (d.hop_from * d.hops,) + (d.rehop_from * d.rehops,) * d.rehop_rounds
-    assert search.hop_count(None) == sum(full)
-    for k in (16, 40, 400, 10_000):
+    assert full == (d.hop_from * d.hops,) + (d.rehop_from * d.rehops,) * d.rehop_rounds == (60, 24, 24)
+    assert search.hop_count(None) == 108
+    # a quarter of K: each later round its share rounded down, the first the rest
+    assert search.hop_rounds(7) == (0, 0, 0) and search.hop_rounds(16) == (4, 0, 0)
+    assert search.hop_rounds(20) == (3, 1, 1) and search.hop_rounds(40) == (6, 2, 2)
+    assert search.hop_rounds(400) == (56, 22, 22) and search.hop_rounds(10_000) == full
+    # ... but never more than a round's full count (107 hops: 61 + 23 + 23 by shares alone)
+    assert search.hop_rounds(428) == (60, 24, 23)
+    for k in range(0, 500):
         rounds = search.hop_rounds(k)
-        assert len(rounds) == len(full) and sum(rounds) == min(k // 4, sum(full))
-        # each later round its share of the full rounds, rounded down; the first the rest
-        assert all(r == sum(rounds) * n // sum(full) for r, n in zip(rounds[1:], full[1:]))
-    assert search.hop_rounds(400)[1:] == tuple(n * min(100, sum(full)) // sum(full) for n in full[1:])
-    assert search.hop_rounds(10_000) == full
-    assert search.hop_rounds(7) == (0,) * len(full)
+        assert sum(rounds) == search.hop_count(k) == (0 if k < 8 else min(k // 4, 108))
+        assert all(0 <= r <= n for r, n in zip(rounds, full))
 
 
 class _Coarse:
@@ -267,6 +270,10 @@ def test_a_hop_round_perturbs_the_cheapest_distinct_optima_at_most_so_many_a_par
     last = 1 + d.rehop_rounds
     assert d.class_round and last == 3
     assert {g.base.name for g in search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, round_no=last)} == {"o5", "o1", "o3"}
+    # With one round around the incumbents it stays theirs (ca4a542's search).
+    one = dataclasses.replace(d, rehop_rounds=1)
+    assert search.hop_rounds(None, one) == (60, 24)
+    assert {g.base.name for g in search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, one, exact=False, round_no=2)} == {"o5", "o6", "o1"}
     again = search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, round_no=2)
     assert [(g.bump, g.wave, g.duration) for g in again] == [(g.bump, g.wave, g.duration) for g in second]
 

@@ -121,15 +121,16 @@ class SearchDefaults:
     #: optima of everything screened before the round, each perturbed this many
     #: times. Measured on bench/global over seeds 0 to 5 (96 searches,
     #: docs/search.md): one round of 3 x 8 after the first, 78 of 96 reached the
-    #: best known plan; two rounds (with 24 refined), 84, in 13% more time;
+    #: best known plan; two rounds (with 24 refined), 84, in 14% more time;
     #: three, 83 in 24% more
     rehop_from: int = 3
     rehops: int = 8
     rehop_rounds: int = 2
-    #: ... the last of which takes the cheapest optimum of each of the cheapest
-    #: classes, not the cheapest optima whatever their class. Measured likewise:
-    #: 87 of 96 against 84 (serial_free_velocity's best is in class (-1, -2),
-    #: behind incumbents of (-1, -1) at two seeds), in the same time
+    #: ... the last of which (of two or more: with one, it stays the
+    #: incumbents') takes the cheapest optimum of each of the cheapest classes,
+    #: not the cheapest optima whatever their class. Measured likewise: 87 of
+    #: 96 against 84 (serial_free_velocity's best is in class (-1, -2), behind
+    #: incumbents of (-1, -1) at two seeds), in the same time
     class_round: bool = True
     #: spread of a hop's bump and wave [rad], and of its log-duration
     hop_spread: float = 1.5
@@ -846,13 +847,17 @@ def hop_count(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> int:
 
 def hop_rounds(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> tuple[int, ...]:
     """The hops of each round, the first and then ``defaults.rehop_rounds``
-    around the incumbents: by default 60 and 24; for ``starts`` K,
-    :func:`hop_count` shared out as the full rounds are."""
+    around the incumbents: by default 60, 24 and 24; for ``starts`` K,
+    :func:`hop_count` shared out as the full rounds are (each later round its
+    share rounded down, the first the rest, none more than its full count)."""
     full = (defaults.hop_from * defaults.hops,) + (defaults.rehop_from * defaults.rehops,) * defaults.rehop_rounds
     if starts is None:
         return full
     count, total = hop_count(starts, defaults), sum(full)
     later = [count * n // total if total else 0 for n in full[1:]]
+    for i in range(len(later)):  # the first round's excess over its full count, if rounding gave it one
+        extra = min(count - sum(later) - full[0], full[1 + i] - later[i])
+        later[i] += max(0, extra)
     return (count - sum(later), *later)
 
 
@@ -865,21 +870,21 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
     Not ``exact``: at most ``defaults.hops`` a parent (fewer parents, fewer hops:
     elbow_obstacle_fixed has one, and spent 3.3 s of its 4.2 s on 80 hops of it).
     ``round_no`` 2 or more: a round around the incumbents, from the best
-    ``defaults.rehop_from``, at most ``defaults.rehops`` a parent, the last
-    (``defaults.class_round``) from the best of each of the cheapest classes;
-    each round draws random numbers of its own."""
+    ``defaults.rehop_from``, at most ``defaults.rehops`` a parent; the last of
+    two or more such rounds (``defaults.class_round``) from the best of each
+    of the cheapest classes. Each round draws random numbers of its own."""
     if count <= 0:
         return []
     second = round_no > 1
     n_parents, per_parent = (defaults.rehop_from, defaults.rehops) if second else (defaults.hop_from, defaults.hops)
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
     parents = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
-    if second and defaults.class_round and round_no == 1 + defaults.rehop_rounds:
+    if defaults.class_round and defaults.rehop_rounds >= 2 and round_no == 1 + defaults.rehop_rounds:
         parents = [go for i, go in enumerate(parents) if all(go[0].turns != other[0].turns for other in parents[:i])]
     parents = parents[:n_parents]
     rng = np.random.default_rng([seed, 1] if round_no == 1 else [seed, 2] if round_no == 2 else [seed, 2, round_no])
     d = problem.duration
-    if not parents:  # random starts instead (the second round only where K starts must run)
+    if not parents:  # random starts instead (a later round only where K starts must run)
         if second and not exact:
             return []
         stream = seed + 1 if round_no == 1 else (seed, 3) if round_no == 2 else (seed, 3, round_no)
@@ -945,7 +950,8 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
                 outcomes[i] = coarse.adopt(rescue, o, guesses[i])
     ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
     # Basin-hopping: perturb the best distinct coarse optima and screen again,
-    # then the best few of all once more (the incumbents, hops' finds among them).
+    # then the best few of all (the incumbents, hops' finds among them), then
+    # the best of each of the cheapest classes (hop_guesses).
     hopped = 0
     for round_no, count in enumerate(rounds, start=1):
         hops = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=starts is not None, round_no=round_no)
