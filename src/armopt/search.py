@@ -836,10 +836,15 @@ def _distinct(items, key_cost, key_class, rel: float):
     return kept
 
 
+def _full_rounds(defaults: SearchDefaults) -> tuple[int, ...]:
+    """The hops of each round by default: the first, then ``defaults.rehop_rounds`` around the incumbents."""
+    return (defaults.hop_from * defaults.hops,) + (defaults.rehop_from * defaults.rehops,) * defaults.rehop_rounds
+
+
 def hop_count(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> int:
     """How many of a search's starts are hops (all rounds): all of them by
     default, else a quarter of ``starts`` at most (none below 8 starts)."""
-    full = sum(hop_rounds(None, defaults))
+    full = sum(_full_rounds(defaults))
     if starts is None:
         return full
     return 0 if starts < 8 else min(full, int(starts) // 4)
@@ -850,7 +855,7 @@ def hop_rounds(starts: int | None, defaults: SearchDefaults = DEFAULTS) -> tuple
     around the incumbents: by default 60, 24 and 24; for ``starts`` K,
     :func:`hop_count` shared out as the full rounds are (each later round its
     share rounded down, the first the rest, none more than its full count)."""
-    full = (defaults.hop_from * defaults.hops,) + (defaults.rehop_from * defaults.rehops,) * defaults.rehop_rounds
+    full = _full_rounds(defaults)
     if starts is None:
         return full
     count, total = hop_count(starts, defaults), sum(full)
@@ -875,17 +880,16 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
     of the cheapest classes. Each round draws random numbers of its own."""
     if count <= 0:
         return []
-    second = round_no > 1
-    n_parents, per_parent = (defaults.rehop_from, defaults.rehops) if second else (defaults.hop_from, defaults.hops)
+    later = round_no > 1
+    n_parents, per_parent = (defaults.rehop_from, defaults.rehops) if later else (defaults.hop_from, defaults.hops)
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
-    parents = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
-    if defaults.class_round and defaults.rehop_rounds >= 2 and round_no == 1 + defaults.rehop_rounds:
-        parents = [go for i, go in enumerate(parents) if all(go[0].turns != other[0].turns for other in parents[:i])]
-    parents = parents[:n_parents]
+    by_class = defaults.class_round and defaults.rehop_rounds >= 2 and round_no == 1 + defaults.rehop_rounds
+    # the cheapest of each class and cost; in the class round of each class (rel inf: every cost is within the cheapest's)
+    parents = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=math.inf if by_class else 1e-4)[:n_parents]
     rng = np.random.default_rng([seed, 1] if round_no == 1 else [seed, 2] if round_no == 2 else [seed, 2, round_no])
     d = problem.duration
     if not parents:  # random starts instead (a later round only where K starts must run)
-        if second and not exact:
+        if later and not exact:
             return []
         stream = seed + 1 if round_no == 1 else (seed, 3) if round_no == 2 else (seed, 3, round_no)
         return random_guesses(problem, count, stream, defaults, first=10_000 * round_no)
@@ -901,7 +905,7 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
             duration = float(np.clip(duration * np.exp(rng.normal(0.0, defaults.hop_duration_spread)), d.min * 1.03, d.max * 0.97))
         bump = tuple(float(v) for v in rng.normal(0.0, defaults.hop_spread, 2))
         wave = tuple(float(v) for v in rng.normal(0.0, defaults.hop_spread, 2))
-        hop = f"hop {i // len(parents)}" + (f" of round {round_no}" if second else "")
+        hop = f"hop {i // len(parents)}" + (f" of round {round_no}" if later else "")
         label = f"T={duration:.3g}s, class {_class_text(problem, guess.winding)}, {hop} from coarse optimum {rank}"
         hops.append(Guess(label, duration, tuple(guess.winding), bump, wave, base=base))
     return hops
