@@ -121,6 +121,24 @@ def test_a_refinement_with_an_iteration_cap_keeps_each_re_solve_to_it_and_the_pl
     assert loose.structure == free.structure and dict(loose.structure.options).get("max_iter") is None
 
 
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
+def test_every_re_solve_of_a_refinement_is_bounded_in_wall_time(solver, monkeypatch):
+    """refine.REFINE_MAX_WALL_S bounds each re-solve (IPOPT keeps to it, fatrop is
+    stopped at it): with a bound no solve can meet, the first re-solve ends at it
+    and the plan stays the last converged one, inaccurate, saying why."""
+    from armopt import refine as refinement
+
+    coarse = solve(make_problem(transcription={"intervals": 6, "refine": False, "solver": solver}))
+    assert coarse.converged and coarse.solver == solver and not coarse.audit.accurate
+    monkeypatch.setattr(refinement, "REFINE_MAX_WALL_S", 1e-6)
+    stopped = refine(coarse.problem, coarse)
+    history = stopped.refinement["meshes"]
+    assert len(history) == 2 and history[1]["status"] == "time-limit"
+    assert stopped.intervals == 6 and stopped.status == "inaccurate"
+    assert "did not converge (time-limit)" in stopped.warnings[-1]
+    assert stopped.structure == coarse.structure  # the plan keeps its own structure, not the bound's
+
+
 def test_a_fatrop_re_solve_stopped_by_the_cap_does_not_go_on_to_ipopt():
     from armopt.refine import next_mesh, resolve
 

@@ -38,6 +38,15 @@ SAFETY = 0.5
 MAX_SPLIT, MAX_MERGE = 8.0, 2.0
 #: up to this growth of the interval count, the points are moved first (no rebuild)
 GROWTH = 1.15
+#: The wall time [s] of one re-solve. It starts from a converged plan's
+#: polynomials, so it converges in moments or not at all: on the goal map's
+#: local solves (634 goals, 394 re-solves) the converged ones took at most
+#: 3.4 s (280 iterations), while the two that failed spent 49 s (500
+#: iterations, at 0.1 s each on diverging iterates) and 120 s (IPOPT's own
+#: limit), 169 of the refinement's 175 s: a plan that fatrop had left at a
+#: costly optimum (4749 against IPOPT's 1161), refined before the planner
+#: solves it again with IPOPT.
+REFINE_MAX_WALL_S = 10.0
 
 
 def local_order(method: str, degree: int | None) -> int:
@@ -99,7 +108,7 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     so that the path between them keeps within the real ones. ``max_iter``: the
     solver's iterations, if fewer than the structure's own (the plan keeps its
     structure: the cap changes no layout); a fatrop solve stopped by it does not
-    go on to IPOPT.
+    go on to IPOPT. Each solve takes at most :data:`REFINE_MAX_WALL_S`.
     """
     N = len(mesh)
     tr = dataclasses.replace(problem.transcription, intervals=N, mesh=tuple(float(f) for f in mesh))
@@ -113,7 +122,7 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     structure = dataclasses.replace(previous.structure, intervals=N)
     if structure.solver == "fatrop" and problem.transcription.solver == "auto" and N > FATROP_MAX_INTERVALS:
         structure = dataclasses.replace(structure, solver="ipopt")
-    built, build_time = built_for(capped_structure(structure, max_iter), problem)
+    built, build_time = built_for(capped_structure(structure, max_iter, REFINE_MAX_WALL_S), problem)
     lbx, ubx = built.bounds(meshed)
     winding = _turns(previous, problem)
     duration = float(previous.duration)
@@ -125,7 +134,7 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     stopped_by_cap = max_iter is not None and outcome.status not in SUCCESS and outcome.iterations >= max_iter
     if outcome.status not in SUCCESS and structure.solver == "fatrop" and not stopped_by_cap:
         structure = dataclasses.replace(structure, solver="ipopt")
-        built, extra_build = built_for(capped_structure(structure, max_iter), problem)
+        built, extra_build = built_for(capped_structure(structure, max_iter, REFINE_MAX_WALL_S), problem)
         build_time += extra_build
         lbx, ubx = built.bounds(meshed)
         x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
