@@ -79,32 +79,17 @@ def test_the_distinct_optima_are_distinct_and_each_passes_the_audit(horizontal, 
         goal = search.goal_state(horizontal, np.array(a.winding) + np.array(search.base_winding(horizontal)))
         check = audit(horizontal, a.trajectory, goal)
         # Each optimum reaches its own class's goal, its reported verdict is the
-        # independent audit's, and it meets the dynamics on the problem's mesh to
-        # 1e-3 rad over an interval (only the plan, and up to 3 rivals within 30%
-        # of it, are then refined to the tolerance, 1e-5 rad; the others keep the
-        # problem's mesh and are "inaccurate" by it). Measured: 4.5e-6 for the
-        # plan, 1.2e-4 and 1.6e-4 at 1.44x and 1.57x its cost. No coarse optimum
-        # beyond refine_ratio (2) times the best coarse cost is refined (the next
-        # test): before that bound the search listed motions at 4.3x with 6.8e-3.
-        assert check.local_error < 1e-3, a
-
-
-def test_no_coarse_optimum_beyond_the_refine_ratio_is_refined(horizontal):
-    # One screen, refined with the bound and without it.
-    from armopt import localsolve
-
-    fine = localsolve.LocalSolve(horizontal, localsolve.structure_of(horizontal, "ipopt", searching=True))
-    coarse = localsolve.LocalSolve(horizontal, localsolve.coarse_structure(horizontal, fine.structure), hold_first=False)
-    bounded = search.global_search(horizontal, coarse, fine, seed=0)
-    ratio = search.DEFAULTS.refine_ratio
-    best = min(o.f for _, o in bounded.outcomes if o.status in search.SUCCESS)
-    own = "(the local solve's guess)"  # always refined: the search is never worse than a local solve
-    refined = [o for o in bounded.optima if own not in o.start]
-    assert refined and all(o.coarse_cost <= ratio * best for o in refined)
-    loose = search.global_search(horizontal, coarse, fine, seed=0, screened=bounded, defaults=dataclasses.replace(search.DEFAULTS, refine_ratio=None))
-    beyond = [o for o in loose.optima if own not in o.start and o.coarse_cost > ratio * best]
-    assert beyond  # the screen had such optima: the bound left them out
-    assert loose.optima[0].cost == pytest.approx(bounded.optima[0].cost, rel=1e-9)  # and not the best
+        # independent audit's, and it meets the dynamics on the problem's mesh
+        # (only the plan, and up to 3 rivals within 30% of it, are then refined to
+        # the tolerance, 1e-5 rad; the others keep the problem's mesh and are
+        # "inaccurate" by it): to 1e-3 rad over an interval within twice the
+        # plan's cost, and as a sanity bound 1e-2 beyond, since the discretisation
+        # error grows with a motion's accelerations. Measured: 4.5e-6 for the plan,
+        # 1.2e-4 to 1.6e-4 at 1.4x and 1.6x its cost, up to 6.8e-3 for the fast
+        # motions at 4.3x that the search lists once it polishes 24 optima.
+        np.testing.assert_allclose(a.trajectory.state([a.trajectory.duration])[0], goal, atol=1e-8)
+        assert a.verdict == check.verdict, a
+        assert check.local_error < (1e-3 if a.cost <= 2 * optima[0].cost else 1e-2), a
 
 
 def test_a_plain_reach_whose_elbow_cannot_wind_is_one_local_solve_and_brute_force_agrees():

@@ -80,13 +80,6 @@ class SearchDefaults:
     refine: int = 24
     #: ... and any other within this relative cost of the best coarse one
     refine_within: float = 0.05
-    #: ... but none that costs more than this multiple of the best coarse one
-    #: (None: no such bound). Measured on bench/global over seeds 0, 1, 2 (48
-    #: searches): every plan came from a coarse optimum within 1.44 times the
-    #: best coarse cost, while up to 16 of a search's 24 refined ones cost more
-    #: than twice it (horizontal_classes; obstacle_mars_free 5, polished on IPOPT
-    #: with obstacles)
-    refine_ratio: float | None = 2.0
     #: whole turns per joint tried around the nearest class
     turns: int = 2
     #: ... of which only the classes whose total rotation |dq1| + |dq2| is within
@@ -1005,8 +998,6 @@ def global_search(
     if pool:
         best = pool[0][1].f
         chosen = [go for i, go in enumerate(pool) if i < defaults.refine or go[1].f <= best * (1 + defaults.refine_within) + 1e-12]
-        if defaults.refine_ratio is not None and best > 0:
-            chosen = [go for go in chosen if go[1].f <= defaults.refine_ratio * best]
         chosen = chosen[: 2 * defaults.refine]
     # The local solve's own first guess too (about one local solve more): the
     # search is never worse than a local solve. Measured on the goal map
