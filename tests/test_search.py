@@ -170,6 +170,30 @@ def test_the_elbow_range_excludes_classes_and_holds_densely():
     assert theta.min() >= 0.1 - 1e-6 and theta.max() <= 3.0 + 1e-6
 
 
+def test_a_class_pruned_by_its_guess_cost_keeps_its_straight_start_and_can_hold_the_best_plan():
+    # A goal of the goal map where the cost to follow the guesses misranks the
+    # classes: class (-1, -2)'s straight guess follows at over 10 times the
+    # cheapest class's (class_prune), yet its optimum is the cheapest.
+    problem = make_problem(goal={"xy": [-1.0, 1.2], "elbow": "positive"}, arm={"actuation": "absolute"}, search={"mode": "global"})
+    d = search.DEFAULTS
+    durations = search._durations(problem, d.durations, d.short_end)
+    screened = search.screened_classes(problem, d)
+    kept = search._classes_worth_trying(problem, screened, durations, d)
+    pruned = [w for w in screened if w not in kept]
+    k0 = np.array(search.base_winding(problem))
+    assert tuple(np.array((-1, -2)) + k0) in pruned
+    starts = search.structured_guesses(problem, d)
+    straight = {g.turns for g in starts if g.label.endswith("straight")}
+    assert set(screened) <= straight  # every screened class has its straight start
+    assert all(g.label.endswith("straight") for g in starts if g.turns in pruned)  # and a pruned one that alone
+    plan = solve(problem)
+    assert plan.success and plan.winding == (-1, -2)
+    found = [o for o in plan.search.optima if o.status in search.SUCCESS]  # on the problem's mesh, best first
+    assert found[0].winding == (-1, -2)  # the plan, refined to the tolerance from this optimum
+    # cheaper than anything found in the classes kept by guess cost
+    assert found[0].cost < 0.6 * min(o.cost for o in found if tuple(np.array(o.winding) + k0) in kept)
+
+
 def test_the_same_seed_gives_the_same_plan(horizontal):
     first = solve(horizontal, starts=30, seed=4)
     again = solve(horizontal, starts=30, seed=4)

@@ -109,6 +109,8 @@ class SearchDefaults:
     #: classes whose cheapest start costs more than this multiple of the
     #: cheapest class's (to follow) are not screened
     class_prune: float = 10.0
+    #: ... but each keeps its straight start (at the first screened duration)
+    pruned_straight: bool = True
     #: seeded random starts added to the structured ones
     random_starts: int = 16
     #: spread of the random bumps [rad]
@@ -654,7 +656,15 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
                             guesses.append(guess)
     head = [g for g in guesses if g.label.endswith("straight")]
     rest = sorted((g for g in guesses if not g.label.endswith("straight")), key=lambda g: guess_cost(problem, g))
-    return head + rest
+    # A class pruned by its guesses' cost keeps its straight start, last: the
+    # cost to follow a guess ranks classes loosely, and a class that no start
+    # tries is left to the random ones. Measured on the goal map, goal (-1, 1.2)
+    # with the positive elbow: class (-1, -2)'s straight guess follows at 4745,
+    # over 10 times the cheapest class's, and reaches the best optimum, 59.2
+    # against 122.9 from the classes kept.
+    pruned = [w for w in screened_classes(problem, defaults) if w not in classes] if defaults.pruned_straight else []
+    tail = [g for w in pruned for g in _class_shapes(problem, durations[0], w, "straight", defaults, m)]
+    return head + rest + tail
 
 
 def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: SearchDefaults = DEFAULTS, first: int = 0) -> list[Guess]:
