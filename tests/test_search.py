@@ -190,8 +190,11 @@ def test_a_class_pruned_by_its_guess_cost_keeps_its_straight_start_and_can_hold_
     assert plan.success and plan.winding == (-1, -2)
     found = [o for o in plan.search.optima if o.status in search.SUCCESS]  # on the problem's mesh, best first
     assert found[0].winding == (-1, -2)  # the plan, refined to the tolerance from this optimum
-    # cheaper than anything found in the classes kept by guess cost
-    assert found[0].cost < 0.6 * min(o.cost for o in found if tuple(np.array(o.winding) + k0) in kept)
+    # cheaper than anything found in the classes kept by guess cost, and than a local solve
+    kept_costs = [o.cost for o in found if tuple(np.array(o.winding) + k0) in kept]
+    assert kept_costs and found[0].cost < 0.6 * min(kept_costs)
+    local = solve(problem, mode="local")
+    assert local.success and plan.cost < 0.6 * local.cost
 
 
 def test_the_same_seed_gives_the_same_plan(horizontal):

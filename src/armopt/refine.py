@@ -38,14 +38,17 @@ SAFETY = 0.5
 MAX_SPLIT, MAX_MERGE = 8.0, 2.0
 #: up to this growth of the interval count, the points are moved first (no rebuild)
 GROWTH = 1.15
-#: The wall time [s] of one re-solve. It starts from a converged plan's
-#: polynomials, so it converges in moments or not at all: on the goal map's
-#: local solves (634 goals, 394 re-solves) the converged ones took at most
-#: 3.4 s (280 iterations), while the two that failed spent 49 s (500
-#: iterations, at 0.1 s each on diverging iterates) and 120 s (IPOPT's own
-#: limit), 169 of the refinement's 175 s: a plan that fatrop had left at a
-#: costly optimum (4749 against IPOPT's 1161), refined before the planner
-#: solves it again with IPOPT.
+#: The wall time [s] of one re-solve (IPOPT's ``max_wall_time``, which it
+#: checks between iterations; fatrop is stopped at it where it runs in a
+#: process of its own, and in a batch's worker by the batch's time limit). A
+#: re-solve starts from a converged plan's polynomials. On the goal map's local
+#: solves (634 goals, 394 re-solves) the converged ones took at most 3.4 s (280
+#: iterations), while the two that failed spent 49 s (500 iterations, 0.1 s
+#: each on diverging iterates) and 120 s (IPOPT's own limit), 169 of the 175
+#: s that the re-solves took: plans that fatrop had left at a costly optimum
+#: (4749 against IPOPT's 1161), refined before the planner solves them again
+#: with IPOPT. The cap is an option of the solver, so the first re-solve on a
+#: structure builds its capped twin once (then cached).
 REFINE_MAX_WALL_S = 10.0
 
 
@@ -108,7 +111,8 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     so that the path between them keeps within the real ones. ``max_iter``: the
     solver's iterations, if fewer than the structure's own (the plan keeps its
     structure: the cap changes no layout); a fatrop solve stopped by it does not
-    go on to IPOPT. Each solve takes at most :data:`REFINE_MAX_WALL_S`.
+    go on to IPOPT. Each solve is bounded by :data:`REFINE_MAX_WALL_S`, nor
+    does one it stops go on to IPOPT.
     """
     N = len(mesh)
     tr = dataclasses.replace(problem.transcription, intervals=N, mesh=tuple(float(f) for f in mesh))
@@ -130,8 +134,10 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     p = built.pack(data, winding, duration, margins)
     x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
     outcome = run(built, p, lbx, ubx, x0)
-    # The cap bound it (fatrop says so as an unknown return after max_iter + 1): no second solver.
-    stopped_by_cap = max_iter is not None and outcome.status not in SUCCESS and outcome.iterations >= max_iter
+    # A cap bound it (fatrop says so as an unknown return after max_iter + 1, or
+    # the wall-time limit stopped it): no second solver.
+    stopped_by_cap = outcome.status not in SUCCESS and (
+        outcome.status == "time-limit" or (max_iter is not None and outcome.iterations >= max_iter))
     if outcome.status not in SUCCESS and structure.solver == "fatrop" and not stopped_by_cap:
         structure = dataclasses.replace(structure, solver="ipopt")
         built, extra_build = built_for(capped_structure(structure, max_iter, REFINE_MAX_WALL_S), problem)
