@@ -139,6 +139,17 @@ def test_every_re_solve_of_a_refinement_is_bounded_in_wall_time(solver, monkeypa
     assert stopped.structure == coarse.structure  # the plan keeps its own structure, not the bound's
 
 
+def test_a_re_solve_that_moves_the_points_on_the_plans_own_count_builds_nothing():
+    from armopt.refine import next_mesh, resolve
+
+    coarse = solve(make_problem(transcription={"intervals": 12, "refine": False}))
+    mesh = next_mesh(coarse.mesh, coarse.audit.local_errors, coarse.problem.transcription.tolerance, 4, 12, 12)
+    assert len(mesh) == 12 and not np.allclose(mesh, coarse.mesh)  # the points moved, the count kept
+    before = nlp.build.cache_info()
+    moved = resolve(coarse.problem, coarse, mesh)  # as the refinement calls it on the plan's own count
+    assert nlp.build.cache_info().misses == before.misses and moved.converged
+
+
 def test_a_fatrop_re_solve_stopped_by_the_cap_does_not_go_on_to_ipopt():
     from armopt.refine import next_mesh, resolve
 

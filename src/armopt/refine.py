@@ -47,8 +47,10 @@ GROWTH = 1.15
 #: each on diverging iterates) and 120 s (IPOPT's own limit), 169 of the 175
 #: s that the re-solves took: plans that fatrop had left at a costly optimum
 #: (4749 against IPOPT's 1161), refined before the planner solves them again
-#: with IPOPT. The cap is an option of the solver, so the first re-solve on a
-#: structure builds its capped twin once (then cached).
+#: with IPOPT. The bound is a solver option, so it is given only to the
+#: re-solves on a new interval count, which build anyway: a re-solve that moves
+#: the points on the plan's own count keeps its structure (no rebuild; a
+#: bound there cost serial_reach_fixed's local solve 70 ms, 0.18 -> 0.25 s).
 REFINE_MAX_WALL_S = 10.0
 
 
@@ -101,7 +103,8 @@ def elbow_cuts(problem: Problem, trajectory, samples: int = 20) -> np.ndarray:
     return np.maximum(0.0, [float((low - theta).max()), float((theta - high).max())])
 
 
-def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=None, max_iter: int | None = None) -> Plan:
+def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=None, max_iter: int | None = None,
+            max_wall_time: float | None = None) -> Plan:
     """Solve ``problem`` on ``mesh`` (fractions), warm started from ``previous``.
 
     Keeps the previous plan's solver (IPOPT above ``FATROP_MAX_INTERVALS``
@@ -111,8 +114,9 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     so that the path between them keeps within the real ones. ``max_iter``: the
     solver's iterations, if fewer than the structure's own (the plan keeps its
     structure: the cap changes no layout); a fatrop solve stopped by it does not
-    go on to IPOPT. Each solve is bounded by :data:`REFINE_MAX_WALL_S`, nor
-    does one it stops go on to IPOPT.
+    go on to IPOPT. ``max_wall_time`` [s]: likewise for the wall time (the
+    refinement gives :data:`REFINE_MAX_WALL_S` to a new interval count), nor
+    does a solve it stops go on to IPOPT.
     """
     N = len(mesh)
     tr = dataclasses.replace(problem.transcription, intervals=N, mesh=tuple(float(f) for f in mesh))
@@ -126,7 +130,7 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     structure = dataclasses.replace(previous.structure, intervals=N)
     if structure.solver == "fatrop" and problem.transcription.solver == "auto" and N > FATROP_MAX_INTERVALS:
         structure = dataclasses.replace(structure, solver="ipopt")
-    built, build_time = built_for(capped_structure(structure, max_iter, REFINE_MAX_WALL_S), problem)
+    built, build_time = built_for(capped_structure(structure, max_iter, max_wall_time), problem)
     lbx, ubx = built.bounds(meshed)
     winding = _turns(previous, problem)
     duration = float(previous.duration)
@@ -140,7 +144,7 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
         outcome.status == "time-limit" or (max_iter is not None and outcome.iterations >= max_iter))
     if outcome.status not in SUCCESS and structure.solver == "fatrop" and not stopped_by_cap:
         structure = dataclasses.replace(structure, solver="ipopt")
-        built, extra_build = built_for(capped_structure(structure, max_iter, REFINE_MAX_WALL_S), problem)
+        built, extra_build = built_for(capped_structure(structure, max_iter, max_wall_time), problem)
         build_time += extra_build
         lbx, ubx = built.bounds(meshed)
         x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
@@ -218,7 +222,10 @@ def refine(
         # The elbow is bounded at the collocation points: bound it there by more
         # than the path cuts between them (as the planner clears obstacles).
         elbow_margin = elbow_margin + np.where(cuts > 0, 1.5 * cuts + 1e-6, 0.0)
-        candidate = resolve(problem, current, mesh, elbow_margin, max_iter)
+        # A new interval count is bounded in wall time (it builds anyway); the
+        # points moved on the plan's own count are not (no rebuild).
+        bound = REFINE_MAX_WALL_S if len(mesh) != plan.intervals else None
+        candidate = resolve(problem, current, mesh, elbow_margin, max_iter, bound)
         history.append({
             "intervals": candidate.intervals,
             "local_error": candidate.audit.local_error if candidate.audit else None,
