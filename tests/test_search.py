@@ -128,7 +128,13 @@ def test_a_plain_reach_whose_elbow_may_wind_is_searched():
 
 
 def _wound_basic_reach():
-    return solve(make_problem(), guess=search._shaped(make_problem(), 1.0, (-1, -2), "straight", search.DEFAULTS.amplitude), solver="ipopt")
+    """The cheapest accurate local optimum of class (-1, -2) from three of its shaped starts. One
+    start alone depends on the machine: on an AMD EPYC the straight one ends at 6091 (an
+    optimum the mesh cannot make accurate) where the back-swings reach 105.07."""
+    problem = make_problem()
+    plans = [solve(problem, guess=search._shaped(problem, 1.0, (-1, -2), shape, search.DEFAULTS.amplitude), solver="ipopt")
+             for shape in ("back-swing", "elbow back-swing", "late swing")]
+    return min((p for p in plans if p.success), key=lambda p: p.cost, default=plans[0])
 
 
 def test_the_basic_reach_has_a_cheaper_class_two_turns_out():
