@@ -634,7 +634,8 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     back-swing shapes only (measured: the winners of the bench set came from
     the guess's duration or the straight and back-swing shapes)."""
     durations = _durations(problem, defaults.durations, defaults.short_end)
-    classes = _classes_worth_trying(problem, screened_classes(problem, defaults), durations, defaults)
+    screened = screened_classes(problem, defaults)
+    classes = _classes_worth_trying(problem, screened, durations, defaults)
     m = _mirror_used(problem, defaults)
     guesses: list[Guess] = []
     for shape in SHAPES:
@@ -662,7 +663,7 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     # with the positive elbow: class (-1, -2)'s straight guess follows at 4745,
     # over 10 times the cheapest class's, and reaches the best optimum, 59.2
     # against 122.9 from the classes kept.
-    pruned = [w for w in screened_classes(problem, defaults) if w not in classes] if defaults.pruned_straight else []
+    pruned = [w for w in screened if w not in classes] if defaults.pruned_straight else []
     tail = [g for w in pruned for g in _class_shapes(problem, durations[0], w, "straight", defaults, m)]
     return head + rest + tail
 
