@@ -155,6 +155,24 @@ def test_the_basic_reach_default_finds_its_cheaper_class():
     assert local.winding == (0, 0) and local.cost > default.cost * 1.03
 
 
+def test_the_issues_example_reaches_its_best_plan_at_the_default_seed():
+    """The issue's example (the basic arm, time weight 5, duration free in
+    [0.3, 4] s) has its best plan, 20.2645 at N = 400, in class (0, -1), a swing
+    back through the hanging pose. The default search reaches it within 1e-3
+    (after its mesh refinement) from a structured start, the shoulder
+    back-swing from the window's long end; a local solve does not."""
+    problem = armopt.load_problem(ROOT / "bench" / "global" / "free_duration_example.yaml")
+    best = json.loads((ROOT / "bench" / "global" / "reference.json").read_text())["problems"]["free_duration_example"]
+    default = solve(problem)
+    assert default.success and default.audit.accurate and default.winding == (0, -1)
+    assert abs(default.cost - best["best_known_cost"]) <= 1e-3 * best["best_known_cost"]
+    long_end = max(search._durations(problem, search.DEFAULTS.durations, search.DEFAULTS.short_end))
+    label = search._label(long_end, np.array(search.base_winding(problem)) + (0, -1), search.base_winding(problem), "shoulder back-swing")
+    assert label in [g.label for g in search.structured_guesses(problem)]
+    local = solve(problem, mode="local")
+    assert local.success and local.cost > 1.3 * default.cost
+
+
 def test_the_elbow_range_excludes_classes_and_holds_densely():
     problem = make_problem(
         search={"mode": "global", "starts": 24},

@@ -104,8 +104,16 @@ class SearchDefaults:
     #: 16 plans (free_duration_example 20.2645 -> 20.2646) in 6% less time. The
     #: guess, the hops and the random starts still start short
     short_end: bool = False
-    #: the shapes screened at a free window's other durations
-    window_shapes: tuple = ("straight", "back-swing")
+    #: the shapes screened at a free window's other durations. Measured on
+    #: bench/global over seeds 0 to 5: the issue's example (free_duration_example)
+    #: has its best plan, 20.2645 in class (0, -1), behind the shoulder back-swing
+    #: from the window's long end (3.88 s; coarse 24.76, the cheapest coarse
+    #: optimum), which the straight and back-swing shapes there miss (91.2, 34.9);
+    #: with it the example reaches 20.2645 at all six seeds, against three from
+    #: lucky hops without it. swingup_mars_free loses its best (4.0003, a hop's
+    #: find in class (0, 1)) at four more seeds: 81 of 96 against 83 over the
+    #: bench, 3% more time (docs/search.md)
+    window_shapes: tuple = ("straight", "back-swing", "shoulder back-swing")
     #: classes whose cheapest start costs more than this multiple of the
     #: cheapest class's (to follow) are not screened
     class_prune: float = 10.0
@@ -630,9 +638,10 @@ def _classes_worth_trying(problem: Problem, classes, durations, defaults: Search
 def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
     """Classes x shapes x durations, in an order a small budget still profits from:
     the straight shape of every class first, then the other shapes ranked by
-    their cost to follow. A free window's other durations get the straight and
-    back-swing shapes only (measured: the winners of the bench set came from
-    the guess's duration or the straight and back-swing shapes)."""
+    their cost to follow. A free window's other durations get
+    ``defaults.window_shapes`` only (the straight and the two back-swings of
+    the shoulder: measured, the winners of the bench set came from the guess's
+    duration or these shapes)."""
     durations = _durations(problem, defaults.durations, defaults.short_end)
     screened = screened_classes(problem, defaults)
     classes = _classes_worth_trying(problem, screened, durations, defaults)
