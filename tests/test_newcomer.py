@@ -3,6 +3,7 @@ the README's Python, the bare command, exports."""
 
 import copy
 import json
+import math
 import re
 import subprocess
 import sys
@@ -99,6 +100,61 @@ def test_the_loader_accepts_no_key_that_the_schema_lacks(parent, kind):
         where = parent.replace("[]", "[0]")
     _set(doc, (parent + "." if parent else "") + "zz_not_a_key", 1)
     assert _keys_named_in_the_unknown_key_error(doc, where) == expected
+
+
+_NUMBER = r"(-?[0-9.]+(?:e[-+]?[0-9]+)?)"
+_BOUND_TEXT = re.compile(rf"must (?:lie in \[{_NUMBER}, {_NUMBER}\]|be (<=|>=|<|>) {_NUMBER})")
+
+
+def _enforced_bounds(key: schema.Key) -> dict:
+    """The fixed bounds the loader states when ``key`` (in the basic reach, with its
+    parents) is far out of range: {"min": (value, exclusive), "max": value}, each
+    side present only if some probe's error names a number for it (a bound that
+    depends on another key, such as the reach or the duration, names none)."""
+    integer = key.type == "integer"
+    probes = (10**12, -(10**12), 0) if integer else (1e12, -1e12, 1e-12)
+    pair = isinstance(key.example, list)
+    where = key.path.replace("[]", "[0]")
+    found: dict = {}
+    for value in probes:
+        doc = _with_parents(key)
+        _set(doc, key.path, [value, value] if pair else value)
+        try:
+            parse_problem(doc, source="<schema>")
+            continue
+        except ProblemError as error:
+            message = str(error)
+        if not re.search(rf"{re.escape(where)}(\[0\])?: must", message):
+            continue  # another key's check (the reach, an obstacle over the base)
+        m = _BOUND_TEXT.search(message)
+        if m is None:
+            continue
+        low, high, op, bound = m.groups()
+        sides = {"min": (float(low), False), "max": float(high)} if low is not None else (
+            {"max": float(bound)} if op in ("<=", "<") else {"min": (float(bound), op == ">")})
+        for side, got in sides.items():
+            if side == "max":
+                found["max"] = min(found.get("max", np.inf), got)
+            elif "min" not in found or got[0] > found["min"][0]:
+                found["min"] = got
+    return found
+
+
+@pytest.mark.parametrize("key", [k for k in schema.KEYS if k.type in ("number", "integer", "pair", "number-or-pair", "number-or-mapping") and k.example is not None],
+                         ids=lambda k: k.path)
+def test_the_schema_states_the_bounds_the_loader_enforces(key):
+    """docs/problem-format.md and the JSON Schema say what the loader rejects: the
+    fixed bounds its errors name for a value far out of range are the schema's."""
+    enforced = _enforced_bounds(key)
+    stated_min = None if key.minimum is None else (float(key.minimum), bool(key.exclusive))
+    got_min = enforced.get("min")
+    assert (got_min is None) == (stated_min is None), (key.path, enforced, stated_min)
+    if got_min is not None:
+        assert got_min[1] == stated_min[1] and math.isclose(got_min[0], stated_min[0], rel_tol=1e-12), (key.path, enforced, stated_min)
+    got_max = enforced.get("max")
+    assert (got_max is None) == (key.maximum is None), (key.path, enforced, key.maximum)
+    if got_max is not None:
+        assert math.isclose(got_max, float(key.maximum), rel_tol=1e-12), (key.path, enforced, key.maximum)
 
 
 def test_the_generated_docs_and_json_schema_are_up_to_date():

@@ -60,6 +60,15 @@ MAX_DISTANCE = 1e4  # [m] obstacle centres and radii (ten times the longest arm)
 MAX_ANGLE = 1e3  # [rad] a box's turn
 MAX_COLLOCATION = 10_000  # intervals x degree for radau (5000 x 9 took 1.3 GB and 32 s)
 MAX_INTEGER = 2**53  # whole numbers beyond this are not exact as floats
+MAX_TRACKED = MAX_DURATION + MAX_SETTLE  # [s] a disturbance's start and length
+MAX_NOISE = 1.0  # [rad] tracking.noise
+MAX_SEED = 2**32 - 1  # tracking.seed and search.seed (numpy's seeds)
+MAX_RMS = 10.0  # [m] tracking.max_rms_m
+MAX_DEGREE = 9  # transcription.degree (radau)
+MAX_INTERVALS = 5000  # transcription.intervals and max_intervals
+MAX_TOLERANCE = 1.0  # [rad] transcription.tolerance
+MAX_STARTS = 100_000  # search.starts
+MAX_BUDGET_S = 86_400.0  # [s] search.budget_s
 
 _FAST = getattr(yaml, "CSafeLoader", None)  # libyaml's parser when PyYAML has it: 10x faster scanning
 
@@ -494,6 +503,12 @@ def _kind(value) -> str:
     return {dict: "a mapping", list: "a list", tuple: "a list", str: "a string", bool: "a boolean"}.get(type(value), type(value).__name__)
 
 
+def bound_text(value: float, integer: bool = False) -> str:
+    """A bound as errors and the format's docs spell it: a whole number's every digit
+    (the seeds' 4294967295), else ``%g``."""
+    return str(int(value)) if integer else f"{value:g}"
+
+
 def _number(reader, key, value, minimum=None, maximum=None, strict_min=False, integer=False):
     if isinstance(value, np.ndarray) and value.shape == ():
         value = value[()]
@@ -509,9 +524,9 @@ def _number(reader, key, value, minimum=None, maximum=None, strict_min=False, in
     if not math.isfinite(value):
         reader.fail(f"expected a finite number, got {value}", key)
     if minimum is not None and (value <= minimum if strict_min else value < minimum):
-        reader.fail(f"must be {'>' if strict_min else '>='} {minimum:g}, got {value:g}", key)
+        reader.fail(f"must be {'>' if strict_min else '>='} {bound_text(minimum, integer)}, got {value:g}", key)
     if maximum is not None and value > maximum:
-        reader.fail(f"must be <= {maximum:g}, got {value:g}", key)
+        reader.fail(f"must be <= {bound_text(maximum, integer)}, got {value:g}", key)
     return int(value) if integer else value
 
 
@@ -724,14 +739,14 @@ def _tracking(source, data) -> Tracking:
         sub.known = ("force", "start", "duration")
         disturbance = Disturbance(
             force=sub.pair("force", required=True, minimum=-MAX_FORCE, maximum=MAX_FORCE),
-            start=sub.number("start", required=True, minimum=0.0, maximum=MAX_DURATION + MAX_SETTLE),
-            duration=sub.number("duration", required=True, minimum=0.0, strict_min=True, maximum=MAX_DURATION + MAX_SETTLE),
+            start=sub.number("start", required=True, minimum=0.0, maximum=MAX_TRACKED),
+            duration=sub.number("duration", required=True, minimum=0.0, strict_min=True, maximum=MAX_TRACKED),
         )
         sub.done()
     settle = r.number("settle", default=0.5, minimum=0.0, maximum=MAX_SETTLE)
-    noise = r.number("noise", default=0.0, minimum=0.0, maximum=1.0)
-    seed = r.number("seed", default=0, minimum=0, maximum=2**32 - 1, integer=True)
-    max_rms = r.number("max_rms_m", default=0.005, minimum=0.0, strict_min=True, maximum=10.0)
+    noise = r.number("noise", default=0.0, minimum=0.0, maximum=MAX_NOISE)
+    seed = r.number("seed", default=0, minimum=0, maximum=MAX_SEED, integer=True)
+    max_rms = r.number("max_rms_m", default=0.005, minimum=0.0, strict_min=True, maximum=MAX_RMS)
     r.done()
     return Tracking(
         rate_hz=rate, controllers=controllers, plant=plant, disturbance=disturbance, settle=settle, noise=noise, seed=seed, engine=engine,
@@ -830,20 +845,20 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     if r is not None:
         r.known = ("method", "intervals", "degree", "solver", "dynamics", "form", "jit", "tolerance", "refine", "max_intervals")
         method = r.choice("method", METHODS, default="hermite-simpson")
-        degree = r.number("degree", minimum=1, maximum=9, integer=True)
+        degree = r.number("degree", minimum=1, maximum=MAX_DEGREE, integer=True)
         if degree is not None and method != "radau":
             r.fail("degree goes with method: radau only", "transcription.degree")
         form = r.choice("form", FORMS, default="auto")
         if form != "auto" and method != "hermite-simpson":
             r.fail("form goes with method: hermite-simpson only", "transcription.form")
-        intervals = r.number("intervals", default=50, minimum=1, maximum=5000, integer=True)
-        cap = r.number("max_intervals", minimum=1, maximum=5000, integer=True)
+        intervals = r.number("intervals", default=50, minimum=1, maximum=MAX_INTERVALS, integer=True)
+        cap = r.number("max_intervals", minimum=1, maximum=MAX_INTERVALS, integer=True)
         if cap is not None and cap < intervals:
             r.fail(f"must be >= transcription.intervals ({intervals}), got {cap}", "transcription.max_intervals")
         transcription = Transcription(
             method=method,
             intervals=intervals,
-            tolerance=r.number("tolerance", default=1e-5, minimum=0.0, strict_min=True, maximum=1.0),
+            tolerance=r.number("tolerance", default=1e-5, minimum=0.0, strict_min=True, maximum=MAX_TOLERANCE),
             refine=r.boolean("refine", True),
             max_intervals=cap,
             degree=degree if degree is not None else (3 if method == "radau" else None),
@@ -867,9 +882,9 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
         r.known = ("mode", "starts", "seed", "budget_s")
         search = Search(
             mode=r.choice("mode", SEARCH_MODES, default="global"),
-            starts=r.number("starts", minimum=1, maximum=100000, integer=True),
-            seed=r.number("seed", default=0, minimum=0, maximum=2**32 - 1, integer=True),
-            budget_s=r.number("budget_s", minimum=0.0, strict_min=True, maximum=86400.0),
+            starts=r.number("starts", minimum=1, maximum=MAX_STARTS, integer=True),
+            seed=r.number("seed", default=0, minimum=0, maximum=MAX_SEED, integer=True),
+            budget_s=r.number("budget_s", minimum=0.0, strict_min=True, maximum=MAX_BUDGET_S),
         )
         r.done()
 

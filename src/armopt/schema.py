@@ -24,6 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .problem import (  # the loader's kinds and bounds: the docs state what it enforces
+    CONTROLLER_KINDS, ELBOWS, LENGTH_RANGE, MASS_RANGE, MAX_ANGLE, MAX_BUDGET_S, MAX_DEGREE, MAX_DISTANCE, MAX_DURATION,
+    MAX_ENDPOINT_ANGLE, MAX_FORCE, MAX_GAIN, MAX_GRAVITY, MAX_INTERVALS, MAX_NOISE, MAX_PAYLOAD_INERTIA, MAX_RMS,
+    MAX_SEED, MAX_SETTLE, MAX_SPEED, MAX_STARTS, MAX_TOLERANCE, MAX_TRACKED, MAX_WEIGHT, METHODS, RATE_RANGE, SHAPES,
+    bound_text,
+)
+
 #: Value types and how the docs spell them.
 TYPES = {
     "mapping": "mapping",
@@ -49,7 +56,9 @@ class Key:
     (``"-"`` for "absent: no such constraint"). ``example``: a value that
     the loader accepts for this key in the basic reach (with ``context``,
     dotted keys set or, with value ``None``, removed beside it).
-    ``minimum``/``exclusive``: the bound the loader enforces (JSON Schema).
+    ``minimum``/``exclusive``/``maximum``: the fixed bounds the loader enforces,
+    spelt with :mod:`armopt.problem`'s constants (``tests/test_newcomer.py`` checks
+    them against the loader's errors for values far out of range).
     """
 
     path: str
@@ -78,35 +87,30 @@ class Key:
         return self.path.rsplit(".", 1)[-1]
 
 
-ELBOWS = ("positive", "negative")
-CONTROLLER_KINDS = ("virtual-spring", "joint-pd", "computed-torque")
 FEEDBACK = ("virtual-spring", "joint-pd")
-METHODS = ("trapezoidal", "hermite-simpson", "radau")
 FREE = {"free": True, "min": 0.3, "max": 4.0}
 SEQUENCE = (("goal", None), ("duration", None))  # goals replace these
-SHAPES = ("circle", "box", "wall")
 
 KEYS: tuple[Key, ...] = (
     Key("name", "string", default="the file's stem", example="my_reach",
         description="The problem's name; results go to `DIR/NAME/`. No `/` or `\\`."),
     # ------------------------------------------------------------------ arm
     Key("arm", "mapping", default=None, description="The arm: two uniform rods; q1, q2 are their absolute angles (docs/model.md)."),
-    Key("arm.lengths", "pair", "m", None, "Link lengths l1, l2.", [1.0, 1.0], minimum=0, exclusive=True),
-    Key("arm.masses", "pair", "kg", None, "Link masses m1, m2 (uniform rods).", [1.0, 1.0],
-        minimum=0, exclusive=True),
+    Key("arm.lengths", "pair", "m", None, "Link lengths l1, l2.", [1.0, 1.0], minimum=LENGTH_RANGE[0], maximum=LENGTH_RANGE[1]),
+    Key("arm.masses", "pair", "kg", None, "Link masses m1, m2 (uniform rods).", [1.0, 1.0], minimum=MASS_RANGE[0], maximum=MASS_RANGE[1]),
     Key("arm.gravity", "number", "m/s^2", "9.81", "Gravity along -y; 0 for an arm moving in a horizontal plane.", 9.81,
-        minimum=0),
+        minimum=0, maximum=MAX_GRAVITY),
     Key("arm.actuation", "choice", "", "absolute",
         "Where the motors sit: `absolute` (both at the base, driving the links' absolute angles, e.g. by a belt) "
         "or `relative` (shoulder and elbow motors, the common serial arm). See docs/model.md, Actuation.", "relative",
         choices=("absolute", "relative")),
     Key("arm.link_radius", "pair", "m", "[0, 0]", "Half-thickness r1, r2 of each link: the radius of its collision "
-        "capsule (docs/collision.md).", [0.05, 0.04], minimum=0),
+        "capsule (docs/collision.md).", [0.05, 0.04], minimum=0, maximum=MAX_DISTANCE),
     Key("arm.payload", "mapping", description="A load held at the tip, centred on it and turning with link 2; it "
         "enters the dynamics (docs/model.md, Payload)."),
-    Key("arm.payload.mass", "number", "kg", "0", "The payload's mass.", 0.5, minimum=0, maximum=1e6),
+    Key("arm.payload.mass", "number", "kg", "0", "The payload's mass.", 0.5, minimum=0, maximum=MASS_RANGE[1]),
     Key("arm.payload.inertia", "number", "kg m^2", "0", "The payload's moment of inertia about its own centre.",
-        0.002, minimum=0, maximum=1e9),
+        0.002, minimum=0, maximum=MAX_PAYLOAD_INERTIA),
     # ------------------------------------------------------------------ start and goal
     *(
         key
@@ -117,10 +121,12 @@ KEYS: tuple[Key, ...] = (
                 + ("" if which == "start" else " Not with `goals`.")),
             Key(f"{which}.xy", "pair", "m", "-", "End-effector point (x, y), solved by inverse kinematics.", [0.8, 0.9]),
             Key(f"{which}.q", "pair", "rad", "-", "Absolute link angles (q1, q2) from the +x axis, anticlockwise; "
-                "instead of `xy`.", [0.3, 1.2], minimum=-1e6, maximum=1e6, context=((f"{which}.xy", None), (f"{which}.elbow", None))),
+                "instead of `xy`.", [0.3, 1.2], context=((f"{which}.xy", None), (f"{which}.elbow", None)),
+                minimum=-MAX_ENDPOINT_ANGLE, maximum=MAX_ENDPOINT_ANGLE),
             Key(f"{which}.elbow", "choice", "", "positive",
                 "IK branch, the sign of q2 - q1 (with `xy` only).", "negative", choices=ELBOWS),
-            Key(f"{which}.velocity", "pair", "rad/s", "[0, 0]", "Absolute angular velocities (qd1, qd2).", [0.1, 0.0]),
+            Key(f"{which}.velocity", "pair", "rad/s", "[0, 0]", "Absolute angular velocities (qd1, qd2).", [0.1, 0.0],
+                minimum=-MAX_SPEED, maximum=MAX_SPEED),
             Key(f"{which}.hold", "boolean", "", "false", "At rest with zero acceleration here, so the torque is the "
                 "holding torque G(q) there and a controller meets no torque step at rest; the ramp to it is steep "
                 "unless `limits.torque_rate` bounds it (docs/accuracy.md). Needs zero velocity"
@@ -130,24 +136,23 @@ KEYS: tuple[Key, ...] = (
     # ------------------------------------------------------------------ duration
     Key("duration", "number-or-mapping", "s", "required unless `goals`",
         "A fixed duration (a number > 0), or a free one: `{free: true, min, max, guess}`. Not with `goals` "
-        "(each goal gives its segment's).", 1.5,
-        minimum=0, exclusive=True),
+        "(each goal gives its segment's).", 1.5, minimum=0, exclusive=True, maximum=MAX_DURATION),
     Key("duration.free", "boolean", "", None, "Must be `true`: the planner chooses the duration.", True,
         context=(("duration", FREE),)),
-    Key("duration.min", "number", "s", "0.2", "Shortest duration allowed.", 0.3, minimum=0, exclusive=True,
-        context=(("duration", FREE),)),
-    Key("duration.max", "number", "s", "5.0", "Longest duration allowed.", 4.0, minimum=0, exclusive=True,
-        context=(("duration", FREE),)),
+    Key("duration.min", "number", "s", "0.2", "Shortest duration allowed.", 0.3,
+        context=(("duration", FREE),), minimum=0, exclusive=True, maximum=MAX_DURATION),
+    Key("duration.max", "number", "s", "5.0", "Longest duration allowed.", 4.0,
+        context=(("duration", FREE),), minimum=0, exclusive=True, maximum=MAX_DURATION),
     Key("duration.guess", "number", "s", "sqrt(min * max)", "Where the search for the duration starts.", 1.0,
         minimum=0, exclusive=True, context=(("duration", FREE),)),
     # ------------------------------------------------------------------ cost
     Key("cost", "mapping", description="The objective: `effort` * integral of tau^T tau dt + `time` * duration."),
     Key("cost.effort", "number", "1/(N^2 m^2 s)", "1.0", "Weight of the torque integral (motor torques).", 2.0,
-        minimum=0),
+        minimum=0, maximum=MAX_WEIGHT),
     Key("cost.time", "number", "1/s", "0.0", "Weight of the duration; needs a free duration. Without it the duration is chosen "
         "by effort alone, which often falls as a motion slows (without gravity always): the plan may run to "
-        "`duration.max`.", 5.0, minimum=0,
-        context=(("duration", FREE),)),
+        "`duration.max`.", 5.0,
+        context=(("duration", FREE),), minimum=0, maximum=MAX_WEIGHT),
     # ------------------------------------------------------------------ limits
     Key("limits", "mapping", description="Bounds held at the nodes and checked between them by the audit."),
     Key("limits.torque", "pair", "N m", "-", "|tau_i| <= limit, motor torques.", [40.0, 40.0], minimum=0,
@@ -157,8 +162,7 @@ KEYS: tuple[Key, ...] = (
     Key("limits.elbow", "pair", "rad", "-", "Lower and upper bound on the elbow angle q2 - q1.", [0.1, 3.0]),
     Key("limits.angles", "pair-of-pairs", "rad", "-", "Joint ranges `[[q1min, q1max], [q2min, q2max]]` on the "
         "absolute angles, held densely; the start must lie inside, and the global search keeps only the winding "
-        "classes whose goal angles do (docs/limits.md, Joint ranges).", [[-3.2, 3.2], [-3.2, 3.2]],
-        minimum=-1000, maximum=1000),
+        "classes whose goal angles do (docs/limits.md, Joint ranges).", [[-3.2, 3.2], [-3.2, 3.2]], minimum=-MAX_ANGLE, maximum=MAX_ANGLE),
     Key("limits.torque_rate", "pair", "N m/s", "-", "|d tau_i / dt| <= limit, motor torques, held densely (with radau, degree >= 2: "
         "its torque is then made continuous at the nodes); docs/limits.md, Joint ranges and torque rates.", [200.0, 200.0], minimum=0,
         exclusive=True),
@@ -170,7 +174,8 @@ KEYS: tuple[Key, ...] = (
         "duration (for a free duration, below its max), after the via points before it.", 0.5, minimum=0, exclusive=True),
     Key("via[].elbow", "choice", "", "either", "The elbow branch there, the sign of sin(q2 - q1).", "negative",
         choices=ELBOWS),
-    Key("via[].velocity", "pair", "m/s", "any", "The end-effector velocity (vx, vy) there.", [-1.0, 0.0]),
+    Key("via[].velocity", "pair", "m/s", "any", "The end-effector velocity (vx, vy) there.", [-1.0, 0.0],
+        minimum=-MAX_SPEED, maximum=MAX_SPEED),
     Key("goals", "list", default="-", description="Instead of `goal` and `duration`: a sequence of goals planned "
         "as one motion (a pick-and-place cycle, docs/phases.md). Each is reached at rest at the end of its "
         "segment; the last one is the plan's goal.",
@@ -183,16 +188,16 @@ KEYS: tuple[Key, ...] = (
     Key("goals[].hold", "boolean", "", "false (true with a dwell)", "Arrive with zero acceleration: the torque is the "
         "holding torque G(q) on both sides; the ramp to it is steep unless `limits.torque_rate` bounds it (docs/accuracy.md).", True, context=SEQUENCE),
     Key("goals[].dwell", "number", "s", "0", "How long the arm rests at the goal before the next segment; a dwell "
-        "implies `hold`.", 0.3, minimum=0, context=SEQUENCE),
+        "implies `hold`.", 0.3, context=SEQUENCE, minimum=0, maximum=MAX_DURATION),
     Key("goals[].duration", "number-or-mapping", "s", None, "The duration of the segment that ends at this goal: "
-        "fixed (a number > 0) or free, `{free: true, min, max, guess}`.", FREE, minimum=0, exclusive=True,
-        context=SEQUENCE),
+        "fixed (a number > 0) or free, `{free: true, min, max, guess}`.", FREE,
+        context=SEQUENCE, minimum=0, exclusive=True, maximum=MAX_DURATION),
     Key("goals[].duration.free", "boolean", "", None, "Must be `true`: the planner chooses the segment's duration.",
         True, context=SEQUENCE),
-    Key("goals[].duration.min", "number", "s", "0.2", "Shortest segment.", 0.3, minimum=0, exclusive=True,
-        context=SEQUENCE),
-    Key("goals[].duration.max", "number", "s", "5.0", "Longest segment.", 4.0, minimum=0, exclusive=True,
-        context=SEQUENCE),
+    Key("goals[].duration.min", "number", "s", "0.2", "Shortest segment.", 0.3,
+        context=SEQUENCE, minimum=0, exclusive=True, maximum=MAX_DURATION),
+    Key("goals[].duration.max", "number", "s", "5.0", "Longest segment.", 4.0,
+        context=SEQUENCE, minimum=0, exclusive=True, maximum=MAX_DURATION),
     Key("goals[].duration.guess", "number", "s", "sqrt(min * max)", "Where the search for the segment's duration "
         "starts.", 1.0, minimum=0, exclusive=True, context=SEQUENCE),
     # ------------------------------------------------------------------ obstacles
@@ -200,23 +205,25 @@ KEYS: tuple[Key, ...] = (
         "see `collision`); docs/collision.md.", example=[{"center": [0.1, 0.5], "radius": 0.1}]),
     Key("obstacles[].shape", "choice", "", "circle", "The shape: a circle, a rectangle, or a half-plane.", "circle",
         choices=SHAPES, only=SHAPES),
-    Key("obstacles[].center", "pair", "m", None, "Centre (x, y).", [0.1, 0.5], only=("circle", "box")),
-    Key("obstacles[].radius", "number", "m", None, "Radius.", 0.1, minimum=0, exclusive=True, only=("circle",)),
-    Key("obstacles[].size", "pair", "m", None, "Width and height (w, h) before turning.", [0.1, 0.1], minimum=0,
-        exclusive=True, only=("box",)),
-    Key("obstacles[].angle", "number", "rad", "0", "Turn of the rectangle, anticlockwise.", 0.3, only=("box",)),
-    Key("obstacles[].point", "pair", "m", None, "A point (x, y) on the wall's line.", [0.0, -1.2], only=("wall",)),
+    Key("obstacles[].center", "pair", "m", None, "Centre (x, y).", [0.1, 0.5], only=("circle", "box"),
+        minimum=-MAX_DISTANCE, maximum=MAX_DISTANCE),
+    Key("obstacles[].radius", "number", "m", None, "Radius.", 0.1, only=("circle",), minimum=0, exclusive=True, maximum=MAX_DISTANCE),
+    Key("obstacles[].size", "pair", "m", None, "Width and height (w, h) before turning.", [0.1, 0.1], only=("box",),
+        minimum=0, exclusive=True, maximum=MAX_DISTANCE),
+    Key("obstacles[].angle", "number", "rad", "0", "Turn of the rectangle, anticlockwise.", 0.3, only=("box",),
+        minimum=-MAX_ANGLE, maximum=MAX_ANGLE),
+    Key("obstacles[].point", "pair", "m", None, "A point (x, y) on the wall's line.", [0.0, -1.2], only=("wall",),
+        minimum=-MAX_DISTANCE, maximum=MAX_DISTANCE),
     Key("obstacles[].normal", "pair", "", None, "The line's normal, pointing into the free side (any length but "
-        "0).", [0.0, 1.0], only=("wall",)),
+        "0).", [0.0, 1.0], only=("wall",), minimum=-MAX_DISTANCE, maximum=MAX_DISTANCE),
     Key("collision", "choice", "", "arm", "Which bodies keep out of the obstacles: `arm`, both link capsules; "
         "`end-effector`, the tip point only.", "end-effector", choices=("arm", "end-effector")),
     # ------------------------------------------------------------------ transcription
     Key("transcription", "mapping", description="How the problem becomes a nonlinear program (docs/transcription.md)."),
     Key("transcription.method", "choice", "", "hermite-simpson", "Collocation scheme.", "trapezoidal", choices=METHODS),
-    Key("transcription.intervals", "integer", "", "50", "Mesh intervals N (N + 1 nodes).", 40, minimum=1,
-        maximum=5000),
+    Key("transcription.intervals", "integer", "", "50", "Mesh intervals N (N + 1 nodes).", 40, minimum=1, maximum=MAX_INTERVALS),
     Key("transcription.degree", "integer", "", "3 (radau)", "Collocation points per interval, with `method: radau` "
-        "only.", 4, minimum=1, maximum=9, context=(("transcription.method", "radau"),)),
+        "only.", 4, context=(("transcription.method", "radau"),), minimum=1, maximum=MAX_DEGREE),
     Key("transcription.solver", "choice", "", "auto", "NLP solver of the plan; `auto` takes fatrop for a local "
         "multi-start or a batch up to N = 100 with a fixed duration, IPOPT otherwise (a one-off solve, and the global "
         "search's solves on the problem's mesh). The global search screens its starts on fatrop (IPOPT with obstacles).", "ipopt", choices=("auto", "ipopt", "fatrop")),
@@ -237,16 +244,16 @@ KEYS: tuple[Key, ...] = (
         "`true`: always (an error without a compiler; also `--jit`); `false`: never.", False),
     Key("transcription.tolerance", "number", "rad", "1e-5", "Local state error allowed per interval: the plan's "
         "own torques integrated over each interval against its polynomial (docs/accuracy.md). The mesh is refined "
-        "until every interval meets it; a plan that does not is `inaccurate` (exit 1).", 1e-6, minimum=0,
-        exclusive=True, maximum=1),
+        "until every interval meets it; a plan that does not is `inaccurate` (exit 1).", 1e-6,
+        minimum=0, exclusive=True, maximum=MAX_TOLERANCE),
     Key("transcription.refine", "boolean", "", "true", "Refine the mesh to meet the tolerance; `false` keeps "
         "`intervals` uniform (the verdict still applies).", False),
     Key("transcription.max_intervals", "integer", "", "max(400, intervals)", "The cap on refinement's intervals "
-        "(>= `intervals`).", 100, minimum=1, maximum=5000),
+        "(>= `intervals`).", 100, minimum=1, maximum=MAX_INTERVALS),
     # ------------------------------------------------------------------ tracking
     Key("tracking", "mapping", description="How `armopt track` replays the plan in closed loop."),
     Key("tracking.rate_hz", "number", "Hz", "1000", "Control loop rate; torques are held between ticks.", 500,
-        minimum=1),
+        minimum=RATE_RANGE[0], maximum=RATE_RANGE[1]),
     Key("tracking.engine", "choice", "", "builtin", "The simulator that steps the plant: armopt's own, or MuJoCo "
         "(`pip install 'armopt[mujoco]'`).", "builtin", choices=("builtin", "mujoco")),
     Key("tracking.controllers", "list", default="the three defaults",
@@ -256,43 +263,42 @@ KEYS: tuple[Key, ...] = (
     Key("tracking.controllers[].kind", "choice", "", None, "The controller (docs/model.md).", "computed-torque",
         choices=CONTROLLER_KINDS),
     Key("tracking.controllers[].stiffness", "number-or-pair", "N/m", "400", "Cartesian spring stiffness per axis.",
-        1600, minimum=0, only=("virtual-spring",)),
-    Key("tracking.controllers[].damping", "number-or-pair", "N s/m", "40", "Cartesian damping per axis.", [80, 80],
-        minimum=0, only=("virtual-spring",)),
+        1600, only=("virtual-spring",), minimum=0, maximum=MAX_GAIN),
+    Key("tracking.controllers[].damping", "number-or-pair", "N s/m", "40", "Cartesian damping per axis.", [80, 80], only=("virtual-spring",),
+        minimum=0, maximum=MAX_GAIN),
     Key("tracking.controllers[].kp", "number-or-pair", "N m/rad | 1/s^2", "200 | 100",
         "Proportional gain per joint: [N m/rad] for joint-pd (default 200), [1/s^2] for computed-torque "
-        "(default 100).", [200, 200], minimum=0, only=("joint-pd", "computed-torque")),
+        "(default 100).", [200, 200], only=("joint-pd", "computed-torque"), minimum=0, maximum=MAX_GAIN),
     Key("tracking.controllers[].kd", "number-or-pair", "N m s/rad | 1/s", "20",
-        "Derivative gain per joint: [N m s/rad] for joint-pd, [1/s] for computed-torque.", 20, minimum=0,
-        only=("joint-pd", "computed-torque")),
+        "Derivative gain per joint: [N m s/rad] for joint-pd, [1/s] for computed-torque.", 20,
+        only=("joint-pd", "computed-torque"), minimum=0, maximum=MAX_GAIN),
     Key("tracking.controllers[].feedforward", "boolean", "", "true", "Add the plan's torques.", False,
         only=FEEDBACK),
     Key("tracking.controllers[].gravity_compensation", "boolean", "", "true (spring) | false (pd)",
         "Add the model's gravity torques at the measured angles.", True, only=FEEDBACK),
     Key("tracking.plant", "mapping", description="Model mismatch: the simulated arm's values that differ from `arm`."),
-    Key("tracking.plant.lengths", "pair", "m", "arm.lengths", "The plant's link lengths.", [1.0, 1.05], minimum=0,
-        exclusive=True),
-    Key("tracking.plant.masses", "pair", "kg", "arm.masses", "The plant's masses.", [1.3, 1.3], minimum=0,
-        exclusive=True),
-    Key("tracking.plant.gravity", "number", "m/s^2", "arm.gravity", "The plant's gravity.", 9.5, minimum=0),
+    Key("tracking.plant.lengths", "pair", "m", "arm.lengths", "The plant's link lengths.", [1.0, 1.05],
+        minimum=LENGTH_RANGE[0], maximum=LENGTH_RANGE[1]),
+    Key("tracking.plant.masses", "pair", "kg", "arm.masses", "The plant's masses.", [1.3, 1.3],
+        minimum=MASS_RANGE[0], maximum=MASS_RANGE[1]),
+    Key("tracking.plant.gravity", "number", "m/s^2", "arm.gravity", "The plant's gravity.", 9.5, minimum=0, maximum=MAX_GRAVITY),
     Key("tracking.plant.payload", "mapping", default="arm.payload", description="The plant's payload, whole: an "
         "unplanned or wrong load (what it omits is 0)."),
-    Key("tracking.plant.payload.mass", "number", "kg", "0", "The plant's payload mass.", 0.5, minimum=0,
-        maximum=1e6),
+    Key("tracking.plant.payload.mass", "number", "kg", "0", "The plant's payload mass.", 0.5, minimum=0, maximum=MASS_RANGE[1]),
     Key("tracking.plant.payload.inertia", "number", "kg m^2", "0", "The plant's payload inertia about its centre.",
-        0.002, minimum=0, maximum=1e9),
+        0.002, minimum=0, maximum=MAX_PAYLOAD_INERTIA),
     Key("tracking.disturbance", "mapping", description="An end-effector force pulse."),
-    Key("tracking.disturbance.force", "pair", "N", None, "Force (Fx, Fy) during the pulse.", [5.0, 0.0]),
-    Key("tracking.disturbance.start", "number", "s", None, "When the pulse starts.", 0.4, minimum=0),
-    Key("tracking.disturbance.duration", "number", "s", None, "How long it lasts.", 0.05, minimum=0, exclusive=True),
+    Key("tracking.disturbance.force", "pair", "N", None, "Force (Fx, Fy) during the pulse.", [5.0, 0.0],
+        minimum=-MAX_FORCE, maximum=MAX_FORCE),
+    Key("tracking.disturbance.start", "number", "s", None, "When the pulse starts.", 0.4, minimum=0, maximum=MAX_TRACKED),
+    Key("tracking.disturbance.duration", "number", "s", None, "How long it lasts.", 0.05, minimum=0, exclusive=True, maximum=MAX_TRACKED),
     Key("tracking.settle", "number", "s", "0.5", "Time simulated after the plan ends, holding the goal.", 1.0,
-        minimum=0),
+        minimum=0, maximum=MAX_SETTLE),
     Key("tracking.noise", "number", "rad", "0", "Standard deviation of the angle measurement noise; the measured velocities get noise x rate_hz / 10 [rad/s].", 0.001,
-        minimum=0),
-    Key("tracking.seed", "integer", "", "0", "Seed of the noise.", 3, minimum=0),
+        minimum=0, maximum=MAX_NOISE),
+    Key("tracking.seed", "integer", "", "0", "Seed of the noise.", 3, minimum=0, maximum=MAX_SEED),
     Key("tracking.max_rms_m", "number", "m", "0.005", "A controller whose RMS end-effector error exceeds this "
-        "fails, as does one whose loop diverges: `track` and `batch --track` exit 1.", 0.01, minimum=0,
-        exclusive=True, maximum=10),
+        "fails, as does one whose loop diverges: `track` and `batch --track` exit 1.", 0.01, minimum=0, exclusive=True, maximum=MAX_RMS),
     # ------------------------------------------------------------------ search
     Key("search", "mapping", description="How hard to look for the best local optimum: docs/search.md."),
     Key("search.mode", "choice", "", "global", "`global`: screen starts across winding classes, swing shapes and "
@@ -302,13 +308,10 @@ KEYS: tuple[Key, ...] = (
         "Also `--global` / `--local`. With `via` or `goals` always local (docs/phases.md).", "local",
         choices=("global", "local")),
     Key("search.starts", "integer", "", "the search's own count", "Starts actually run, hops included (with `mode: "
-        "local`, the guesses tried). Also `--starts`.", 8,
-        minimum=1, maximum=100000),
-    Key("search.seed", "integer", "", "0", "Seed of the random starts. Also `--seed`.", 2, minimum=0,
-        maximum=2**32 - 1),
+        "local`, the guesses tried). Also `--starts`.", 8, minimum=1, maximum=MAX_STARTS),
+    Key("search.seed", "integer", "", "0", "Seed of the random starts. Also `--seed`.", 2, minimum=0, maximum=MAX_SEED),
     Key("search.budget_s", "number", "s", "30", "Wall-time budget of the screen; starts not begun by then do not run, "
-        "and the report says so.", 10.0, minimum=0, exclusive=True,
-        maximum=86400),
+        "and the report says so.", 10.0, minimum=0, exclusive=True, maximum=MAX_BUDGET_S),
 )
 
 BY_PATH = {key.path: key for key in KEYS}
@@ -364,10 +367,11 @@ def _type_text(key: Key) -> str:
     if key.choices:
         text += " " + ", ".join(f"`{c}`" for c in key.choices)
     bound = []
+    integer = key.type == "integer"
     if key.minimum is not None:
-        bound.append(f"{'>' if key.exclusive else '>='} {key.minimum:g}")
+        bound.append(f"{'>' if key.exclusive else '>='} {bound_text(key.minimum, integer)}")
     if key.maximum is not None:
-        bound.append(f"<= {key.maximum:g}")
+        bound.append(f"<= {bound_text(key.maximum, integer)}")
     if bound:
         text += " (" + ", ".join(bound) + (" each" if "pair" in key.type else "") + ")"
     return text
@@ -440,7 +444,8 @@ def _object(parent: str, only: str | None = None) -> dict:
         elif key.type == "list":
             node = _list(key.path)
         elif key.type == "number-or-mapping":
-            node = {"oneOf": [_leaf(Key(key.path, "number", minimum=key.minimum, exclusive=key.exclusive)), _object(key.path)]}
+            node = {"oneOf": [_leaf(Key(key.path, "number",
+            minimum=key.minimum, exclusive=key.exclusive, maximum=key.maximum)), _object(key.path)]}
         else:
             node = _leaf(key)
         if only is not None and key is discriminator(parent):
