@@ -157,6 +157,12 @@ def test_the_schema_states_the_bounds_the_loader_enforces(key):
         assert math.isclose(got_max, float(key.maximum), rel_tol=1e-12), (key.path, enforced, key.maximum)
 
 
+def test_the_command_lines_starts_and_seeds_have_the_files_bounds():
+    from armopt import cli, problem
+
+    assert (cli.MAX_STARTS, cli.MAX_SEED) == (problem.MAX_STARTS, problem.MAX_SEED)
+
+
 def test_the_generated_docs_and_json_schema_are_up_to_date():
     text = (ROOT / "docs" / "problem-format.md").read_text()
     assert schema.update_markdown(text) == text, "run: python -m armopt.schema --write"

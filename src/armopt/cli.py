@@ -58,11 +58,11 @@ def _within(low: float, high: float, unit: str = ""):
 
 def _seed_list(text: str) -> tuple[int, ...]:
     """``0,1,2``: distinct whole seeds (each as ``--seed`` takes it), at most 16 of them."""
-    seed = _whole(0, 2**32 - 1)
+    seed = _whole(0, MAX_SEED)
     try:
         seeds = tuple(dict.fromkeys(seed(part) for part in text.split(",")))
     except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"expected seeds 0 to {2**32 - 1} separated by commas, got {text[:40]!r}") from None
+        raise argparse.ArgumentTypeError(f"expected seeds 0 to {MAX_SEED} separated by commas, got {text[:40]!r}") from None
     if len(seeds) > 16:
         raise argparse.ArgumentTypeError(f"at most 16 seeds, got {len(seeds)}")
     return seeds
@@ -111,7 +111,10 @@ def _cmd_model(args) -> int:
     return EXIT_OK
 
 
-MAX_STARTS = 1000
+#: search.starts' and search.seed's bounds (armopt.problem's, which the command line does not
+#: import for its start-up time; tests/test_newcomer.py checks that they agree)
+MAX_STARTS = 100_000
+MAX_SEED = 2**32 - 1
 MAX_JOBS = 256
 
 
@@ -466,7 +469,7 @@ def _add_search_options(parser, batch: bool = False):
         "with --local, the guesses to try, in turn: the base class, one turn of both joints the other way, "
         "other durations of a free window, obstacle bumps (default 1; 6 with a free duration or obstacles)",
     )
-    parser.add_argument("--seed", type=_whole(0, 2**32 - 1), metavar="S", help="seed of the search's random starts (default: search.seed, else 0)")
+    parser.add_argument("--seed", type=_whole(0, MAX_SEED), metavar="S", help="seed of the search's random starts (default: search.seed, else 0)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument(
         "--local", action="store_true",
