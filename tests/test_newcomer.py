@@ -118,13 +118,13 @@ def _enforced_bounds(key: schema.Key) -> dict:
     found: dict = {}
     for value in probes:
         doc = _with_parents(key)
-        _set(doc, key.path, [value, value] if pair else value)
+        _set(doc, key.path, [[value, value], [value, value]] if key.type == "pair-of-pairs" else [value, value] if pair else value)
         try:
             parse_problem(doc, source="<schema>")
             continue
         except ProblemError as error:
             message = str(error)
-        if not re.search(rf"{re.escape(where)}(\[0\])?: must", message):
+        if not re.search(rf"{re.escape(where)}(\[0\])*: must", message):
             continue  # another key's check (the reach, an obstacle over the base)
         m = _BOUND_TEXT.search(message)
         if m is None:
@@ -140,7 +140,7 @@ def _enforced_bounds(key: schema.Key) -> dict:
     return found
 
 
-@pytest.mark.parametrize("key", [k for k in schema.KEYS if k.type in ("number", "integer", "pair", "number-or-pair", "number-or-mapping") and k.example is not None],
+@pytest.mark.parametrize("key", [k for k in schema.KEYS if k.type in ("number", "integer", "pair", "pair-of-pairs", "number-or-pair", "number-or-mapping") and k.example is not None],
                          ids=lambda k: k.path)
 def test_the_schema_states_the_bounds_the_loader_enforces(key):
     """docs/problem-format.md and the JSON Schema say what the loader rejects: the
@@ -155,12 +155,6 @@ def test_the_schema_states_the_bounds_the_loader_enforces(key):
     assert (got_max is None) == (key.maximum is None), (key.path, enforced, key.maximum)
     if got_max is not None:
         assert math.isclose(got_max, float(key.maximum), rel_tol=1e-12), (key.path, enforced, key.maximum)
-
-
-def test_the_command_lines_starts_and_seeds_have_the_files_bounds():
-    from armopt import cli, problem
-
-    assert (cli.MAX_STARTS, cli.MAX_SEED) == (problem.MAX_STARTS, problem.MAX_SEED)
 
 
 def test_the_generated_docs_and_json_schema_are_up_to_date():

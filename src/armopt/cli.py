@@ -11,6 +11,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import ArmoptError, display_path
+from .problem import MAX_SEED, MAX_STARTS  # the file's search.seed and search.starts bounds
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT = 0, 1, 2
 EXIT_INTERRUPTED = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal, as shells report it
@@ -111,10 +112,6 @@ def _cmd_model(args) -> int:
     return EXIT_OK
 
 
-#: search.starts' and search.seed's bounds (armopt.problem's, which the command line does not
-#: import for its start-up time; tests/test_newcomer.py checks that they agree)
-MAX_STARTS = 100_000
-MAX_SEED = 2**32 - 1
 MAX_JOBS = 256
 
 

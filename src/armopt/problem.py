@@ -638,7 +638,7 @@ def _duration(source, data, key: str = "duration") -> Duration:
         high = r.number("max", default=5.0, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
         if high < low:
             r.fail(f"must be >= {key}.min ({low:g}), got {high:g}", f"{key}.max")
-        guess = r.number("guess", default=math.sqrt(low * high), minimum=0.0, strict_min=True)
+        guess = r.number("guess", default=math.sqrt(low * high), minimum=0.0, strict_min=True, maximum=MAX_DURATION)
         if not low <= guess <= high:
             r.fail(f"must lie in [{key}.min, {key}.max] = [{low:g}, {high:g}], got {guess:g}", f"{key}.guess")
         r.done()

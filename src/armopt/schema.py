@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from .problem import (  # the loader's kinds and bounds: the docs state what it enforces
-    CONTROLLER_KINDS, ELBOWS, LENGTH_RANGE, MASS_RANGE, MAX_ANGLE, MAX_BUDGET_S, MAX_DEGREE, MAX_DISTANCE, MAX_DURATION,
+    ACTUATIONS, COLLISIONS, CONTROLLER_KINDS, DYNAMICS, ELBOWS, ENGINES, FORMS, SEARCH_MODES, SOLVERS, LENGTH_RANGE, MASS_RANGE, MAX_ANGLE, MAX_BUDGET_S, MAX_DEGREE, MAX_DISTANCE, MAX_DURATION,
     MAX_ENDPOINT_ANGLE, MAX_FORCE, MAX_GAIN, MAX_GRAVITY, MAX_INTERVALS, MAX_NOISE, MAX_PAYLOAD_INERTIA, MAX_RMS,
     MAX_SEED, MAX_SETTLE, MAX_SPEED, MAX_STARTS, MAX_TOLERANCE, MAX_TRACKED, MAX_WEIGHT, METHODS, RATE_RANGE, SHAPES,
     bound_text,
@@ -103,7 +103,7 @@ KEYS: tuple[Key, ...] = (
     Key("arm.actuation", "choice", "", "absolute",
         "Where the motors sit: `absolute` (both at the base, driving the links' absolute angles, e.g. by a belt) "
         "or `relative` (shoulder and elbow motors, the common serial arm). See docs/model.md, Actuation.", "relative",
-        choices=("absolute", "relative")),
+        choices=ACTUATIONS),
     Key("arm.link_radius", "pair", "m", "[0, 0]", "Half-thickness r1, r2 of each link: the radius of its collision "
         "capsule (docs/collision.md).", [0.05, 0.04], minimum=0, maximum=MAX_DISTANCE),
     Key("arm.payload", "mapping", description="A load held at the tip, centred on it and turning with link 2; it "
@@ -144,7 +144,7 @@ KEYS: tuple[Key, ...] = (
     Key("duration.max", "number", "s", "5.0", "Longest duration allowed.", 4.0,
         context=(("duration", FREE),), minimum=0, exclusive=True, maximum=MAX_DURATION),
     Key("duration.guess", "number", "s", "sqrt(min * max)", "Where the search for the duration starts.", 1.0,
-        minimum=0, exclusive=True, context=(("duration", FREE),)),
+        minimum=0, exclusive=True, maximum=MAX_DURATION, context=(("duration", FREE),)),
     # ------------------------------------------------------------------ cost
     Key("cost", "mapping", description="The objective: `effort` * integral of tau^T tau dt + `time` * duration."),
     Key("cost.effort", "number", "1/(N^2 m^2 s)", "1.0", "Weight of the torque integral (motor torques).", 2.0,
@@ -199,7 +199,7 @@ KEYS: tuple[Key, ...] = (
     Key("goals[].duration.max", "number", "s", "5.0", "Longest segment.", 4.0,
         context=SEQUENCE, minimum=0, exclusive=True, maximum=MAX_DURATION),
     Key("goals[].duration.guess", "number", "s", "sqrt(min * max)", "Where the search for the segment's duration "
-        "starts.", 1.0, minimum=0, exclusive=True, context=SEQUENCE),
+        "starts.", 1.0, minimum=0, exclusive=True, maximum=MAX_DURATION, context=SEQUENCE),
     # ------------------------------------------------------------------ obstacles
     Key("obstacles", "list", default="[]", description="Convex keep-out shapes for the links (or the tip, "
         "see `collision`); docs/collision.md.", example=[{"center": [0.1, 0.5], "radius": 0.1}]),
@@ -217,7 +217,7 @@ KEYS: tuple[Key, ...] = (
     Key("obstacles[].normal", "pair", "", None, "The line's normal, pointing into the free side (any length but "
         "0).", [0.0, 1.0], only=("wall",), minimum=-MAX_DISTANCE, maximum=MAX_DISTANCE),
     Key("collision", "choice", "", "arm", "Which bodies keep out of the obstacles: `arm`, both link capsules; "
-        "`end-effector`, the tip point only.", "end-effector", choices=("arm", "end-effector")),
+        "`end-effector`, the tip point only.", "end-effector", choices=COLLISIONS),
     # ------------------------------------------------------------------ transcription
     Key("transcription", "mapping", description="How the problem becomes a nonlinear program (docs/transcription.md)."),
     Key("transcription.method", "choice", "", "hermite-simpson", "Collocation scheme.", "trapezoidal", choices=METHODS),
@@ -226,17 +226,17 @@ KEYS: tuple[Key, ...] = (
         "only.", 4, context=(("transcription.method", "radau"),), minimum=1, maximum=MAX_DEGREE),
     Key("transcription.solver", "choice", "", "auto", "NLP solver of the plan; `auto` takes fatrop for a local "
         "multi-start or a batch up to N = 100 with a fixed duration, IPOPT otherwise (a one-off solve, and the global "
-        "search's solves on the problem's mesh). The global search screens its starts on fatrop (IPOPT with obstacles).", "ipopt", choices=("auto", "ipopt", "fatrop")),
+        "search's solves on the problem's mesh). The global search screens its starts on fatrop (IPOPT with obstacles).", "ipopt", choices=SOLVERS),
     Key("transcription.dynamics", "choice", "", "explicit", "`explicit`: the accelerations substituted by forward "
         "dynamics, qdd = M^-1 (S tau - c - G); `implicit`: the accelerations are variables.", "implicit",
-        choices=("implicit", "explicit")),
+        choices=DYNAMICS),
     Key("transcription.form", "choice", "", "auto", "With `method: hermite-simpson` only: how it holds each midpoint state: `compressed`: "
         "the Hermite cubic's midpoint, an expression of the interval's ends (fewer variables and rows, a denser "
         "Hessian: compiled, a solve of the basic reach about 20% faster; interpreted, 1.3x slower); `separated`: a "
         "variable held to it by a row. The same NLP, the same optima; from a given guess the solver may end in "
         "another of them. `auto`: compressed for a local solve with compiled functions (`jit`, not expanded), separated "
         "otherwise and for the global search and via points and goal sequences, whose starts were tuned on it "
-        "(docs/transcription.md).", "separated", choices=("auto", "compressed", "separated"),
+        "(docs/transcription.md).", "separated", choices=FORMS,
         context=(("transcription.method", "hermite-simpson"),)),
     Key("transcription.jit", "boolean-or-auto", "", "auto", "Compile the NLP's derivatives to C with `$CC` (default "
         "gcc), solves about 20% faster: once per machine, 0.2 to 0.3 s for each kind of stage, kept in the cache folder (`$ARMOPT_CACHE_DIR`, "
@@ -255,7 +255,7 @@ KEYS: tuple[Key, ...] = (
     Key("tracking.rate_hz", "number", "Hz", "1000", "Control loop rate; torques are held between ticks.", 500,
         minimum=RATE_RANGE[0], maximum=RATE_RANGE[1]),
     Key("tracking.engine", "choice", "", "builtin", "The simulator that steps the plant: armopt's own, or MuJoCo "
-        "(`pip install 'armopt[mujoco]'`).", "builtin", choices=("builtin", "mujoco")),
+        "(`pip install 'armopt[mujoco]'`).", "builtin", choices=ENGINES),
     Key("tracking.controllers", "list", default="the three defaults",
         description="Controllers to compare, each a mapping with `kind`. Default: virtual-spring K=400 D=40, "
         "joint-pd Kp=200 Kd=20 and computed-torque Kp=100 Kd=20, with their default flags.",
@@ -306,7 +306,7 @@ KEYS: tuple[Key, ...] = (
         "with nothing to search gets one local solve); `local`: one guess in the base class, or with a free duration or obstacles "
         "6 (durations of the window, one turn of both joints the other way, obstacle bumps), more with `starts`. "
         "Also `--global` / `--local`. With `via` or `goals` always local (docs/phases.md).", "local",
-        choices=("global", "local")),
+        choices=SEARCH_MODES),
     Key("search.starts", "integer", "", "the search's own count", "Starts actually run, hops included (with `mode: "
         "local`, the guesses tried). Also `--starts`.", 8, minimum=1, maximum=MAX_STARTS),
     Key("search.seed", "integer", "", "0", "Seed of the random starts. Also `--seed`.", 2, minimum=0, maximum=MAX_SEED),

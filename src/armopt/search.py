@@ -111,8 +111,9 @@ class SearchDefaults:
     #: optimum), which the straight and back-swing shapes there miss (91.2, 34.9);
     #: with it the example reaches 20.2645 at all six seeds, against three from
     #: lucky hops without it. swingup_mars_free loses its best (4.0003, a hop's
-    #: find in class (0, 1)) at four more seeds: 81 of 96 against 83 over the
-    #: bench, 3% more time (docs/search.md)
+    #: find in class (0, 1)) at three more seeds, heavy_torque_free and
+    #: swingup_serial_free at one each: 81 of 96 against 83 over the bench, 3%
+    #: more time (docs/search.md)
     window_shapes: tuple = ("straight", "back-swing", "shoulder back-swing")
     #: classes whose cheapest start costs more than this multiple of the
     #: cheapest class's (to follow) are not screened
@@ -639,9 +640,9 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     """Classes x shapes x durations, in an order a small budget still profits from:
     the straight shape of every class first, then the other shapes ranked by
     their cost to follow. A free window's other durations get
-    ``defaults.window_shapes`` only (the straight and the two back-swings of
-    the shoulder: measured, the winners of the bench set came from the guess's
-    duration or these shapes)."""
+    ``defaults.window_shapes`` only (the straight, the back-swing and the
+    shoulder back-swing: measured, the winners of the bench set came from the
+    guess's duration or these shapes)."""
     durations = _durations(problem, defaults.durations, defaults.short_end)
     screened = screened_classes(problem, defaults)
     classes = _classes_worth_trying(problem, screened, durations, defaults)
