@@ -343,6 +343,22 @@ def test_a_hop_round_without_a_converged_optimum_runs_random_starts_only_when_k_
     assert [g.bump for g in third] != [g.bump for g in exact]  # a stream of its own
 
 
+def test_random_starts_draw_their_classes_as_numpys_weighted_choice(horizontal):
+    """random_guesses draws each class by one uniform and the cumulative weights
+    (faster); the starts, and so the plans, are those of rng.choice(p=weights)."""
+    classes = search.screened_classes(horizontal)
+    weights = np.array([1.0 / (1 + i) for i in range(len(classes))])
+    weights /= weights.sum()
+    for seed in (0, 7):
+        rng = np.random.default_rng(seed)
+        expected = []
+        for _ in range(300):
+            expected.append(tuple(classes[int(rng.choice(len(classes), p=weights))]))
+            rng.normal(0.0, 1.0, 2), rng.normal(0.0, 1.0, 2)  # the bump and the wave (a fixed duration draws none)
+        assert [g.turns for g in search.random_guesses(horizontal, 300, seed)] == expected
+    assert len(set(expected)) > 3
+
+
 def test_winding_classes_are_per_joint():
     problem = make_problem(search={"mode": "global"})
     classes = search.winding_classes(problem)

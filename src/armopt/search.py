@@ -685,14 +685,19 @@ def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: Se
     classes = screened_classes(problem, defaults)
     weights = np.array([1.0 / (1 + i) for i in range(len(classes))])
     weights /= weights.sum()
+    # rng.choice(len(classes), p=weights) as numpy draws it (one uniform, then the
+    # cumulative weights searched), 50 us a call less: 100000 starts took 13 s to draw
+    cdf = weights.cumsum()
+    cdf /= cdf[-1]
     d = problem.duration
+    k0 = base_winding(problem)
     guesses = []
     for i in range(count):
-        winding = classes[int(rng.choice(len(classes), p=weights))]
+        winding = classes[int(cdf.searchsorted(rng.random(), side="right"))]
         duration = float(np.exp(rng.uniform(np.log(d.min * 1.03), np.log(d.max * 0.97)))) if d.free else float(d.value)
         bump = tuple(float(v) for v in rng.normal(0.0, defaults.random_spread, 2))
         wave = tuple(float(v) for v in rng.normal(0.0, defaults.random_spread, 2))
-        guesses.append(Guess(_label(duration, winding, base_winding(problem), f"random {first + i}"), duration, tuple(winding), bump, wave))
+        guesses.append(Guess(_label(duration, winding, k0, f"random {first + i}"), duration, tuple(winding), bump, wave))
     return guesses
 
 
