@@ -159,8 +159,9 @@ def test_the_issues_example_reaches_its_best_plan_at_the_default_seed():
     """The issue's example (the basic arm, time weight 5, duration free in
     [0.3, 4] s) has its best plan, 20.2645 at N = 400, in class (0, -1), a swing
     back through the hanging pose. The default search reaches it within 1e-3
-    (after its mesh refinement) from a structured start, the shoulder
-    back-swing from the window's long end; a local solve does not."""
+    (after its mesh refinement) from a late start, the shoulder back-swing
+    from the window's long end, screened with the first round's hops after
+    their parents are chosen; a local solve does not."""
     problem = armopt.load_problem(ROOT / "bench" / "global" / "free_duration_example.yaml")
     best = json.loads((ROOT / "bench" / "global" / "reference.json").read_text())["problems"]["free_duration_example"]
     default = solve(problem)
@@ -168,7 +169,15 @@ def test_the_issues_example_reaches_its_best_plan_at_the_default_seed():
     assert abs(default.cost - best["best_known_cost"]) <= 1e-3 * best["best_known_cost"]
     long_end = max(search._durations(problem, search.DEFAULTS.durations, search.DEFAULTS.short_end))
     label = search._label(long_end, np.array(search.base_winding(problem)) + (0, -1), search.base_winding(problem), "shoulder back-swing")
-    assert label in [g.label for g in search.structured_guesses(problem)]
+    late = [g.label for g in search.late_guesses(problem)]
+    assert label in late and label not in [g.label for g in search.structured_guesses(problem)]
+    # Screened after the first round's hops were drawn (no round-1 parent is a late
+    # start) and before the second round's.
+    ran = [g.label for g, _ in default.search.outcomes]
+    first_late, last_late = ran.index(late[0]), max(ran.index(name) for name in late)
+    first_round = [i for i, name in enumerate(ran) if " hop " in name and " of round " not in name]
+    assert first_round and max(first_round) < first_late
+    assert last_late < min(i for i, name in enumerate(ran) if " of round 2 " in name)
     local = solve(problem, mode="local")
     assert local.success and local.cost > 1.3 * default.cost
 

@@ -104,17 +104,21 @@ class SearchDefaults:
     #: 16 plans (free_duration_example 20.2645 -> 20.2646) in 6% less time. The
     #: guess, the hops and the random starts still start short
     short_end: bool = False
-    #: the shapes screened at a free window's other durations. Measured on
+    #: the shapes screened at a free window's other durations
+    window_shapes: tuple = ("straight", "back-swing")
+    #: ... and these too, but later: with the first round's hops, once that
+    #: round's parents are chosen (:func:`late_guesses`). Measured on
     #: bench/global over seeds 0 to 5: the issue's example (free_duration_example)
-    #: has its best plan, 20.2645 in class (0, -1), behind the shoulder back-swing
-    #: from the window's long end (3.88 s; coarse 24.76, the cheapest coarse
-    #: optimum), which the straight and back-swing shapes there miss (91.2, 34.9);
-    #: with it the example reaches 20.2645 at all six seeds, against three from
-    #: lucky hops without it. swingup_mars_free loses its best (4.0003, a hop's
-    #: find in class (0, 1)) at three more seeds, heavy_torque_free and
-    #: swingup_serial_free at one each: 81 of 96 against 83 over the bench, 3%
-    #: more time (docs/search.md)
-    window_shapes: tuple = ("straight", "back-swing", "shoulder back-swing")
+    #: has its best plan, 20.2645 in class (0, -1), behind the shoulder
+    #: back-swing from the window's long end (3.88 s; coarse 24.76, the cheapest
+    #: coarse optimum), which the straight and back-swing there miss (91.2,
+    #: 34.9). Screened with the others it reached 20.2645 at all six seeds
+    #: (three before, from lucky hops), but its cheap coarse optima took the
+    #: first round's parents' places: swingup_mars_free lost its hop-found best
+    #: at three more seeds, 81 of 96 over the bench against 83. Screened late,
+    #: the example at all six seeds and every other plan of the eight problems
+    #: that miss anywhere as before: 38 of their 48 searches against 35 (docs/search.md)
+    late_shapes: tuple = ("shoulder back-swing",)
     #: classes whose cheapest start costs more than this multiple of the
     #: cheapest class's (to follow) are not screened
     class_prune: float = 10.0
@@ -640,9 +644,9 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     """Classes x shapes x durations, in an order a small budget still profits from:
     the straight shape of every class first, then the other shapes ranked by
     their cost to follow. A free window's other durations get
-    ``defaults.window_shapes`` only (the straight, the back-swing and the
-    shoulder back-swing: measured, the winners of the bench set came from the
-    guess's duration or these shapes)."""
+    ``defaults.window_shapes`` only (the straight and the back-swing; the
+    shoulder back-swing comes later, :func:`late_guesses`: measured, the
+    winners of the bench set came from the guess's duration or these shapes)."""
     durations = _durations(problem, defaults.durations, defaults.short_end)
     screened = screened_classes(problem, defaults)
     classes = _classes_worth_trying(problem, screened, durations, defaults)
@@ -678,6 +682,24 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     return head + rest + tail
 
 
+def late_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
+    """A free window's ``defaults.late_shapes`` at its durations other than the
+    guess, for the classes :func:`structured_guesses` screens, ranked by their
+    cost to follow; none that is one of those starts. The screen runs them with
+    the first round's hops, after that round's parents are chosen, so their
+    optima are parents of the later rounds only (``SearchDefaults.late_shapes``)."""
+    durations = _durations(problem, defaults.durations, defaults.short_end)[1:]
+    if not durations or not defaults.late_shapes:
+        return []
+    classes = _classes_worth_trying(problem, screened_classes(problem, defaults), _durations(problem, defaults.durations, defaults.short_end), defaults)
+    m = _mirror_used(problem, defaults)
+    guesses = [g for shape in defaults.late_shapes for duration in durations for winding in classes
+               for g in _class_shapes(problem, duration, winding, shape, defaults, m)]
+    early = structured_guesses(problem, defaults)
+    guesses = [g for g in guesses if not any(_same_motion(g, other) for other in early)]
+    return sorted(guesses, key=lambda g: guess_cost(problem, g))
+
+
 def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: SearchDefaults = DEFAULTS, first: int = 0) -> list[Guess]:
     """``count`` seeded random starts: a random allowed class (nearer ones likelier),
     random bump and wave, and for a free duration a log-uniform duration."""
@@ -703,11 +725,13 @@ def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: Se
 
 def global_starts(problem: Problem, starts: int | None, seed: int, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
     """The starts of a global search: exactly ``starts`` of them if given (the
-    structured ones first, then random ones), else all structured plus
-    ``defaults.random_starts`` random ones."""
+    structured ones first, the late ones among them, then random ones), else all
+    structured plus ``defaults.random_starts`` random ones (the late ones come
+    with the first round's hops: :func:`_screen`)."""
     structured = structured_guesses(problem, defaults)
     if starts is None:
         return structured + random_guesses(problem, defaults.random_starts, seed, defaults)
+    structured += late_guesses(problem, defaults)
     starts = int(starts)
     if starts <= len(structured):
         return structured[:starts]
@@ -981,14 +1005,19 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
     # Basin-hopping: perturb the best distinct coarse optima and screen again,
     # then the best few of all (the incumbents, hops' finds among them), then
-    # the best of each of the cheapest classes (hop_guesses).
+    # the best of each of the cheapest classes (hop_guesses). The late starts
+    # run with the first round's hops, whose parents are chosen without them.
+    late = late_guesses(problem, defaults) if starts is None else []
+    late = [g for g in late if not any(_same_motion(g, other) for other in guesses)]
     hopped = 0
     for round_no, count in enumerate(rounds, start=1):
-        hops = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=starts is not None, round_no=round_no)
-        hopped += len(hops)
-        if hops and time.monotonic() < deadline:
-            hop_outcomes = coarse.solve_guesses(hops, workers, deadline)
-            ran += [(g, o) for g, o in zip(hops, hop_outcomes) if o is not None]
+        batch = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=starts is not None, round_no=round_no)
+        if round_no == 1:
+            batch += late
+        hopped += len(batch)
+        if batch and time.monotonic() < deadline:
+            batch_outcomes = coarse.solve_guesses(batch, workers, deadline)
+            ran += [(g, o) for g, o in zip(batch, batch_outcomes) if o is not None]
     return ran, len(ran) < len(guesses) + hopped
 
 
