@@ -116,8 +116,9 @@ class SearchDefaults:
     #: (three before, from lucky hops), but its cheap coarse optima took the
     #: first round's parents' places: swingup_mars_free lost its hop-found best
     #: at three more seeds, 81 of 96 over the bench against 83. Screened late,
-    #: the example at all six seeds and every other plan of the eight problems
-    #: that miss anywhere as before: 38 of their 48 searches against 35 (docs/search.md)
+    #: the example at all six seeds and the same hits as before elsewhere on the
+    #: eight problems that miss anywhere: 38 of their 48 searches against 35,
+    #: for about 8% more time over the bench (docs/search.md)
     late_shapes: tuple = ("shoulder back-swing",)
     #: classes whose cheapest start costs more than this multiple of the
     #: cheapest class's (to follow) are not screened
