@@ -159,8 +159,8 @@ def test_the_issues_example_reaches_its_best_plan_at_the_default_seed():
     """The issue's example (the basic arm, time weight 5, duration free in
     [0.3, 4] s) has its best plan, 20.2645 at N = 400, in class (0, -1), a swing
     back through the hanging pose. The default search reaches it within 1e-3
-    (after its mesh refinement) from a late start, the shoulder back-swing
-    from the window's long end, screened with the first round's hops after
+    (after its mesh refinement) with the shoulder back-swing from the window's
+    long end among its late starts, screened with the first round's hops after
     their parents are chosen; a local solve does not."""
     problem = armopt.load_problem(ROOT / "bench" / "global" / "free_duration_example.yaml")
     best = json.loads((ROOT / "bench" / "global" / "reference.json").read_text())["problems"]["free_duration_example"]
@@ -248,6 +248,29 @@ def test_starts_k_runs_exactly_k_starts(horizontal, count):
     assert len(set(labels)) == count
     if count > len(search.structured_guesses(horizontal)):
         assert any("random" in label for label in labels)
+
+
+def test_k_starts_on_a_free_window_run_exactly_k_and_the_late_ones_after_the_first_hops():
+    """With --starts K on a free window, K starts run, the late ones among them
+    moved to the first round's hops (as by default), none twice."""
+    import time
+
+    from armopt.localsolve import LocalSolve, choose_solver, coarse_structure, structure_of
+
+    problem = armopt.load_problem(ROOT / "bench" / "global" / "free_duration_example.yaml")
+    structured, late = search.structured_guesses(problem), search.late_guesses(problem)
+    assert late
+    k = next(k for k in range(8, 1000) if k - search.hop_count(k) >= len(structured) + len(late) + 2)  # some random ones too
+    fine = structure_of(problem, choose_solver(problem, None, starts=1), searching=True)
+    coarse = LocalSolve(problem, coarse_structure(problem, fine), hold_first=False, bounded=True)
+    ran, exhausted = search._screen(problem, coarse, k, 2, time.monotonic() + 120, 0, search.DEFAULTS)
+    labels = [g.label for g, _ in ran]
+    assert len(ran) == k and not exhausted and len(set(labels)) == k
+    where = [labels.index(g.label) for g in late]
+    first_round = [i for i, name in enumerate(labels) if " hop " in name and " of round " not in name]
+    later = [i for i, name in enumerate(labels) if " of round " in name]
+    assert first_round and later and max(first_round) < min(where) and max(where) < min(later)
+    assert any(" random " in f" {name} " for name in labels)
 
 
 def test_each_later_round_hops_from_the_best_optima_of_all_screened_before_it(horizontal_global):
@@ -602,7 +625,9 @@ def test_the_screen_runs_no_start_twice():
     from armopt.problem import load_problem
 
     for name in ("obstacle_mars_free", "two_obstacles_fixed"):
-        starts = search.global_starts(load_problem(ROOT / "bench" / "global" / f"{name}.yaml"), None, 0)
+        problem = load_problem(ROOT / "bench" / "global" / f"{name}.yaml")
+        starts = search.global_starts(problem, None, 0) + search.late_guesses(problem)
+        assert bool(search.late_guesses(problem)) == problem.duration.free
         motions = {(g.duration, tuple(g.turns), tuple(g.bump), tuple(g.wave)) for g in starts}
         assert len(motions) == len(starts)
         if name == "two_obstacles_fixed":

@@ -726,9 +726,10 @@ def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: Se
 
 def global_starts(problem: Problem, starts: int | None, seed: int, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
     """The starts of a global search: exactly ``starts`` of them if given (the
-    structured ones first, the late ones among them, then random ones), else all
-    structured plus ``defaults.random_starts`` random ones (the late ones come
-    with the first round's hops: :func:`_screen`)."""
+    structured ones first, then the late ones, then random ones; :func:`_screen`
+    runs the late ones with the first round's hops), else all structured plus
+    ``defaults.random_starts`` random ones (and :func:`_screen` adds the late
+    ones to the first round's hops)."""
     structured = structured_guesses(problem, defaults)
     if starts is None:
         return structured + random_guesses(problem, defaults.random_starts, seed, defaults)
@@ -989,6 +990,15 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     guesses = global_starts(problem, None if starts is None else int(starts) - sum(rounds), seed, defaults)
     if starts is None and direct is not None and not any(_same_motion(g, direct) for g in guesses):
         guesses.insert(0, direct)
+    # The late starts (late_guesses) run with the first round's hops, once that
+    # round's parents are chosen: by default added there; of K starts, those
+    # among them moved there (the same order as by default).
+    late_all = late_guesses(problem, defaults)
+    if starts is None:
+        late = [g for g in late_all if not any(_same_motion(g, other) for other in guesses)]
+    else:
+        late = [g for g in guesses if any(_same_motion(g, other) for other in late_all)]
+        guesses = [g for g in guesses if not any(g is other for other in late)]
     outcomes = coarse.solve_guesses(guesses, workers, deadline)
     if rescue is not None:
         # fatrop is less sure-footed than IPOPT from a plain quintic: the basic
@@ -1006,10 +1016,7 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
     # Basin-hopping: perturb the best distinct coarse optima and screen again,
     # then the best few of all (the incumbents, hops' finds among them), then
-    # the best of each of the cheapest classes (hop_guesses). The late starts
-    # run with the first round's hops, whose parents are chosen without them.
-    late = late_guesses(problem, defaults) if starts is None else []
-    late = [g for g in late if not any(_same_motion(g, other) for other in guesses)]
+    # the best of each of the cheapest classes (hop_guesses).
     hopped = 0
     for round_no, count in enumerate(rounds, start=1):
         batch = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=starts is not None, round_no=round_no)
