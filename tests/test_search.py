@@ -257,7 +257,12 @@ def test_k_starts_on_a_free_window_run_exactly_k_and_the_late_ones_after_the_fir
 
     from armopt.localsolve import LocalSolve, choose_solver, coarse_structure, structure_of
 
-    problem = armopt.load_problem(ROOT / "bench" / "global" / "free_duration_example.yaml")
+    import yaml
+
+    from armopt.problem import parse_problem
+
+    data = yaml.safe_load((ROOT / "bench" / "global" / "free_duration_example.yaml").read_text())
+    problem = parse_problem({**data, "limits": {"elbow": [0.05, 3.1]}}, source="<test>")  # whole-arm turns only: few starts
     structured, late = search.structured_guesses(problem), search.late_guesses(problem)
     assert late
     k = next(k for k in range(8, 1000) if k - search.hop_count(k) >= len(structured) + len(late) + 2)  # some random ones too
