@@ -648,6 +648,22 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     ``defaults.window_shapes`` only (the straight and the back-swing; the
     shoulder back-swing comes later, :func:`late_guesses`: measured, the
     winners of the bench set came from the guess's duration or these shapes)."""
+    return structured_and_late(problem, defaults)[0]
+
+
+def late_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
+    """A free window's ``defaults.late_shapes`` at its durations other than the
+    guess, for the classes :func:`structured_guesses` screens, ranked by their
+    cost to follow; none that is one of those starts. The screen runs them with
+    the first round's hops, after that round's parents are chosen, so their
+    optima are parents of the later rounds only (``SearchDefaults.late_shapes``)."""
+    return structured_and_late(problem, defaults)[1]
+
+
+def structured_and_late(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> tuple[list[Guess], list[Guess]]:
+    """:func:`structured_guesses` and :func:`late_guesses` from one pass over the
+    guess costs: 0.24 s on heavy_torque_free, where the late starts made apart
+    took 0.39 s, most of it making the structured ones again."""
     durations = _durations(problem, defaults.durations, defaults.short_end)
     screened = screened_classes(problem, defaults)
     classes = _classes_worth_trying(problem, screened, durations, defaults)
@@ -680,25 +696,11 @@ def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) ->
     # against 122.9 from the classes kept.
     pruned = [w for w in screened if w not in classes] if defaults.pruned_straight else []
     tail = [g for w in pruned for g in _class_shapes(problem, durations[0], w, "straight", defaults, m)]
-    return head + rest + tail
-
-
-def late_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
-    """A free window's ``defaults.late_shapes`` at its durations other than the
-    guess, for the classes :func:`structured_guesses` screens, ranked by their
-    cost to follow; none that is one of those starts. The screen runs them with
-    the first round's hops, after that round's parents are chosen, so their
-    optima are parents of the later rounds only (``SearchDefaults.late_shapes``)."""
-    durations = _durations(problem, defaults.durations, defaults.short_end)[1:]
-    if not durations or not defaults.late_shapes:
-        return []
-    classes = _classes_worth_trying(problem, screened_classes(problem, defaults), _durations(problem, defaults.durations, defaults.short_end), defaults)
-    m = _mirror_used(problem, defaults)
-    guesses = [g for shape in defaults.late_shapes for duration in durations for winding in classes
-               for g in _class_shapes(problem, duration, winding, shape, defaults, m)]
-    early = structured_guesses(problem, defaults)
-    guesses = [g for g in guesses if not any(_same_motion(g, other) for other in early)]
-    return sorted(guesses, key=lambda g: guess_cost(problem, g))
+    structured = head + rest + tail
+    late = [g for shape in defaults.late_shapes for duration in durations[1:] for winding in classes
+            for g in _class_shapes(problem, duration, winding, shape, defaults, m)]
+    late = [g for g in late if not any(_same_motion(g, other) for other in structured)]
+    return structured, sorted(late, key=lambda g: guess_cost(problem, g))
 
 
 def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: SearchDefaults = DEFAULTS, first: int = 0) -> list[Guess]:
@@ -730,10 +732,14 @@ def global_starts(problem: Problem, starts: int | None, seed: int, defaults: Sea
     runs the late ones with the first round's hops), else all structured plus
     ``defaults.random_starts`` random ones (and :func:`_screen` adds the late
     ones to the first round's hops)."""
-    structured = structured_guesses(problem, defaults)
+    return _global_starts(problem, starts, seed, defaults, *structured_and_late(problem, defaults))
+
+
+def _global_starts(problem: Problem, starts: int | None, seed: int, defaults: SearchDefaults, structured: list, late: list) -> list[Guess]:
+    """:func:`global_starts` from the structured and late starts already made."""
     if starts is None:
         return structured + random_guesses(problem, defaults.random_starts, seed, defaults)
-    structured += late_guesses(problem, defaults)
+    structured = structured + late
     starts = int(starts)
     if starts <= len(structured):
         return structured[:starts]
@@ -987,13 +993,13 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     plain quintics that ``coarse`` did not converge. Returns the (guess,
     outcome) pairs that ran and whether the deadline cut some off."""
     rounds = hop_rounds(starts, defaults)
-    guesses = global_starts(problem, None if starts is None else int(starts) - sum(rounds), seed, defaults)
+    structured, late_all = structured_and_late(problem, defaults)
+    guesses = _global_starts(problem, None if starts is None else int(starts) - sum(rounds), seed, defaults, structured, late_all)
     if starts is None and direct is not None and not any(_same_motion(g, direct) for g in guesses):
         guesses.insert(0, direct)
     # The late starts (late_guesses) run with the first round's hops, once that
     # round's parents are chosen: by default added there; of K starts, those
     # among them moved there (the same order as by default).
-    late_all = late_guesses(problem, defaults)
     if starts is None:
         late = [g for g in late_all if not any(_same_motion(g, other) for other in guesses)]
     else:
