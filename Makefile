@@ -35,8 +35,11 @@ demo: $(STAMP)
 	@echo "open $(OUT)/reach/report.html (figures: $(OUT)/reach/*.png, animation: $(OUT)/reach/animation.gif)"
 
 # ARMOPT_REQUIRE_BROWSER: the browser test fails rather than skips without Chromium.
+# -n auto: one pytest worker per core (pytest-xdist). Most tests are one
+# process, so run one after another they kept 1.3 of the 2 cores busy: 547 s
+# in a fresh clone at 8f373a3, 313 s in two workers (CI's limit is 600 s).
 test: $(STAMP) browser
-	ARMOPT_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -q
+	ARMOPT_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -q -n auto
 
 bench: $(STAMP)
 	$(BIN)/armopt bench
