@@ -468,6 +468,14 @@ def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path):
         assert r["runs"][0]["cost"] == r["cost"]
     hits = sum(run["hit"] for r in rows for run in r["runs"])
     assert f"Over seeds 0, 3: {hits} of 4 searches reached it" in table
+    # The brute-force best alone, and each search's wall time in the careful bare script's solves.
+    at_brute = sum(run["cost"] <= r["brute_force"] * (1 + 1e-3) for r in rows for run in r["runs"])
+    assert f"Against the brute-force best alone (reference.json's best_cost, the issue's reference): {at_brute} of 4 searches" in table
+    for r in rows:
+        assert r["brute_force"] == stored["problems"][r["name"]]["best_cost"]
+        for run in r["runs"]:
+            assert run["bare_solves"] > 1 and run["ratio"] > 0
+    assert "The careful bare script solved the basic reach (N = 50) in " in table
     by_name = {r["name"]: r for r in rows}
     assert by_name["single_class_reach"]["starts"] == 1  # nothing to search
     assert by_name["horizontal_classes"]["cost"] < 0.8 * by_name["horizontal_classes"]["local_cost"]
@@ -503,6 +511,28 @@ def test_the_global_bench_table_of_one_seed_reads_as_before_and_of_several_count
     assert "| 1: 1.2000 (miss) in 3.50 s, 2: 1.0000 in 2.00 s |" in several
     assert "Over seeds 0, 1, 2: 5 of 6 searches reached it (2 at seed 0, 1 at seed 1, 2 at seed 2)" in several
     assert "2 over 3 s." in several
+
+
+def test_the_global_bench_counts_the_searches_within_the_issues_bounds_in_bare_script_solves():
+    """The issue's 3 s on a machine where the careful script solves in 7 ms are
+    429 of its solves; here it solved in 10 and 12 ms, so 4.71 s: of searches
+    of 1, 4.5 and 5 s (91, 409 and 455 solves) two are within, and of their
+    ratios to one local solve (10, 30 and 31) two are within 30."""
+    from armopt.globalbench import BOUND_BARE, _table
+
+    assert round(BOUND_BARE) == 429
+    unit = 0.011
+    row = {"name": "p", "best": 1.0, "cost": 1.0, "gap": 0.0, "hit": True, "local_cost": 2.5, "starts": 3, "converged": 3,
+           "distinct": 1, "wall_s": 1.0, "ratio": 10.0, "local_success": True, "bare_solves": 1.0 / unit}
+    runs = [{"seed": s, "cost": c, "gap": c - 1.0, "hit": c <= 1.0, "brute_force_hit": c <= 1.1, "wall_s": w, "ratio": q, "bare_solves": w / unit}
+            for s, c, w, q in ((0, 1.0, 1.0, 10.0), (1, 1.05, 4.5, 30.0), (2, 1.2, 5.0, 31.0))]
+    table = _table([dict(row, runs=runs)], {"before_s": 0.010, "after_s": 0.012})
+    assert table.splitlines()[0].endswith("| wall [s] | wall [bare solves] | x one local solve | other seeds |")
+    assert "| 1.00 | 91 | 10.0 |" in table
+    assert "Against the brute-force best alone (reference.json's best_cost, the issue's reference): 2 of 3 searches" in table
+    assert "Within 30 times one local solve: 2 of 3 searches." in table
+    assert "in 10.0 ms before the run and 12.0 ms after (7 ms on the brief's machine)" in table
+    assert "are 429 of its solves, 4.71 s here: 2 of 3 searches within that; median 409 solves, max 455." in table
 
 
 def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):

@@ -10,7 +10,16 @@ starts found for each, computed once by ``bench/global/brute_force.py``
   accurate plan that a later default found), the starts it ran and its wall time;
 - one local solve of the same problem (``search: {mode: local}`` with one
   start) for the ratio of the two wall times. Both start with an empty NLP
-  cache, so both include their construction.
+  cache, so both include their construction;
+- the careful bare CasADi + IPOPT script of the basic reach
+  (:data:`armopt.bench.CAREFUL_SCRIPT`), timed before the first problem and
+  after the last: each search's wall time in that script's solves is a
+  figure another machine can compare (this machine's timings drift 1.5 to 2x
+  from hour to hour, and machines differ more). The issue's bound, 3 s on a
+  machine where that script solves in 7 ms, is :data:`BOUND_BARE` of them.
+
+A search is counted against two references: the best known (the table's gap)
+and the brute-force best alone (``best_cost``, the issue's reference).
 
 With ``seeds`` (``--seeds 0,1,2``) each problem's search runs once per seed:
 the table's row is the first seed's, and a column and the summary say how the
@@ -31,18 +40,36 @@ from .problem import load_problem
 
 #: A search reaches the best known when its cost is within this (relative).
 HIT = 1e-3
+#: The issue's time bound [s] for one search, on the machine where the careful
+#: bare script solved the basic reach in :data:`BRIEF_BARE_S` (the brief's figures).
+BOUND_S = 3.0
+BRIEF_BARE_S = 0.007
+#: ... that bound in the careful script's solves, the same on any machine
+BOUND_BARE = BOUND_S / BRIEF_BARE_S
+#: ... and the issue's other bound: at most this many times one local solve of the problem
+BOUND_LOCAL = 30.0
+
+
+def bare_solve_s(repeats: int = 15) -> float:
+    """The careful bare script's solve of the basic reach here [s]: the median of ``repeats``."""
+    from .bench import careful_script
+
+    _, times, _, _ = careful_script(50, repeats)
+    return float(sorted(times)[len(times) // 2])
 
 
 def run_global(folder: Path = Path("bench/global"), out: Path | None = None, names: list[str] | None = None, progress=print,
-               seeds: tuple[int, ...] | None = None) -> tuple[str, list[dict]]:
+               seeds: tuple[int, ...] | None = None, calibrate: bool = True) -> tuple[str, list[dict]]:
     """Measure every problem of ``folder`` (or those in ``names``), the search
     once per seed of ``seeds`` (None: once, at the problem's own
     ``search.seed``); returns the markdown table and the rows (the first
     seed's, each with ``runs``: every seed's). Writes ``out/global_bench.md``
-    if ``out``."""
+    if ``out``. ``calibrate``: time the careful bare script before and after
+    (each row's ``bare_solves``: its wall time in that script's solves)."""
     folder = Path(folder)
     seeds = (None,) if not seeds else tuple(int(s) for s in seeds)
     reference = json.loads((folder / "reference.json").read_text())["problems"]
+    bare = {"before_s": bare_solve_s()} if calibrate else None
     rows = []
     for path in sorted(folder.glob("*.yaml")):
         name = path.stem
@@ -50,6 +77,7 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
             continue
         problem = load_problem(path)
         best = float(reference[name].get("best_known_cost", reference[name]["best_cost"]))
+        brute = float(reference[name]["best_cost"])
         nlp.build.cache_clear()
         started = time.perf_counter()
         local = solve(problem, mode="local", starts=1)
@@ -61,12 +89,14 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
             plan = solve(problem, seed=seed)
             wall = time.perf_counter() - started
             gap = (plan.cost - best) / abs(best) if math.isfinite(plan.cost) else math.inf
-            runs.append({"seed": plan.search.seed if seed is None else seed, "plan": plan, "cost": plan.cost, "gap": gap, "hit": gap <= HIT, "wall_s": wall})
+            runs.append({"seed": plan.search.seed if seed is None else seed, "plan": plan, "cost": plan.cost, "gap": gap, "hit": gap <= HIT,
+                         "brute_force_hit": _reaches(plan.cost, brute), "wall_s": wall, "ratio": wall / local_wall})
         plan, gap, wall = runs[0]["plan"], runs[0]["gap"], runs[0]["wall_s"]
         report = plan.search
         row = {
             "name": name,
             "best": best,
+            "brute_force": brute,
             "cost": plan.cost,
             "gap": gap,
             "hit": gap <= HIT,
@@ -87,11 +117,23 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
         if progress:
             others = "".join(f"; seed {r['seed']}: {r['cost']:.4f} ({r['gap']:+.2e}), {r['wall_s']:.2f} s" for r in row["runs"][1:])
             progress(f"{name}: cost {plan.cost:.4f} (best {best:.4f}, gap {gap:+.2e}), {report.starts_run} starts, {wall:.2f} s ({row['ratio']:.1f}x one local solve){others}")
-    table = _table(rows)
+    if bare is not None:
+        bare["after_s"] = bare_solve_s()
+        unit = (bare["before_s"] + bare["after_s"]) / 2
+        for row in rows:
+            row["bare_solves"] = row["wall_s"] / unit
+            for run in row["runs"]:
+                run["bare_solves"] = run["wall_s"] / unit
+    table = _table(rows, bare)
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / "global_bench.md").write_text(table + "\n")
     return table, rows
+
+
+def _reaches(cost: float, reference: float) -> bool:
+    """Whether ``cost`` is within :data:`HIT` (relative) of ``reference``, or below it."""
+    return math.isfinite(cost) and (cost - reference) / abs(reference) <= HIT
 
 
 def _local(row: dict) -> str:
@@ -106,14 +148,21 @@ def _others(row: dict) -> str:
     return ", ".join(f"{r['seed']}: {r['cost']:.4f}{'' if r['hit'] else ' (miss)'} in {r['wall_s']:.2f} s" for r in row.get("runs", [])[1:])
 
 
-def _table(rows: list[dict]) -> str:
+def _table(rows: list[dict], bare: dict | None = None) -> str:
+    """The markdown table and its summary; ``bare``: the careful script's
+    solve times before and after (``before_s``, ``after_s``), for a column of
+    each search's wall time in its solves and a line against :data:`BOUND_BARE`."""
     several = any(len(r.get("runs", [])) > 1 for r in rows)
-    head = "| problem | best known | default cost | gap | local solve cost | starts | converged | distinct | wall [s] | x one local solve |"
-    lines = [head + (" other seeds |" if several else ""), "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if several else "")]
+    calibrated = bare is not None
+    head = "| problem | best known | default cost | gap | local solve cost | starts | converged | distinct | wall [s] |"
+    head += " wall [bare solves] |" if calibrated else ""
+    head += " x one local solve |" + (" other seeds |" if several else "")
+    lines = [head, "|---" * head.count(" |") + "|"]
     for r in rows:
         lines.append(
             f"| {r['name']} | {r['best']:.4f} | {r['cost']:.4f} | {r['gap']:+.1e} | {_local(r)} | {r['starts']} | "
-            f"{r['converged']} | {r['distinct']} | {r['wall_s']:.2f} | {r['ratio']:.1f} |" + (f" {_others(r)} |" if several else "")
+            f"{r['converged']} | {r['distinct']} | {r['wall_s']:.2f} |" + (f" {r['bare_solves']:.0f} |" if calibrated else "")
+            + f" {r['ratio']:.1f} |" + (f" {_others(r)} |" if several else "")
         )
     hits = sum(r["hit"] for r in rows)
     walls = sorted(r["wall_s"] for r in rows)
@@ -132,6 +181,23 @@ def _table(rows: list[dict]) -> str:
         every = sorted(run["wall_s"] for run in runs)
         lines.append(
             f"Over seeds {', '.join(map(str, seeds))}: {sum(run['hit'] for run in runs)} of {len(runs)} searches reached it ({per_seed}); "
-            f"wall time median {every[len(every) // 2]:.2f} s, max {every[-1]:.2f} s, {sum(w > 3.0 for w in every)} over 3 s."
+            f"wall time median {every[len(every) // 2]:.2f} s, max {every[-1]:.2f} s, {sum(w > BOUND_S for w in every)} over {BOUND_S:g} s."
+        )
+    runs = [run for r in rows for run in r.get("runs", [])]
+    if runs and all("brute_force_hit" in run for run in runs):
+        lines.append(
+            f"Against the brute-force best alone (reference.json's best_cost, the issue's reference): {sum(run['brute_force_hit'] for run in runs)} of "
+            f"{len(runs)} searches within {HIT:g} relative, or better."
+        )
+    if runs and all("ratio" in run for run in runs):
+        lines.append(f"Within {BOUND_LOCAL:g} times one local solve: {sum(run['ratio'] <= BOUND_LOCAL for run in runs)} of {len(runs)} searches.")
+    if calibrated and runs:
+        unit = (bare["before_s"] + bare["after_s"]) / 2
+        solves = sorted(run["bare_solves"] for run in runs)
+        lines.append(
+            f"The careful bare script solved the basic reach (N = 50) in {bare['before_s'] * 1e3:.1f} ms before the run and "
+            f"{bare['after_s'] * 1e3:.1f} ms after ({BRIEF_BARE_S * 1e3:g} ms on the brief's machine). The issue's {BOUND_S:g} s there are "
+            f"{BOUND_BARE:.0f} of its solves, {BOUND_BARE * unit:.2f} s here: {sum(s <= BOUND_BARE for s in solves)} of {len(solves)} "
+            f"searches within that; median {solves[len(solves) // 2]:.0f} solves, max {solves[-1]:.0f}."
         )
     return "\n".join(lines)
