@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from armopt import Arm, audit, bench, dynamics, localsolve, nlp, search
+from armopt import Arm, audit, bench, dynamics, localsolve, nlp, searchspace
 from armopt.buffers import Buffered
 
 
@@ -42,7 +42,7 @@ def test_the_solver_through_its_buffer_is_the_plain_call(solver):
     pr = bench.problem(solver=solver)
     built = nlp.build(localsolve.structure_of(pr, solver=solver))
     lbx, ubx = built.bounds(pr)
-    guess = search.candidate_guesses(pr)[0]
+    guess = searchspace.candidate_guesses(pr)[0]
     x0, p = built.guess_vector(pr, guess), built.pack(pr, guess.winding, pr.duration.value)
     plain = built.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=built.lbg, ubg=built.ubg)
     plain_stats = built.solver.stats()

@@ -19,7 +19,7 @@ from armopt.errors import ProblemError
 from armopt.planner import solve, structure_of
 from armopt.run import run
 from armopt.problem import Obstacle, load_problem
-from armopt.search import Guess, _goal_state
+from armopt.searchspace import Guess, _goal_state
 
 from conftest import PROBLEMS, ROOT, make_problem
 

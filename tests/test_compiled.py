@@ -12,7 +12,7 @@ import pytest
 
 from armopt import compiled, nlp
 from armopt.localsolve import compiles, structure_of
-from armopt.search import candidate_guesses
+from armopt.searchspace import candidate_guesses
 from conftest import make_problem
 
 needs_cc = pytest.mark.skipif(not compiled.has_compiler(), reason="no C compiler")

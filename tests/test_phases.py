@@ -269,7 +269,7 @@ def test_the_default_solve_swings_single_segments_and_each_matches_its_own_reach
     assert any("phase 2 turn -1" in label for label in labels) and any("phase 1 turn +1" in label for label in labels)
     counts = np.diff([0] + [j.node for j in plan.structure.junctions] + [plan.structure.intervals])
     legs = [(START, PICK, PICK), (PICK, PLACE, PLACE), (PLACE, START, None)]
-    from armopt.search import Guess, base_winding
+    from armopt.searchspace import Guess, base_winding
 
     # here the place segment swung the other way is the cheaper cycle (measured 352 against 465)
     turn = plan.best_start

@@ -233,7 +233,7 @@ def test_a_warm_start_crosses_hermite_simpsons_forms(basic):
     x0 = _warm_vector(plan, built, compressed)
     assert x0 is not None and x0.shape == (built.nx,)
     lbx, ubx = built.bounds(compressed)
-    warm = armopt.run.run(built, built.pack(compressed, armopt.search.base_winding(compressed), plan.duration), lbx, ubx, x0)
+    warm = armopt.run.run(built, built.pack(compressed, armopt.searchspace.base_winding(compressed), plan.duration), lbx, ubx, x0)
     assert warm.status == "optimal" and warm.iterations <= 3
     assert warm.f == pytest.approx(plan.cost, rel=1e-8)
     again = solve(compressed, mode="local", warm_start=plan)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import armopt
-from armopt import search
+from armopt import search, searchspace
 from armopt.audit import audit
 from armopt.planner import solve
 
@@ -76,7 +76,7 @@ def test_the_distinct_optima_are_distinct_and_each_passes_the_audit(horizontal, 
         for b in optima[i + 1 :]:
             assert a.winding != b.winding or abs(a.cost - b.cost) > 1e-6 * abs(a.cost)
         assert a.cost >= optima[0].cost
-        goal = search.goal_state(horizontal, np.array(a.winding) + np.array(search.base_winding(horizontal)))
+        goal = searchspace.goal_state(horizontal, np.array(a.winding) + np.array(searchspace.base_winding(horizontal)))
         check = audit(horizontal, a.trajectory, goal)
         # Each optimum reaches its own class's goal, its reported verdict is the
         # independent audit's, and it meets the dynamics on the problem's mesh
@@ -102,13 +102,13 @@ def test_a_plain_reach_whose_elbow_cannot_wind_is_one_local_solve_and_brute_forc
     assert len(plan.starts) == 1
     # Every class within one turn per joint that the range allows and every
     # shape, solved locally: none is cheaper.
-    k0 = search.base_winding(problem)
-    classes = search.winding_classes(problem, turns=1, extra_rotation=None)
+    k0 = searchspace.base_winding(problem)
+    classes = searchspace.winding_classes(problem, turns=1, extra_rotation=None)
     assert len(classes) == 3 and all(b - a == k0[1] - k0[0] for a, b in classes)
     costs, converged = [], 0
     for winding in classes:
-        for shape in search.SHAPES:
-            guess = search._shaped(problem, 1.0, winding, shape, search.DEFAULTS.amplitude)
+        for shape in searchspace.SHAPES:
+            guess = searchspace._shaped(problem, 1.0, winding, shape, searchspace.DEFAULTS.amplitude)
             other = solve(problem, guess=guess, solver="ipopt")
             # On 20 intervals every optimum misses the 1e-5 rad tolerance, but one
             # whose interpolant is off by radians (15 rad, cost 49 < 111: seen) is
@@ -118,7 +118,7 @@ def test_a_plain_reach_whose_elbow_cannot_wind_is_one_local_solve_and_brute_forc
                 costs.append(other.cost)
     assert converged >= 10 and len(costs) >= 8
     assert min(costs) >= plan.cost * (1 - 1e-9)
-    assert plan.winding == (0, 0) and k0 == search.base_winding(problem)
+    assert plan.winding == (0, 0) and k0 == searchspace.base_winding(problem)
 
 
 def test_a_plain_reach_whose_elbow_may_wind_is_searched():
@@ -132,7 +132,7 @@ def _wound_basic_reach():
     start alone depends on the machine: on an AMD EPYC the straight one ends at 6091 (an
     optimum the mesh cannot make accurate) where the back-swings reach 105.07."""
     problem = make_problem()
-    plans = [solve(problem, guess=search._shaped(problem, 1.0, (-1, -2), shape, search.DEFAULTS.amplitude), solver="ipopt")
+    plans = [solve(problem, guess=searchspace._shaped(problem, 1.0, (-1, -2), shape, searchspace.DEFAULTS.amplitude), solver="ipopt")
              for shape in ("back-swing", "elbow back-swing", "late swing")]
     return min((p for p in plans if p.success), key=lambda p: p.cost, default=plans[0])
 
@@ -167,10 +167,10 @@ def test_the_issues_example_reaches_its_best_plan_at_the_default_seed():
     default = solve(problem)
     assert default.success and default.audit.accurate and default.winding == (0, -1)
     assert abs(default.cost - best["best_known_cost"]) <= 1e-3 * best["best_known_cost"]
-    long_end = max(search._durations(problem, search.DEFAULTS.durations, search.DEFAULTS.short_end))
-    label = search._label(long_end, np.array(search.base_winding(problem)) + (0, -1), search.base_winding(problem), "shoulder back-swing")
-    late = [g.label for g in search.late_guesses(problem)]
-    assert label in late and label not in [g.label for g in search.structured_guesses(problem)]
+    long_end = max(searchspace._durations(problem, searchspace.DEFAULTS.durations, searchspace.DEFAULTS.short_end))
+    label = searchspace._label(long_end, np.array(searchspace.base_winding(problem)) + (0, -1), searchspace.base_winding(problem), "shoulder back-swing")
+    late = [g.label for g in searchspace.late_guesses(problem)]
+    assert label in late and label not in [g.label for g in searchspace.structured_guesses(problem)]
     # Screened after the first round's hops were drawn (no round-1 parent is a late
     # start) and before the second round's.
     ran = [g.label for g, _ in default.search.outcomes]
@@ -188,10 +188,10 @@ def test_the_elbow_range_excludes_classes_and_holds_densely():
         limits={"elbow": [0.1, 3.0], "torque": [60, 60]},
         transcription={"intervals": 30},
     )
-    classes = search.winding_classes(problem)
+    classes = searchspace.winding_classes(problem)
     assert classes
     for a, b in classes:
-        goal = search.goal_state(problem, (a, b))
+        goal = searchspace.goal_state(problem, (a, b))
         assert 0.1 <= goal[1] - goal[0] <= 3.0
     # b - a is fixed by the range: the elbow cannot wind.
     assert len({b - a for a, b in classes}) == 1
@@ -208,14 +208,14 @@ def test_a_class_pruned_by_its_guess_cost_keeps_its_straight_start_and_can_hold_
     # classes: class (-1, -2)'s straight guess follows at over 10 times the
     # cheapest class's (class_prune), yet its optimum is the cheapest.
     problem = make_problem(goal={"xy": [-1.0, 1.2], "elbow": "positive"}, arm={"actuation": "absolute"}, search={"mode": "global"})
-    d = search.DEFAULTS
-    durations = search._durations(problem, d.durations, d.short_end)
-    screened = search.screened_classes(problem, d)
-    kept = search._classes_worth_trying(problem, screened, durations, d)
+    d = searchspace.DEFAULTS
+    durations = searchspace._durations(problem, d.durations, d.short_end)
+    screened = searchspace.screened_classes(problem, d)
+    kept = searchspace._classes_worth_trying(problem, screened, durations, d)
     pruned = [w for w in screened if w not in kept]
-    k0 = np.array(search.base_winding(problem))
+    k0 = np.array(searchspace.base_winding(problem))
     assert tuple(np.array((-1, -2)) + k0) in pruned
-    starts = search.structured_guesses(problem, d)
+    starts = searchspace.structured_guesses(problem, d)
     straight = {g.turns for g in starts if g.label.endswith("straight")}
     assert set(screened) <= straight  # every screened class has its straight start
     assert all(g.label.endswith("straight") for g in starts if g.turns in pruned)  # and a pruned one that alone
@@ -246,7 +246,7 @@ def test_starts_k_runs_exactly_k_starts(horizontal, count):
     assert len(plan.search.outcomes) == count
     labels = [g.label for g, _ in plan.search.outcomes]
     assert len(set(labels)) == count
-    if count > len(search.structured_guesses(horizontal)):
+    if count > len(searchspace.structured_guesses(horizontal)):
         assert any("random" in label for label in labels)
 
 
@@ -263,12 +263,12 @@ def test_k_starts_on_a_free_window_run_exactly_k_and_the_late_ones_after_the_fir
 
     data = yaml.safe_load((ROOT / "bench" / "global" / "free_duration_example.yaml").read_text())
     problem = parse_problem({**data, "limits": {"elbow": [0.05, 3.1]}}, source="<test>")  # whole-arm turns only: few starts
-    structured, late = search.structured_guesses(problem), search.late_guesses(problem)
+    structured, late = searchspace.structured_guesses(problem), searchspace.late_guesses(problem)
     assert late
     k = next(k for k in range(8, 1000) if k - search.hop_count(k) >= len(structured) + len(late) + 2)  # some random ones too
     fine = structure_of(problem, choose_solver(problem, None, starts=1), searching=True)
     coarse = LocalSolve(problem, coarse_structure(problem, fine), hold_first=False, bounded=True)
-    ran, exhausted = search._screen(problem, coarse, k, 2, time.monotonic() + 120, 0, search.DEFAULTS)
+    ran, exhausted = search._screen(problem, coarse, k, 2, time.monotonic() + 120, 0, searchspace.DEFAULTS)
     labels = [g.label for g, _ in ran]
     assert len(ran) == k and not exhausted and len(set(labels)) == k
     where = [labels.index(g.label) for g in late]
@@ -281,7 +281,7 @@ def test_k_starts_on_a_free_window_run_exactly_k_and_the_late_ones_after_the_fir
 def test_each_later_round_hops_from_the_best_optima_of_all_screened_before_it(horizontal_global):
     """Rounds 2, 3, ... perturb the cheapest distinct coarse optima of the screen
     and of every round before them together: each of their parents is one of those."""
-    d = search.DEFAULTS
+    d = searchspace.DEFAULTS
     outcomes = horizontal_global.search.outcomes
     assert d.rehop_rounds >= 1
     for round_no in range(2, 2 + d.rehop_rounds):
@@ -306,7 +306,7 @@ def test_each_later_round_hops_from_the_best_optima_of_all_screened_before_it(ho
 
 
 def test_hops_are_a_quarter_of_k_starts_shared_as_the_rounds_are():
-    d = search.DEFAULTS
+    d = searchspace.DEFAULTS
     full = search.hop_rounds(None)
     assert full == (d.hop_from * d.hops,) + (d.rehop_from * d.rehops,) * d.rehop_rounds == (60, 24, 24)
     assert search.hop_count(None) == 108
@@ -333,14 +333,14 @@ class _Coarse:
 def _screened(costs_by_class):
     from types import SimpleNamespace
 
-    return [(search.Guess(f"start {i}", 1.0, winding), SimpleNamespace(status="optimal", f=cost, name=f"o{i}"))
+    return [(searchspace.Guess(f"start {i}", 1.0, winding), SimpleNamespace(status="optimal", f=cost, name=f"o{i}"))
             for i, (winding, cost) in enumerate(costs_by_class)]
 
 
 def test_a_hop_round_perturbs_the_cheapest_distinct_optima_at_most_so_many_a_parent(horizontal):
     from types import SimpleNamespace
 
-    d = search.DEFAULTS
+    d = searchspace.DEFAULTS
     ran = _screened([((0, 0), 5.0), ((1, 1), 3.0), ((0, 0), 5.0 + 1e-9), ((0, 1), 4.0), ((1, 0), 9.0), ((-1, -1), 1.0)])
     second = search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, round_no=2)
     assert len(second) == d.rehop_from * d.rehops  # capped at rehops a parent
@@ -353,7 +353,7 @@ def test_a_hop_round_perturbs_the_cheapest_distinct_optima_at_most_so_many_a_par
     assert [g.bump for g in third] != [g.bump for g in second] and all("of round 3" in g.label for g in third)
     # A second optimum of the cheapest class: round 2 takes it, the last round
     # (one parent a class) the next class's best instead.
-    ran.append((search.Guess("start 6", 1.0, (-1, -1)), SimpleNamespace(status="optimal", f=1.5, name="o6")))
+    ran.append((searchspace.Guess("start 6", 1.0, (-1, -1)), SimpleNamespace(status="optimal", f=1.5, name="o6")))
     assert {g.base.name for g in search.hop_guesses(horizontal, _Coarse(), ran, 7, 100, exact=False, round_no=2)} == {"o5", "o6", "o1"}
     last = 1 + d.rehop_rounds
     assert d.class_round and last == 3
@@ -369,7 +369,7 @@ def test_a_hop_round_perturbs_the_cheapest_distinct_optima_at_most_so_many_a_par
 def test_a_hop_round_without_a_converged_optimum_runs_random_starts_only_when_k_starts_must_run(horizontal):
     from types import SimpleNamespace
 
-    failed = [(search.Guess("start", 1.0, (0, 0)), SimpleNamespace(status="error", f=float("nan")))]
+    failed = [(searchspace.Guess("start", 1.0, (0, 0)), SimpleNamespace(status="error", f=float("nan")))]
     assert search.hop_guesses(horizontal, _Coarse(), failed, 3, 24, exact=False, round_no=2) == []
     exact = search.hop_guesses(horizontal, _Coarse(), failed, 3, 24, exact=True, round_no=2)
     assert len(exact) == 24 and all("random 2" in g.label for g in exact)
@@ -383,7 +383,7 @@ def test_a_hop_round_without_a_converged_optimum_runs_random_starts_only_when_k_
 def test_random_starts_draw_their_classes_as_numpys_weighted_choice(horizontal):
     """random_guesses draws each class by one uniform and the cumulative weights
     (faster); the starts, and so the plans, are those of rng.choice(p=weights)."""
-    classes = search.screened_classes(horizontal)
+    classes = searchspace.screened_classes(horizontal)
     weights = np.array([1.0 / (1 + i) for i in range(len(classes))])
     weights /= weights.sum()
     for seed in (0, 7):
@@ -392,40 +392,40 @@ def test_random_starts_draw_their_classes_as_numpys_weighted_choice(horizontal):
         for _ in range(300):
             expected.append(tuple(classes[int(rng.choice(len(classes), p=weights))]))
             rng.normal(0.0, 1.0, 2), rng.normal(0.0, 1.0, 2)  # the bump and the wave (a fixed duration draws none)
-        assert [g.turns for g in search.random_guesses(horizontal, 300, seed)] == expected
+        assert [g.turns for g in searchspace.random_guesses(horizontal, 300, seed)] == expected
     assert len(set(expected)) > 3
 
 
 def test_winding_classes_are_per_joint():
     problem = make_problem(search={"mode": "global"})
-    classes = search.winding_classes(problem)
+    classes = searchspace.winding_classes(problem)
     assert (0, 0) == classes[0]
     assert any(a != b for a, b in classes)  # the elbow can make a net turn
     assert (-1, -2) in classes  # two turns of q2: the basic reach's cheapest class
     # Within two turns per joint, only those within two extra turns of total rotation.
     start = problem.start.state[:2]
-    rotation = [float(np.abs(search.goal_state(problem, c)[:2] - start).sum()) for c in classes]
+    rotation = [float(np.abs(searchspace.goal_state(problem, c)[:2] - start).sum()) for c in classes]
     assert rotation == sorted(rotation) and rotation[-1] <= rotation[0] + 4 * math.pi + 1e-9
     every = [(a, b) for a in range(-2, 3) for b in range(-2, 3)]
     left_out = [c for c in every if c not in classes]
-    assert left_out and all(float(np.abs(search.goal_state(problem, c)[:2] - start).sum()) > rotation[0] + 4 * math.pi for c in left_out)
+    assert left_out and all(float(np.abs(searchspace.goal_state(problem, c)[:2] - start).sum()) > rotation[0] + 4 * math.pi for c in left_out)
 
 
 def test_guess_shapes_keep_the_end_states():
     problem = make_problem()
-    for shape in search.SHAPES:
-        guess = search._shaped(problem, 1.3, (0, -1), shape, 2.0)
-        q, qd, qdd = search.guess_motion(problem, guess, np.array([0.0, 1.3]))
+    for shape in searchspace.SHAPES:
+        guess = searchspace._shaped(problem, 1.3, (0, -1), shape, 2.0)
+        q, qd, qdd = searchspace.guess_motion(problem, guess, np.array([0.0, 1.3]))
         np.testing.assert_allclose(q[0], problem.start.q, atol=1e-12)
-        np.testing.assert_allclose(q[1], search.goal_state(problem, (0, -1))[:2], atol=1e-12)
+        np.testing.assert_allclose(q[1], searchspace.goal_state(problem, (0, -1))[:2], atol=1e-12)
         np.testing.assert_allclose(qd, 0.0, atol=1e-12)
         np.testing.assert_allclose(qdd, 0.0, atol=1e-9)
         # ... and the accelerations are the rates' derivative (central differences).
         t = np.linspace(0.1, 1.2, 7)
         h = 1e-6
-        _, qd_p, _ = search.guess_motion(problem, guess, t + h)
-        _, qd_m, _ = search.guess_motion(problem, guess, t - h)
-        _, _, qdd_t = search.guess_motion(problem, guess, t)
+        _, qd_p, _ = searchspace.guess_motion(problem, guess, t + h)
+        _, qd_m, _ = searchspace.guess_motion(problem, guess, t - h)
+        _, _, qdd_t = searchspace.guess_motion(problem, guess, t)
         np.testing.assert_allclose((qd_p - qd_m) / (2 * h), qdd_t, rtol=1e-6, atol=1e-5)
 
 
@@ -596,22 +596,22 @@ def test_the_obstacle_guesses_are_the_smallest_clear_bumps_on_each_side():
     from armopt.problem import load_problem
 
     problem = load_problem(ROOT / "bench" / "global" / "two_obstacles_fixed.yaml")
-    k0 = search.base_winding(problem)
-    guesses = search._obstacle_guesses(problem, 1.5, k0)
+    k0 = searchspace.base_winding(problem)
+    guesses = searchspace._obstacle_guesses(problem, 1.5, k0)
     margin = 0.05 * sum(problem.arm.lengths)  # collision: end-effector
     assert len(guesses) >= 2
     directions = [np.array([math.cos(a), math.sin(a)]) for a in np.linspace(0, 2 * math.pi, 16, endpoint=False)]
     candidates = [(0.0, 0.0)] + [tuple(m * d) for m in np.linspace(0.2, 3.0, 15) for d in directions]
     for g in guesses:
         i, side = int(g.label.split()[1]), g.label.split()[2]
-        path = search._joint_path(problem, g)
+        path = searchspace._joint_path(problem, g)
         assert geometry.clearance(problem, path).min() >= margin
         sign = 1.0 if side == "left" else -1.0
-        assert np.sign(search._side(problem.arm.fk_many(path), problem.obstacles[i].center)) == sign
+        assert np.sign(searchspace._side(problem.arm.fk_many(path), problem.obstacles[i].center)) == sign
         for bump in candidates:  # no smaller bump clears on that side
             if np.hypot(*bump) < np.hypot(*g.bump) - 1e-12:
-                other = search._joint_path(problem, search.Guess("c", 1.5, k0, bump))
-                passes = np.sign(search._side(problem.arm.fk_many(other), problem.obstacles[i].center)) == sign
+                other = searchspace._joint_path(problem, searchspace.Guess("c", 1.5, k0, bump))
+                passes = np.sign(searchspace._side(problem.arm.fk_many(other), problem.obstacles[i].center)) == sign
                 assert not (geometry.clearance(problem, other).min() >= margin and passes)
 
 
@@ -630,7 +630,7 @@ def test_the_screens_fatrop_starts_are_bounded_even_in_a_batch_worker(monkeypatc
     coarse = replace(localsolve.coarse_structure(problem, fine), solver="fatrop",
                      options=(("max_iter", 60), ("max_wall_time", 1e-4), ("tol", 1e-4)))
     bounded = localsolve.LocalSolve(problem, coarse, hold_first=False, bounded=True)
-    guesses = search.global_starts(problem, 3, 0)
+    guesses = searchspace.global_starts(problem, 3, 0)
     outcomes = bounded.solve_guesses(guesses, workers=1)
     assert [o.status for o in outcomes] == ["time-limit"] * 3  # each stopped at 0.1 ms
     free = localsolve.LocalSolve(problem, coarse, hold_first=False)  # not bounded: it runs to the end here
@@ -656,13 +656,12 @@ def test_the_terminal_report_says_refined_only_of_a_refined_plan_and_names_moved
 
 def test_the_screen_runs_no_start_twice():
     # An obstacle's side that the straight guess already passes on has no bump: that start was run twice.
-    from armopt import search
     from armopt.problem import load_problem
 
     for name in ("obstacle_mars_free", "two_obstacles_fixed"):
         problem = load_problem(ROOT / "bench" / "global" / f"{name}.yaml")
-        starts = search.global_starts(problem, None, 0) + search.late_guesses(problem)
-        assert bool(search.late_guesses(problem)) == problem.duration.free
+        starts = searchspace.global_starts(problem, None, 0) + searchspace.late_guesses(problem)
+        assert bool(searchspace.late_guesses(problem)) == problem.duration.free
         motions = {(g.duration, tuple(g.turns), tuple(g.bump), tuple(g.wave)) for g in starts}
         assert len(motions) == len(starts)
         if name == "two_obstacles_fixed":
@@ -686,14 +685,14 @@ def swing_up(**changes):
 def test_mirror_symmetry_is_recognised_only_where_the_reflection_maps_the_problem_onto_itself():
     problem = swing_up()
     # hanging -> upright: class w's mirror image ends at 2 q_start - q_goal - 2 pi w = q_goal + 2 pi ((-1, -1) - w)
-    assert search.mirror(problem) == (-1, -1)
-    assert search.mirror(swing_up(**{"goal": {"q": [-HALF_PI, HALF_PI]}})) == (0, -1)  # folded upwards
-    assert search.mirror(swing_up(**{"limits": {"torque": [12.0, 6.0], "elbow": [-1.0, 1.0]}})) == (-1, -1)
+    assert searchspace.mirror(problem) == (-1, -1)
+    assert searchspace.mirror(swing_up(**{"goal": {"q": [-HALF_PI, HALF_PI]}})) == (0, -1)  # folded upwards
+    assert searchspace.mirror(swing_up(**{"limits": {"torque": [12.0, 6.0], "elbow": [-1.0, 1.0]}})) == (-1, -1)
     # Without gravity any line through the shoulder is a mirror; under gravity only the vertical.
     arm = {"lengths": [1.0, 1.0], "masses": [1.0, 1.0]}
     flat = {"start": {"q": [0.0, 0.0]}, "goal": {"q": [math.pi, math.pi]}, "arm": {**arm, "gravity": 0.0}}
-    assert search.mirror(swing_up(**flat)) == (-1, -1)
-    assert search.mirror(swing_up(**{**flat, "arm": {**arm, "gravity": 9.81}})) is None
+    assert searchspace.mirror(swing_up(**flat)) == (-1, -1)
+    assert searchspace.mirror(swing_up(**{**flat, "arm": {**arm, "gravity": 9.81}})) is None
     not_symmetric = {
         "a reach between points": dict(start={"xy": [1.2, -0.6]}, goal={"xy": [-0.4, 1.3]}),
         "a goal off the line": dict(goal={"q": [HALF_PI, 1.0]}),
@@ -706,7 +705,7 @@ def test_mirror_symmetry_is_recognised_only_where_the_reflection_maps_the_proble
         "a via point": dict(via=[{"xy": [0.5, 0.5]}]),
     }
     for what, changes in not_symmetric.items():
-        assert search.mirror(swing_up(**changes)) is None, what
+        assert searchspace.mirror(swing_up(**changes)) is None, what
 
 
 @pytest.mark.parametrize("changes", [
@@ -721,10 +720,10 @@ def test_the_mirror_image_of_an_optimum_is_an_optimum_of_its_mirror_class_at_the
     image: the reflection q -> 2 q_start - q, tau -> -tau maps one optimum onto
     the other, which is what lets the search screen one class of each pair."""
     problem = swing_up(**changes)
-    m = search.mirror(problem)
+    m = searchspace.mirror(problem)
     assert m == (-1, -1)
-    guess = search._shaped(problem, 3.0, (0, 1), "back-swing", 2.0)
-    twin = search.Guess("mirror image", 3.0, (m[0] - 0, m[1] - 1), tuple(-v for v in guess.bump), tuple(-v for v in guess.wave))
+    guess = searchspace._shaped(problem, 3.0, (0, 1), "back-swing", 2.0)
+    twin = searchspace.Guess("mirror image", 3.0, (m[0] - 0, m[1] - 1), tuple(-v for v in guess.bump), tuple(-v for v in guess.wave))
     a, b = solve(problem, guess=guess), solve(problem, guess=twin)
     assert a.converged and b.converged
     assert a.winding == (0, 1) and b.winding == (-1, -2)
@@ -738,15 +737,15 @@ def test_the_mirror_image_of_an_optimum_is_an_optimum_of_its_mirror_class_at_the
 
 def test_a_mirror_symmetric_search_screens_one_class_of_each_pair_and_names_the_other(tmp_path):
     problem = swing_up()
-    m, k0 = search.mirror(problem), search.base_winding(problem)
-    every = search.winding_classes(problem)
-    screened = search.screened_classes(problem)
+    m, k0 = searchspace.mirror(problem), searchspace.base_winding(problem)
+    every = searchspace.winding_classes(problem)
+    screened = searchspace.screened_classes(problem)
     twin = lambda c: (m[0] - c[0], m[1] - c[1])  # noqa: E731
     assert k0 in screened  # the local solve's class
     assert all(c in screened or twin(c) in screened for c in every)  # every class, or its mirror image
     assert not any(twin(c) != c and twin(c) in screened for c in screened)  # never both of a pair
     assert len(screened) < len(every)
-    assert search.screened_classes(problem, replace_defaults(mirror=False)) == every
+    assert searchspace.screened_classes(problem, replace_defaults(mirror=False)) == every
     plan = solve(problem, starts=24, seed=2)
     report = plan.search
     assert report.mirrored and {g.turns for g, _ in report.outcomes} <= set(screened)
@@ -766,17 +765,17 @@ def test_a_mirror_symmetric_search_screens_one_class_of_each_pair_and_names_the_
 def replace_defaults(**changes):
     from dataclasses import replace
 
-    return replace(search.DEFAULTS, **changes)
+    return replace(searchspace.DEFAULTS, **changes)
 
 
 def test_the_mirrored_screen_covers_every_structured_start_or_its_mirror_image():
     """Each structured start of the unmirrored screen is screened, or its mirror
     image is: also where a shape's direction does not follow the reflection (the
     folded reach's shoulder, which ends where it started)."""
-    from armopt.search import Guess, structured_guesses
+    from armopt.searchspace import Guess, structured_guesses
 
     for problem in (swing_up(), swing_up(goal={"q": [-HALF_PI, HALF_PI]})):
-        m = search.mirror(problem)
+        m = searchspace.mirror(problem)
         full = structured_guesses(problem, replace_defaults(mirror=False))
         reduced = structured_guesses(problem)
         assert len(reduced) < len(full)
@@ -785,7 +784,7 @@ def test_the_mirrored_screen_covers_every_structured_start_or_its_mirror_image()
             return Guess(g.label, g.duration, (m[0] - g.turns[0], m[1] - g.turns[1]), tuple(-v for v in g.bump), tuple(-v for v in g.wave))
 
         def screened(g):
-            return any(search._same_motion(g, r) for r in reduced)
+            return any(searchspace._same_motion(g, r) for r in reduced)
 
         missing = [g.label for g in full if not screened(g) and not screened(image(g))]
         assert not missing, (problem.goal.q, missing)

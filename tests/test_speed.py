@@ -11,7 +11,7 @@ import pytest
 
 from armopt import bench, nlp
 from armopt.planner import solve, structure_of
-from armopt.search import Guess
+from armopt.searchspace import Guess
 
 from conftest import make_problem
 

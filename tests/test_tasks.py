@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 import armopt
-from armopt import search
+from armopt import searchspace
 from armopt.errors import ProblemError
 from armopt.problem import parse_problem
 
@@ -181,8 +181,8 @@ def test_no_class_crossing_a_joint_range_is_returned():
     # ... which a range on q2 forbids; q1's range allows two of its turns.
     data["limits"] = {"angles": [[-4.0, 4.0], [-3.2, 4.0]]}
     limited = parse_problem(data)
-    classes = search.winding_classes(limited)
-    assert classes and all(-3.2 <= search.goal_state(limited, c)[1] <= 4.0 for c in classes)
+    classes = searchspace.winding_classes(limited)
+    assert classes and all(-3.2 <= searchspace.goal_state(limited, c)[1] <= 4.0 for c in classes)
     assert (0, 1) not in classes
     plan = armopt.solve(limited)
     assert plan.success and plan.winding != (0, 1)
@@ -193,7 +193,7 @@ def test_no_class_crossing_a_joint_range_is_returned():
     assert plan.starts and all("class +0,+1," not in start.label for start in plan.starts)
     assert any("class +0,+1," in start.label for start in best.starts)
     for optimum in plan.search.optima:
-        goal = search.goal_state(limited, np.array(optimum.winding) + np.array(search.base_winding(limited)))
+        goal = searchspace.goal_state(limited, np.array(optimum.winding) + np.array(searchspace.base_winding(limited)))
         assert -3.2 <= goal[1] <= 4.0 and -4.0 <= goal[0] <= 4.0
     assert plan.cost > best.cost
 
@@ -203,8 +203,8 @@ def test_a_range_that_excludes_the_nearest_class_moves_the_local_solve_to_an_all
     data = yaml.safe_load((ROOT / "problems" / "reach.yaml").read_text())
     data.update(start={"q": [3.5, 4.0]}, limits={"angles": [[3.0, 9.0], [0.0, 9.0]]}, search={"mode": "local"})
     problem = parse_problem(data)
-    winding = search.base_winding(problem)
-    goal = search.goal_state(problem, winding)
+    winding = searchspace.base_winding(problem)
+    goal = searchspace.goal_state(problem, winding)
     assert 3.0 <= goal[0] <= 9.0 and 0.0 <= goal[1] <= 9.0
     plan = armopt.solve(problem)
     assert plan.success

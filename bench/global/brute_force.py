@@ -38,7 +38,7 @@ import numpy as np
 
 import armopt
 from armopt import load_problem, solve
-from armopt.search import Guess
+from armopt.searchspace import Guess
 
 HERE = Path(__file__).resolve().parent
 TWO_PI = 2 * math.pi

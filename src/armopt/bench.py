@@ -572,7 +572,7 @@ def batch_throughput(goals_per_axis=20):
 def _sweep_ends(path: Path, spec: dict) -> list:
     """The (start angles, goal angles) of every problem of a sweep, as armopt
     solves them (the goal in its base winding class)."""
-    from .search import base_winding, goal_state
+    from .searchspace import base_winding, goal_state
     from .sweep import iter_points, parse_sweep
 
     return [(p.problem.start.q, goal_state(p.problem, base_winding(p.problem))[:2])

@@ -17,7 +17,7 @@ from pathlib import Path
 from . import geometry
 from .planner import solve
 from .problem import load_problem
-from .search import candidate_guesses
+from .searchspace import candidate_guesses
 
 ROOT = Path(__file__).resolve().parents[2]
 

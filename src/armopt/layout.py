@@ -20,7 +20,7 @@ import numpy as np
 from . import dynamics, geometry, phases, transcription
 from .buffers import Buffered
 from .problem import Problem
-from .search import Guess, goal_state, guess_motion
+from .searchspace import Guess, goal_state, guess_motion
 from .trajectory import PiecewisePolynomial, Trajectory
 from .transcription import NU, NX
 

@@ -14,11 +14,11 @@ import numpy as np
 
 from . import compiled, nlp, phases
 from . import run as running
-from . import search
+from . import search, searchspace
 from .errors import ArmoptError, ProblemError
 from .problem import Problem
 from .run import SUCCESS, Outcome, run, solve_starts
-from .search import Guess
+from .searchspace import Guess
 from .trajectory import Trajectory
 from .workers import fork_map
 
@@ -247,7 +247,7 @@ def coarse_structure(problem: Problem, fine: nlp.Structure) -> nlp.Structure:
         intervals=min(fine.intervals, search.coarse_intervals(problem)),
         dynamics="explicit",
         solver=search.screen_solver(problem),
-        options=tuple(sorted(search.DEFAULTS.coarse_options(search.screen_solver(problem)).items())),
+        options=tuple(sorted(searchspace.DEFAULTS.coarse_options(search.screen_solver(problem)).items())),
         jit=compiles(problem),  # the screen's hundreds of solves: 25% faster compiled
         expand=False,
     )

@@ -171,7 +171,7 @@ class Built:
         return layout.mesh_for(self, problem)
 
     def guess_vector(self, problem, guess) -> np.ndarray:
-        """The decision vector of a :class:`armopt.search.Guess`, its torques by inverse dynamics."""
+        """The decision vector of a :class:`armopt.searchspace.Guess`, its torques by inverse dynamics."""
         return layout.guess_vector(self, problem, guess)
 
     def initial_vector(self, sample, duration: float, mesh=None, problem=None) -> np.ndarray:

@@ -35,7 +35,7 @@ import numpy as np
 
 from . import dynamics
 from .problem import Problem
-from .search import Guess
+from .searchspace import Guess
 
 ELBOW_SIGN = {"positive": 1, "negative": -1, None: 0}
 #: a free phase is at least this fraction of the shortest whole duration, split evenly
@@ -331,7 +331,7 @@ def candidate_guesses(problem: Problem, starts: int | None = None) -> list:
     turn either way (a segment's own swing may be far cheaper, and a rest decouples
     the segments), then the plain local solve's other durations. With via points,
     the plain local solve's guesses."""
-    from .search import base_winding, candidate_guesses as plain, default_starts
+    from .searchspace import base_winding, candidate_guesses as plain, default_starts
 
     if not problem.goals:
         # via points: a phase swung a whole turn between two points cost 5x to 9x
@@ -377,7 +377,7 @@ def guess_motion(problem: Problem, guess, durations: np.ndarray):
     the ends) through each junction's configuration, at rest at a goal, with the
     given end-effector velocity at a via point, else the chord's rate. Returns
     ``sample(t)`` -> (states (n, 4), accelerations (n, 2), motor torques (n, 2))."""
-    from .search import _quintic, goal_state
+    from .searchspace import _quintic, goal_state
 
     arm = problem.arm
     goal = goal_state(problem, guess.winding)
@@ -460,7 +460,7 @@ def refine(problem: Problem, plan, rounds: int = 4):
     from .plan import make_plan
     from .run import SUCCESS, run
     from .refine import _turns, local_order, next_mesh
-    from .search import Guess
+    from .searchspace import Guess
 
     if not plan.converged or plan.audit is None:
         return plan

@@ -17,7 +17,7 @@ from . import phases
 from .audit import CLEARANCE_TOLERANCE, Audit, audit
 from .problem import Problem
 from .run import SUCCESS
-from .search import _goal_state, base_winding
+from .searchspace import _goal_state, base_winding
 from .trajectory import Trajectory
 
 #: a converged plan whose audit finds it misses its tolerance, or a limit between the nodes

@@ -28,14 +28,14 @@ import numpy as np
 
 from . import phases
 from . import run as running
-from . import search
+from . import search, searchspace
 from .audit import audit
 from .clearance import clear_best
 from .localsolve import FATROP_MAX_INTERVALS, LocalSolve, choose_solver, coarse_structure, structure_of  # noqa: F401 (re-exported)
 from .plan import Plan, StartOutcome, make_plan, mark_collision
 from .problem import Problem, as_problem
 from .run import IPOPT_STATUS, SUCCESS, UNIFIED_STATUS, Outcome, run, solve_starts  # noqa: F401 (re-exported)
-from .search import Guess, _goal_state, base_winding, candidate_guesses
+from .searchspace import Guess, _goal_state, base_winding, candidate_guesses
 from .workers import fork_map
 
 # ---------------------------------------------------------------------- the search
@@ -67,9 +67,9 @@ def solve(
     own ``search.starts``, ``seed`` and ``budget_s`` apply unless given here.
     A problem with nothing to search (a plain fixed-duration reach whose other
     classes are clearly costlier) gets one local solve. ``plan.search`` reports
-    what ran. The local mode tries ``starts`` guesses (:func:`armopt.search.candidate_guesses`:
+    what ran. The local mode tries ``starts`` guesses (:func:`armopt.searchspace.candidate_guesses`:
     the base class's, one turn of both joints the other way, other durations of a
-    free window, obstacle bumps; default :func:`armopt.search.default_starts`,
+    free window, obstacle bumps; default :func:`armopt.searchspace.default_starts`,
     1, or 6 with a free duration or obstacles).
 
     ``solver``: ``ipopt``, ``fatrop`` or ``auto`` (default: the problem's; see
@@ -131,11 +131,11 @@ def _solve_mesh(problem: Problem, request: _Request) -> Plan:
     """One mesh of :func:`solve`."""
     r, settings = request, problem.search
     mode = r.mode or settings.mode
-    if mode not in search.MODES:
-        raise ValueError(f"mode must be one of {search.MODES}, got {mode!r}")
+    if mode not in searchspace.MODES:
+        raise ValueError(f"mode must be one of {searchspace.MODES}, got {mode!r}")
     starts = r.starts if r.starts is not None else settings.starts
     seed = settings.seed if r.seed is None else r.seed
-    budget = r.budget_s if r.budget_s is not None else (settings.budget_s or search.DEFAULTS.budget_s)
+    budget = r.budget_s if r.budget_s is not None else (settings.budget_s or searchspace.DEFAULTS.budget_s)
     options = tuple(sorted((r.solver_options or {}).items()))
     workers = r.workers if r.workers is not None else (os.cpu_count() or 1)
     if phases.active(problem):
@@ -244,7 +244,7 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     coarse = LocalSolve(problem, coarse_structure(problem, fine.structure), hold_first=False, bounded=True)
     rescue = None
     if coarse.structure.solver != "ipopt":  # the plain quintics fatrop misses, on IPOPT
-        ipopt_options = tuple(sorted(search.DEFAULTS.coarse_options("ipopt").items()))
+        ipopt_options = tuple(sorted(searchspace.DEFAULTS.coarse_options("ipopt").items()))
         rescue = LocalSolve(problem, replace(coarse.structure, solver="ipopt", options=ipopt_options), hold_first=False)
     report = search.global_search(problem, coarse, fine, starts, workers=workers, budget_s=budget, seed=seed, reason=reason, rescue=rescue)
     fallback = None
@@ -293,9 +293,9 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
 
 
 def _solve_local(problem, solver, starts, workers, guess, options, warm_start, expand, reuse) -> Plan:
-    """The local multi-start's few guesses (:func:`armopt.search.candidate_guesses`), or one given guess, solved on the problem's mesh."""
+    """The local multi-start's few guesses (:func:`armopt.searchspace.candidate_guesses`), or one given guess, solved on the problem's mesh."""
     candidates = phases.candidate_guesses if phases.active(problem) else candidate_guesses
-    guesses = [guess] if guess is not None else search.passable(problem, candidates(problem, starts), winding=lambda g: g.winding)
+    guesses = [guess] if guess is not None else searchspace.passable(problem, candidates(problem, starts), winding=lambda g: g.winding)
     solver = choose_solver(problem, solver, starts=len(guesses), reuse=reuse)
     local = LocalSolve(problem, structure_of(problem, solver, options, expand))
     built, lbx, ubx, build_time = local.built, local.lbx, local.ubx, local.build_time_s

@@ -322,7 +322,7 @@ class Search:
 
     ``mode``: ``global`` (the default: screen many starts, refine the best) or
     ``local`` (one guess in the base class; 6 with a free duration or obstacles, see
-    :func:`armopt.search.candidate_guesses`); ``starts``: starts actually
+    :func:`armopt.searchspace.candidate_guesses`); ``starts``: starts actually
     run (default: the search's own count); ``seed`` for the random starts;
     ``budget_s``: wall-time budget of the search [s] (default 30).
     """

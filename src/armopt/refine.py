@@ -30,7 +30,7 @@ from .plan import Plan, make_plan
 from .layout import node_fractions
 from .run import SUCCESS, run
 from .problem import Problem
-from .search import Guess, base_winding
+from .searchspace import Guess, base_winding
 
 #: aim each interval at this fraction of the tolerance, so one round usually suffices
 SAFETY = 0.5
@@ -263,7 +263,7 @@ def refine(
 def _rejudged(plan: Plan, problem: Problem) -> Plan:
     """``plan`` audited again against ``problem``'s tolerance."""
     from .audit import audit
-    from .search import _goal_state
+    from .searchspace import _goal_state
 
     plan = dataclasses.replace(plan, problem=problem.with_changes(
         transcription=dataclasses.replace(problem.transcription, intervals=plan.intervals, mesh=tuple(plan.mesh))))
