@@ -35,11 +35,14 @@ demo: $(STAMP)
 	@echo "open $(OUT)/reach/report.html (figures: $(OUT)/reach/*.png, animation: $(OUT)/reach/animation.gif)"
 
 # ARMOPT_REQUIRE_BROWSER: the browser test fails rather than skips without Chromium.
-# -n auto: one pytest worker per core (pytest-xdist). Most tests are one
+# Two pytest workers (pytest-xdist), one per core of CI's 2: most tests are one
 # process, so run one after another they kept 1.3 of the 2 cores busy: 547 s
-# in a fresh clone at 8f373a3, 313 s in two workers (CI's limit is 600 s).
+# in a fresh clone at 8f373a3, 356 s in two workers (CI's limit is 600 s).
+# Not -n auto: with psutil installed it counts physical cores, 1 on a runner
+# whose 2 CPUs are one core's two threads. `make test TEST_WORKERS=4` for more.
+TEST_WORKERS ?= 2
 test: $(STAMP) browser
-	ARMOPT_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -q -n auto
+	ARMOPT_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 bench: $(STAMP)
 	$(BIN)/armopt bench

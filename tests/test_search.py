@@ -451,39 +451,50 @@ def test_the_cli_reports_the_search_and_draws_the_alternatives(tmp_path):
     assert json.loads((out / "horizontal" / "summary.json").read_text())["search"]["mode"] == "local"
 
 
-def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path):
+def test_the_global_bench_reaches_the_stored_brute_force_best(tmp_path, monkeypatch):
+    from armopt import globalbench
     from armopt.globalbench import run_global
 
     stored = json.loads((ROOT / "bench" / "global" / "reference.json").read_text())
-    names = ["single_class_reach", "horizontal_classes"]
+    names = ["single_class_reach", "horizontal_classes", "serial_reach_fixed"]
     for name in names:
         (tmp_path / f"{name}.yaml").write_text((ROOT / "bench" / "global" / f"{name}.yaml").read_text())
-    (tmp_path / "reference.json").write_text(json.dumps({"problems": {n: stored["problems"][n] for n in names}}))
+    problems = {n: dict(stored["problems"][n]) for n in names}
+    # A best known 1% below anything found: every search misses it, and still reaches the brute-force best.
+    problems["serial_reach_fixed"]["best_known_cost"] = 0.99 * problems["serial_reach_fixed"]["best_cost"]
+    (tmp_path / "reference.json").write_text(json.dumps({"problems": problems}))
+    calibrations = iter([0.010, 0.012])  # the careful script's solve before and after [s]
+    monkeypatch.setattr(globalbench, "bare_solve_s", lambda: next(calibrations))
     table, rows = run_global(tmp_path, tmp_path / "out", progress=None, seeds=(0, 3))
     assert sorted(r["name"] for r in rows) == sorted(names)
+    missed = [r for r in rows if r["name"] == "serial_reach_fixed"]
+    rows = [r for r in rows if r["name"] != "serial_reach_fixed"]
+    assert not missed[0]["hit"] and not any(run["hit"] for run in missed[0]["runs"])
+    assert all(run["brute_force_hit"] for run in missed[0]["runs"])
     for r in rows:
         assert r["hit"], r  # within 1e-3 of 300 random starts' best, or better
         assert r["cost"] <= r["local_cost"] * (1 + 1e-9)
         assert [run["seed"] for run in r["runs"]] == [0, 3]  # each seed searched once, the row is the first's
         assert r["runs"][0]["cost"] == r["cost"]
-    hits = sum(run["hit"] for r in rows for run in r["runs"])
-    assert f"Over seeds 0, 3: {hits} of 4 searches reached it" in table
-    # The brute-force best alone, and each search's wall time in the careful bare script's solves.
-    at_brute = sum(run["cost"] <= r["brute_force"] * (1 + 1e-3) for r in rows for run in r["runs"])
-    assert f"Against the brute-force best alone (reference.json's best_cost, the issue's reference): {at_brute} of 4 searches" in table
-    for r in rows:
+    assert "Over seeds 0, 3: 4 of 6 searches reached it" in table
+    # The brute-force best alone, and each search's wall time in the careful bare script's solves (their mean, 11 ms).
+    assert "Against the brute-force best alone (reference.json's best_cost, the issue's reference): 6 of 6 searches" in table
+    for r in rows + missed:
         assert r["brute_force"] == stored["problems"][r["name"]]["best_cost"]
+        assert r["bare_solves"] == pytest.approx(r["wall_s"] / 0.011)
         for run in r["runs"]:
-            assert run["bare_solves"] > 1 and run["ratio"] > 0
-    assert "The careful bare script solved the basic reach (N = 50) in " in table
+            assert run["bare_solves"] == pytest.approx(run["wall_s"] / 0.011) and run["ratio"] > 0
+    assert "in 10.0 ms before the run and 12.0 ms after" in table
+    lines = table.splitlines()
+    assert lines[1].count("---") == lines[0].count(" |") == 12
     by_name = {r["name"]: r for r in rows}
     assert by_name["single_class_reach"]["starts"] == 1  # nothing to search
     assert by_name["horizontal_classes"]["cost"] < 0.8 * by_name["horizontal_classes"]["local_cost"]
-    assert "on 2 of 2" in table and (tmp_path / "out" / "global_bench.md").exists()
+    assert "on 2 of 3" in table and (tmp_path / "out" / "global_bench.md").exists()
     # Without seeds, each problem runs once at its own search.seed, and the table has no seed column.
     single = tmp_path / "single_class_reach.yaml"
     single.write_text(single.read_text() + "search: {seed: 5}\n")
-    table, rows = run_global(tmp_path, None, names=["single_class_reach"], progress=None)
+    table, rows = run_global(tmp_path, None, names=["single_class_reach"], progress=None, calibrate=False)
     assert [run["seed"] for run in rows[0]["runs"]] == [5]
     assert "other seeds" not in table and "Over seeds" not in table
 
@@ -526,13 +537,28 @@ def test_the_global_bench_counts_the_searches_within_the_issues_bounds_in_bare_s
            "distinct": 1, "wall_s": 1.0, "ratio": 10.0, "local_success": True, "bare_solves": 1.0 / unit}
     runs = [{"seed": s, "cost": c, "gap": c - 1.0, "hit": c <= 1.0, "brute_force_hit": c <= 1.1, "wall_s": w, "ratio": q, "bare_solves": w / unit}
             for s, c, w, q in ((0, 1.0, 1.0, 10.0), (1, 1.05, 4.5, 30.0), (2, 1.2, 5.0, 31.0))]
-    table = _table([dict(row, runs=runs)], {"before_s": 0.010, "after_s": 0.012})
+    table = _table([dict(row, runs=runs)], {"before_s": 0.010, "after_s": 0.012, "unit_s": unit})
     assert table.splitlines()[0].endswith("| wall [s] | wall [bare solves] | x one local solve | other seeds |")
     assert "| 1.00 | 91 | 10.0 |" in table
+    lines = table.splitlines()
+    assert lines[1].count("---") == lines[0].count(" |") == 12
     assert "Against the brute-force best alone (reference.json's best_cost, the issue's reference): 2 of 3 searches" in table
-    assert "Within 30 times one local solve: 2 of 3 searches." in table
-    assert "in 10.0 ms before the run and 12.0 ms after (7 ms on the brief's machine)" in table
-    assert "are 429 of its solves, 4.71 s here: 2 of 3 searches within that; median 409 solves, max 455." in table
+    assert "Within 30 times one local solve: 2 of the 3 searches whose local solve succeeded." in table
+    assert "in 10.0 ms before the run and 12.0 ms after (7 ms on the brief's machine); a bare solve is their mean." in table
+    assert "are 428.6 of its solves, 4.71 s here: 2 of 3 searches within that; median 409 solves, max 455." in table
+    # A ratio to a local solve that failed is counted apart; an even count's median is the mean of the middle two.
+    failed = [dict(run, local_success=run["seed"] != 2) for run in runs] + [dict(runs[0], seed=3, wall_s=2.0, bare_solves=2.0 / unit)]
+    table = _table([dict(row, runs=failed)], {"before_s": 0.010, "after_s": 0.012, "unit_s": unit})
+    assert "Within 30 times one local solve: 3 of the 3 searches whose local solve succeeded (1 more against a local solve that failed)." in table
+    assert "median 295 solves" in table  # (182 + 409) / 2, not the upper 409
+
+
+def test_the_global_bench_gap_is_relative_and_misses_what_is_not_finite():
+    from armopt.globalbench import HIT, _gap
+
+    assert _gap(1.001, 1.0) <= HIT and _gap(1.0011, 1.0) > HIT and _gap(0.5, 1.0) < 0
+    assert _gap(-0.999, -1.0) == pytest.approx(1e-3) and _gap(1e-13, 0.0) == pytest.approx(0.1)
+    assert _gap(math.inf, 1.0) == math.inf and _gap(math.nan, 1.0) == math.inf
 
 
 def test_the_searchs_workers_die_with_a_killed_solve(tmp_path):

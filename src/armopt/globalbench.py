@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 import time
 from pathlib import Path
 
@@ -55,7 +56,7 @@ def bare_solve_s(repeats: int = 15) -> float:
     from .bench import careful_script
 
     _, times, _, _ = careful_script(50, repeats)
-    return float(sorted(times)[len(times) // 2])
+    return float(statistics.median(times))
 
 
 def run_global(folder: Path = Path("bench/global"), out: Path | None = None, names: list[str] | None = None, progress=print,
@@ -65,7 +66,8 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
     ``search.seed``); returns the markdown table and the rows (the first
     seed's, each with ``runs``: every seed's). Writes ``out/global_bench.md``
     if ``out``. ``calibrate``: time the careful bare script before and after
-    (each row's ``bare_solves``: its wall time in that script's solves)."""
+    (each row's ``bare_solves``: its wall time in that script's solves, the
+    mean of the two medians, ``bare["unit_s"]``)."""
     folder = Path(folder)
     seeds = (None,) if not seeds else tuple(int(s) for s in seeds)
     reference = json.loads((folder / "reference.json").read_text())["problems"]
@@ -88,10 +90,12 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
             started = time.perf_counter()
             plan = solve(problem, seed=seed)
             wall = time.perf_counter() - started
-            gap = (plan.cost - best) / abs(best) if math.isfinite(plan.cost) else math.inf
-            runs.append({"seed": plan.search.seed if seed is None else seed, "plan": plan, "cost": plan.cost, "gap": gap, "hit": gap <= HIT,
-                         "brute_force_hit": _reaches(plan.cost, brute), "wall_s": wall, "ratio": wall / local_wall})
-        plan, gap, wall = runs[0]["plan"], runs[0]["gap"], runs[0]["wall_s"]
+            gap = _gap(plan.cost, best)
+            # A plan that is not a success (inaccurate, violating a limit) reaches nothing, whatever its cost.
+            runs.append({"seed": plan.search.seed if seed is None else seed, "plan": plan, "cost": plan.cost, "gap": gap,
+                         "hit": plan.success and gap <= HIT, "brute_force_hit": plan.success and _gap(plan.cost, brute) <= HIT,
+                         "wall_s": wall, "ratio": wall / local_wall, "local_success": local.success})
+        plan, gap, wall, hit = runs[0]["plan"], runs[0]["gap"], runs[0]["wall_s"], runs[0]["hit"]
         report = plan.search
         row = {
             "name": name,
@@ -99,7 +103,7 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
             "brute_force": brute,
             "cost": plan.cost,
             "gap": gap,
-            "hit": gap <= HIT,
+            "hit": hit,
             "status": plan.status,
             "starts": report.starts_run,
             "converged": report.converged,
@@ -119,7 +123,7 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
             progress(f"{name}: cost {plan.cost:.4f} (best {best:.4f}, gap {gap:+.2e}), {report.starts_run} starts, {wall:.2f} s ({row['ratio']:.1f}x one local solve){others}")
     if bare is not None:
         bare["after_s"] = bare_solve_s()
-        unit = (bare["before_s"] + bare["after_s"]) / 2
+        bare["unit_s"] = unit = (bare["before_s"] + bare["after_s"]) / 2
         for row in rows:
             row["bare_solves"] = row["wall_s"] / unit
             for run in row["runs"]:
@@ -131,9 +135,9 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
     return table, rows
 
 
-def _reaches(cost: float, reference: float) -> bool:
-    """Whether ``cost`` is within :data:`HIT` (relative) of ``reference``, or below it."""
-    return math.isfinite(cost) and (cost - reference) / abs(reference) <= HIT
+def _gap(cost: float, reference: float) -> float:
+    """``cost`` above ``reference``, relative to it (to 1e-12 if it is 0); inf for a cost that is not finite."""
+    return (cost - reference) / max(abs(reference), 1e-12) if math.isfinite(cost) else math.inf
 
 
 def _local(row: dict) -> str:
@@ -167,12 +171,13 @@ def _table(rows: list[dict], bare: dict | None = None) -> str:
     hits = sum(r["hit"] for r in rows)
     walls = sorted(r["wall_s"] for r in rows)
     ratios = sorted(r["ratio"] for r in rows)
+    median = statistics.median
     if rows:
         lines.append("")
         lines.append(
             f"Reached the best known (reference.json's best_known_cost: the brute-force best, or a cheaper accurate plan found since; within {HIT:g} relative, or better) on {hits} of {len(rows)}; "
-            f"wall time median {walls[len(walls) // 2]:.2f} s, max {walls[-1]:.2f} s; "
-            f"x one local solve median {ratios[len(ratios) // 2]:.1f}, max {ratios[-1]:.1f}."
+            f"wall time median {median(walls):.2f} s, max {walls[-1]:.2f} s; "
+            f"x one local solve median {median(ratios):.1f}, max {ratios[-1]:.1f}."
         )
     if several:
         runs = [run for r in rows for run in r["runs"]]
@@ -181,7 +186,7 @@ def _table(rows: list[dict], bare: dict | None = None) -> str:
         every = sorted(run["wall_s"] for run in runs)
         lines.append(
             f"Over seeds {', '.join(map(str, seeds))}: {sum(run['hit'] for run in runs)} of {len(runs)} searches reached it ({per_seed}); "
-            f"wall time median {every[len(every) // 2]:.2f} s, max {every[-1]:.2f} s, {sum(w > BOUND_S for w in every)} over {BOUND_S:g} s."
+            f"wall time median {median(every):.2f} s, max {every[-1]:.2f} s, {sum(w > BOUND_S for w in every)} over {BOUND_S:g} s."
         )
     runs = [run for r in rows for run in r.get("runs", [])]
     if runs and all("brute_force_hit" in run for run in runs):
@@ -190,14 +195,18 @@ def _table(rows: list[dict], bare: dict | None = None) -> str:
             f"{len(runs)} searches within {HIT:g} relative, or better."
         )
     if runs and all("ratio" in run for run in runs):
-        lines.append(f"Within {BOUND_LOCAL:g} times one local solve: {sum(run['ratio'] <= BOUND_LOCAL for run in runs)} of {len(runs)} searches.")
+        # Against a local solve that failed (inaccurate, violating a limit) the ratio says little: counted apart.
+        fair = [run for run in runs if run.get("local_success", True)]
+        lines.append(
+            f"Within {BOUND_LOCAL:g} times one local solve: {sum(run['ratio'] <= BOUND_LOCAL for run in fair)} of the {len(fair)} searches "
+            f"whose local solve succeeded" + (f" ({len(runs) - len(fair)} more against a local solve that failed)." if len(fair) < len(runs) else ".")
+        )
     if calibrated and runs:
-        unit = (bare["before_s"] + bare["after_s"]) / 2
         solves = sorted(run["bare_solves"] for run in runs)
         lines.append(
             f"The careful bare script solved the basic reach (N = 50) in {bare['before_s'] * 1e3:.1f} ms before the run and "
-            f"{bare['after_s'] * 1e3:.1f} ms after ({BRIEF_BARE_S * 1e3:g} ms on the brief's machine). The issue's {BOUND_S:g} s there are "
-            f"{BOUND_BARE:.0f} of its solves, {BOUND_BARE * unit:.2f} s here: {sum(s <= BOUND_BARE for s in solves)} of {len(solves)} "
-            f"searches within that; median {solves[len(solves) // 2]:.0f} solves, max {solves[-1]:.0f}."
+            f"{bare['after_s'] * 1e3:.1f} ms after ({BRIEF_BARE_S * 1e3:g} ms on the brief's machine); a bare solve is their mean. "
+            f"The issue's {BOUND_S:g} s there are {BOUND_BARE:.1f} of its solves, {BOUND_BARE * bare['unit_s']:.2f} s here: "
+            f"{sum(s <= BOUND_BARE for s in solves)} of {len(solves)} searches within that; median {median(solves):.0f} solves, max {solves[-1]:.0f}."
         )
     return "\n".join(lines)
