@@ -372,9 +372,12 @@ def test_a_hop_round_without_a_converged_optimum_runs_random_starts_only_when_k_
     failed = [(searchspace.Guess("start", 1.0, (0, 0)), SimpleNamespace(status="error", f=float("nan")))]
     assert search.hop_guesses(horizontal, _Coarse(), failed, 3, 24, exact=False, round_no=2) == []
     exact = search.hop_guesses(horizontal, _Coarse(), failed, 3, 24, exact=True, round_no=2)
-    assert len(exact) == 24 and all("random 2" in g.label for g in exact)
+    assert len(exact) == 24 and all(", random " in g.label and g.label.endswith(" of round 2") for g in exact)
     first = search.hop_guesses(horizontal, _Coarse(), failed, 3, 24, exact=True)
     assert {g.label for g in first}.isdisjoint(g.label for g in exact)
+    # ... and from the random starts of a K above 10000 (they once counted on from 10000 a round)
+    many = searchspace.random_guesses(horizontal, 10_030, 3)
+    assert {g.label for g in first + exact}.isdisjoint(g.label for g in many)
     third = search.hop_guesses(horizontal, _Coarse(), failed, 3, 24, exact=True, round_no=3)
     assert len(third) == 24 and {g.label for g in third}.isdisjoint(g.label for g in first + exact)
     assert [g.bump for g in third] != [g.bump for g in exact]  # a stream of its own

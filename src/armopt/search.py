@@ -284,7 +284,7 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
         if later and not exact:
             return []
         stream = seed + 1 if round_no == 1 else (seed, 3) if round_no == 2 else (seed, 3, round_no)
-        return random_guesses(problem, count, stream, defaults, first=10_000 * round_no)
+        return random_guesses(problem, count, stream, defaults, tag=f" of round {round_no}")
     bases = [coarse.trajectory_of(outcome, guess) for guess, outcome in parents]
     if not exact:
         count = min(count, per_parent * len(parents))

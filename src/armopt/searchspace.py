@@ -669,9 +669,10 @@ def structured_and_late(problem: Problem, defaults: SearchDefaults = DEFAULTS) -
     return structured, sorted(late, key=lambda g: guess_cost(problem, g))
 
 
-def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: SearchDefaults = DEFAULTS, first: int = 0) -> list[Guess]:
+def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: SearchDefaults = DEFAULTS, tag: str = "") -> list[Guess]:
     """``count`` seeded random starts: a random allowed class (nearer ones likelier),
-    random bump and wave, and for a free duration a log-uniform duration."""
+    random bump and wave, and for a free duration a log-uniform duration.
+    Labelled ``random i`` and ``tag`` (another list's random starts say whose)."""
     rng = np.random.default_rng(seed)
     classes = screened_classes(problem, defaults)
     weights = np.array([1.0 / (1 + i) for i in range(len(classes))])
@@ -688,7 +689,7 @@ def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: Se
         duration = float(np.exp(rng.uniform(np.log(d.min * 1.03), np.log(d.max * 0.97)))) if d.free else float(d.value)
         bump = tuple(float(v) for v in rng.normal(0.0, defaults.random_spread, 2))
         wave = tuple(float(v) for v in rng.normal(0.0, defaults.random_spread, 2))
-        guesses.append(Guess(_label(duration, winding, k0, f"random {first + i}"), duration, tuple(winding), bump, wave))
+        guesses.append(Guess(_label(duration, winding, k0, f"random {i}{tag}"), duration, tuple(winding), bump, wave))
     return guesses
 
 
