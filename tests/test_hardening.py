@@ -152,8 +152,10 @@ def test_1_goal_in_degrees_and_a_huge_start_angle_do_not_hang_a_batch(tmp_path):
 
 @pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "x"])
 def test_1_the_time_limit_is_checked(tmp_path, value):
-    result = run_capped("batch", tmp_path, "--time-limit", value, timeout=30)
+    # --out into tmp_path: were the check ever to pass, nothing is written into the repository's results/
+    result = run_capped("batch", tmp_path, "--out", tmp_path / "out", "--time-limit", value, timeout=30)
     assert result.returncode == 2 and "--time-limit" in one_error_line(result)
+    assert not (tmp_path / "out").exists()
 
 
 # ---------------------------------------------------------------------- 2. one writer per folder
