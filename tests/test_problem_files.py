@@ -139,6 +139,28 @@ def test_cli_solves_writes_files_and_goes_on_past_a_bad_file(tmp_path):
     assert (folder / "joints.png").stat().st_size > 10000 and (folder / "workspace.png").exists()
 
 
+def test_a_new_plan_leaves_no_file_of_the_folders_earlier_plan(tmp_path):
+    """solve into a folder where track and --animate had written: the tracking
+    files, the animation, the alternatives and the report were the earlier
+    plan's, and a report drawn now would show them beside the new plan. They go;
+    files that are not armopt's stay."""
+    from armopt.results import PLAN_OUTPUTS
+
+    good = write(tmp_path, GOOD, "good.yaml")
+    folder = tmp_path / "out" / "good"
+    folder.mkdir(parents=True)
+    stale = ["tracking.json", "tracking.npz", "tracking_paths.png", "tracking_error.png", "animation.gif", "alternatives.png",
+             "report.html", "sampled.csv", "sampled.npz", "joints.png", "summary.json"]
+    assert set(stale) <= set(PLAN_OUTPUTS)
+    for name in stale:
+        (folder / name).write_text("an earlier plan's\n")
+    (folder / "notes.txt").write_text("mine\n")
+    result = run_cli("solve", good, "--out", tmp_path / "out", "--no-figures")
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in folder.iterdir()) == ["notes.txt", "plan.npz", "summary.json", "trajectory.csv"]
+    assert (folder / "notes.txt").read_text() == "mine\n" and '"status": "optimal"' in (folder / "summary.json").read_text()
+
+
 def test_cli_exit_code_1_for_an_infeasible_problem_with_files_written(tmp_path):
     path = write(tmp_path, GOOD + "limits: {torque: [1.0, 1.0]}\n", "weak.yaml")
     result = run_cli("solve", path, "--out", tmp_path / "out", "--no-figures")

@@ -213,15 +213,48 @@ def _table_text(header: list[str], table: np.ndarray) -> str:
 TRAJECTORY_HEADER = ["t", "q1", "q2", "qd1", "qd2", "tau1", "tau2", "x", "y"]
 
 
+#: Every file that armopt's commands write into a plan folder (solve, track,
+#: --sample-rate, --animate, --report): a new plan written there first removes
+#: the earlier plan's (:func:`clear_plan_outputs`), so that no file in the
+#: folder (a tracking table, an animation, the alternatives, a report) is of
+#: another plan. Measured: ``track`` then ``solve --local --report`` into one
+#: folder gave a report of the local plan with the global plan's tracking table
+#: and animation, and ``armopt plot`` redrew the old tracking.
+PLAN_OUTPUTS = (
+    "summary.json", "trajectory.csv", "plan.npz", "sampled.csv", "sampled.npz",
+    "joints.png", "workspace.png", "alternatives.png", "animation.gif", "report.html",
+    "tracking.json", "tracking.npz", "tracking_paths.png", "tracking_error.png",
+)
+
+
+def clear_plan_outputs(folder: Path, keep: tuple = ()) -> list[Path]:
+    """Remove the files of :data:`PLAN_OUTPUTS` but ``keep`` from ``folder``
+    (armopt's own names only: anything else in it stays); returns those removed."""
+    removed = []
+    for name in PLAN_OUTPUTS:
+        if name in keep:
+            continue
+        path = Path(folder) / name
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            continue
+        removed.append(path)
+    return removed
+
+
 def write_plan(plan: Plan, folder: Path, extra: dict | None = None) -> dict:
     """Write ``summary.json`` (with ``extra`` fields), ``trajectory.csv`` and
-    ``plan.npz`` (:func:`write_plan_arrays`) of ``plan`` into ``folder``; returns the summary."""
+    ``plan.npz`` (:func:`write_plan_arrays`) of ``plan`` into ``folder``, each
+    replacing its earlier one atomically, then remove the earlier plan's other
+    files (:func:`clear_plan_outputs`); returns the summary."""
     folder = Path(folder)
     data = summary(plan)
     data.update(extra or {})
     write_text_atomic(folder / "trajectory.csv", _table_text(TRAJECTORY_HEADER, trajectory_table(plan)))
     write_json(folder / "summary.json", data)
     write_plan_arrays(plan, folder)
+    clear_plan_outputs(folder, keep=("summary.json", "trajectory.csv", "plan.npz"))
     return data
 
 
