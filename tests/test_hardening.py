@@ -681,6 +681,8 @@ def test_low_duplicate_keys_are_an_error(tmp_path, text, message):
         (["batch", "FILE", "-j", "0"], "argument -j/--jobs: must lie in [1,"),
         (["batch", "FILE", "-j", "two"], "argument -j/--jobs: expected a whole number"),
         (["track", "FILE", "--rate", "0"], "argument --rate: must lie in [1, 100000] Hz"),
+        (["solve", "FILE", "--sample-rate", "-1"], "argument --sample-rate: must be > 0 and <= 100000 Hz"),
+        (["track", "FILE", "--sample-rate", "nan"], "argument --sample-rate: must be > 0 and <= 100000 Hz"),
         (["batch", "FILE", "--max-problems", "0"], "argument --max-problems: must lie in [1,"),
         (["bench", "--global", "--seeds", "0,x"], "argument --seeds: expected seeds 0 to 4294967295 separated by commas"),
         (["bench", "--global", "--seeds", ",".join(map(str, range(17)))], "argument --seeds: at most 16 seeds, got 17"),
@@ -691,6 +693,20 @@ def test_low_bad_arguments_are_one_line_and_exit_code_2(tmp_path, args, message)
     result = run_capped(*args, "--out", tmp_path / "out", timeout=30)
     assert result.returncode == 2 and message in one_error_line(result)
     assert not (tmp_path / "out").exists()
+
+
+def test_low_samples_past_the_bound_are_refused_before_anything_is_solved(tmp_path):
+    """--sample-rate 1e5 Hz on a 10 s reach: a million rows, refused as an input
+    error before the solve (it was checked only after the plan had been solved
+    and written), and the other problem of the command still solved."""
+    long = write_yaml(tmp_path / "long.yaml", {**BASE, "name": "long", "duration": 10.0})
+    short = write_yaml(tmp_path / "short.yaml", {**BASE, "name": "short", "duration": 1.0})
+    result = run_capped("solve", long, short, "--sample-rate", "100000", "--out", tmp_path / "out", "--no-figures", timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert one_error_line(result) == (f"armopt: error: {long}: --sample-rate: duration 10 s x 100000 Hz = 1,000,002 samples "
+                                      "is over the limit of 500,000")
+    assert not (tmp_path / "out" / "long").exists()
+    assert (tmp_path / "out" / "short" / "sampled.csv").exists()
 
 
 def test_low_no_command_is_usage_and_exit_code_2():

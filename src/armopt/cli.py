@@ -11,7 +11,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import ArmoptError, display_path
-from .problem import MAX_SEED, MAX_STARTS  # the file's search.seed and search.starts bounds
+from .problem import MAX_SEED, MAX_STARTS, RATE_RANGE  # the file's search.seed, search.starts and tracking.rate_hz bounds
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT = 0, 1, 2
 EXIT_INTERRUPTED = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal, as shells report it
@@ -225,10 +225,28 @@ def _report(folder):
     print("  report: " + (str(pages[-1]) + more if more else ", ".join(map(str, pages))))
 
 
+def _sample_checked(problems, code: int, args) -> tuple[list, int]:
+    """The problems whose ``--sample-rate`` samples are within bounds (checked
+    before anything is solved); the others reported, with exit code 2."""
+    if args.sample_rate is None:
+        return problems, code
+    from .problem import check_sample_size
+
+    kept = []
+    for problem in problems:
+        try:
+            check_sample_size(problem, args.sample_rate)
+            kept.append(problem)
+        except ArmoptError as error:
+            print(f"armopt: error: {error}", file=sys.stderr)
+            code = EXIT_INPUT
+    return kept, code
+
+
 def _cmd_solve(args) -> int:
     from .report import describe_plan
 
-    problems, code = _load_all(args.files)
+    problems, code = _sample_checked(*_load_all(args.files), args)
     for problem in problems:
         plan, folder = _plan_and_write(problem, args)
         if args.animate:
@@ -253,7 +271,7 @@ def _cmd_track(args) -> int:
         if not available():
             print(f"armopt: error: --engine {args.engine}: mujoco is not installed: {INSTALL_HINT}", file=sys.stderr)
             return EXIT_INPUT
-    problems, code = _load_all(args.files)
+    problems, code = _sample_checked(*_load_all(args.files), args)
     checked = []
     for problem in problems:  # a run too long to simulate is refused before anything is solved
         try:
@@ -493,8 +511,8 @@ def _add_plan_options(parser):
     parser.add_argument("--animate", action="store_true", help="also write animation.gif of the arm following the plan")
     parser.add_argument("--report", action="store_true", help=REPORT_HELP)
     parser.add_argument(
-        "--sample-rate", type=float, metavar="HZ",
-        help="also write sampled.csv and sampled.npz: the plan at HZ from the scheme's own interpolant",
+        "--sample-rate", type=_positive(RATE_RANGE[1], " Hz"), metavar="HZ",
+        help=f"also write sampled.csv and sampled.npz: the plan at HZ (> 0, at most {RATE_RANGE[1]:g}) from the scheme's own interpolant",
     )
 
 

@@ -944,6 +944,15 @@ def check_tracking_size(problem: Problem, rate_hz: float | None = None, key: str
         )
 
 
+def check_sample_size(problem: Problem, rate_hz: float) -> None:
+    """Refuse ``--sample-rate`` samples of more than MAX_TICKS rows: the longest
+    duration x ``rate_hz`` (checked before anything is solved)."""
+    longest = problem.duration.max if problem.duration.free else problem.duration.value
+    rows = math.floor(longest * rate_hz) + 2
+    if rows > MAX_TICKS:
+        raise ProblemError(f"{problem.source}: --sample-rate: duration {longest:g} s x {rate_hz:g} Hz = {rows:,} samples is over the limit of {MAX_TICKS:,}")
+
+
 def as_problem(problem) -> Problem:
     """``problem`` if it is a :class:`Problem`; a mapping is parsed as a problem file's
     data; a path is loaded. Anything else is a ProblemError (for ``armopt.solve``)."""
