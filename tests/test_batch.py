@@ -69,7 +69,7 @@ def test_bad_grid_points_are_input_errors_and_the_rest_stays(tmp_path):
         ({"sweep": {"grid": {"duration": [1]}}}, "sweep.base: missing required key"),
         ({"sweep": {"base": BASE, "grid": {"duration": {"start": 1, "stop": 2}}}}, "give exactly one of num or step"),
         ({"sweep": {"base": BASE, "zip": {"duration": [1, 2], "transcription.intervals": [10]}}}, "same length"),
-        ({"sweep": {"base": BASE, "grid": {"goal.xy[5]": [1]}}}, "no xy[5]"),
+        ({"sweep": {"base": BASE, "grid": {"goal.xy[5]": [1]}}}, "sweep.grid.goal.xy[5]: the base problem has no goal.xy[5]"),
     ],
 )
 def test_bad_sweep_files_are_one_input_error(tmp_path, spec, message):

@@ -235,7 +235,8 @@ def test_cli_jit_flag_compiles_and_says_so(tmp_path):
 
 @pytest.mark.parametrize("grid, said", [
     # a key the base does not have where it points
-    ("    goal.xyz[0]: [0.1, 0.2, 0.3]\n", "sweep.goal.xyz[0]: the base problem has no xyz[0]"),
+    ("    goal.xyz[0]: [0.1, 0.2, 0.3]\n", "sweep.grid.goal.xyz[0]: the base problem has no goal.xyz[0] (did you mean goal.xy?)"),
+    ("    goal.xy[2]: [0.1, 0.2, 0.3]\n", "sweep.grid.goal.xy[2]: the base problem has no goal.xy[2]"),
     # a key that sets fine into the base (goal is a mapping) and that every point would fail on alike
     ("    goal.elbw: [positive, negative]\n    duration: [1.0, 1.5]\n", "sweep.grid.goal.elbw: unknown key (did you mean elbow?"),
 ])
@@ -248,6 +249,15 @@ def test_a_bad_grid_key_is_said_once_for_the_whole_sweep(tmp_path, grid, said):
         assert done.returncode == 2
         lines = [line for line in done.stderr.splitlines() if line.strip()]
         assert len(lines) == 1 and lines[0].startswith(f"armopt: error: {sweep}: {said}"), done.stderr
+
+
+def test_a_misspelt_sweep_key_gets_a_suggestion(tmp_path):
+    (tmp_path / "base.yaml").write_text(GOOD)
+    sweep = tmp_path / "s.yaml"
+    sweep.write_text("sweep:\n  base: base.yaml\n  gird:\n    duration: [1.0, 1.5]\n")
+    done = run_cli("check", sweep)
+    assert done.returncode == 2
+    assert done.stderr.strip() == f"armopt: error: {sweep}: sweep.gird: unknown key (did you mean grid? expected base, grid, zip, name)"
 
 
 def test_check_reads_a_folder_as_batch_does(tmp_path):

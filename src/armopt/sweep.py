@@ -24,6 +24,7 @@ one at a time (:func:`iter_points`), so a large sweep never sits in memory.
 from __future__ import annotations
 
 import copy
+import difflib
 import hashlib
 import itertools
 import math
@@ -137,31 +138,37 @@ def _check_key(source, section, key):
         )
 
 
-def set_dotted(data: dict, key: str, value, source: str = "<sweep>") -> None:
-    """Set ``key`` (``a.b[1].c``) in nested ``data``, creating mappings on the way."""
+def set_dotted(data: dict, key: str, value, source: str = "<sweep>", where: str | None = None) -> None:
+    """Set ``key`` (``a.b[1].c``) in nested ``data``, creating mappings on the way.
+    ``where``: the key as an error names it (default ``sweep.KEY``; the sweep
+    says ``sweep.grid.KEY`` or ``sweep.zip.KEY``)."""
     if not isinstance(key, str):
         raise ProblemError(f"{source}: sweep: {excerpt(key)} is not a dotted key")
+    where = where or f"sweep.{key}"
     parts = key.split(".")
     node = data
     for depth, part in enumerate(parts):
         match = _INDEX.match(part)
         if not match:
-            raise ProblemError(f"{source}: sweep.{key}: not a dotted key")
+            raise ProblemError(f"{source}: {where}: not a dotted key")
         name, index = match["key"], match["index"]
         last = depth == len(parts) - 1
         if not isinstance(node, dict):
-            raise ProblemError(f"{source}: sweep.{key}: {'.'.join(parts[:depth])} is not a mapping in the base problem")
+            raise ProblemError(f"{source}: {where}: {'.'.join(parts[:depth])} is not a mapping in the base problem")
         if index is None:
             if last:
                 node[name] = value
             else:
                 node = node.setdefault(name, {})
                 if not isinstance(node, dict):
-                    raise ProblemError(f"{source}: sweep.{key}: {name} is not a mapping in the base problem")
+                    raise ProblemError(f"{source}: {where}: {'.'.join(parts[:depth + 1])} is not a mapping in the base problem")
         else:
             seq = node.get(name)
             if not isinstance(seq, list) or int(index) >= len(seq):
-                raise ProblemError(f"{source}: sweep.{key}: the base problem has no {name}[{index}]")
+                path = ".".join(parts[:depth] + [name])
+                close = difflib.get_close_matches(name, [k for k in node if isinstance(k, str) and isinstance(node[k], list)], n=1, cutoff=0.5)
+                hint = f" (did you mean {'.'.join(parts[:depth] + [close[0]])}?)" if name not in node and close else ""
+                raise ProblemError(f"{source}: {where}: the base problem has no {path}[{index}]{hint}")
             if last:
                 seq[int(index)] = value
             else:
@@ -210,9 +217,13 @@ def parse_sweep(path, data: dict, max_points: int = MAX_POINTS) -> Sweep:
         raise ProblemError(f"{source}: {excerpt(extra)[1:-1] if not extra.isidentifier() else extra}: unknown key beside sweep")
     if not isinstance(spec, dict):
         raise ProblemError(f"{source}: sweep: expected a mapping")
-    unknown = [k for k in spec if k not in ("base", "grid", "zip", "name")]
+    known = ("base", "grid", "zip", "name")
+    unknown = [k for k in spec if k not in known]
     if unknown:
-        raise ProblemError(f"{source}: sweep.{excerpt(unknown[0])}: unknown key (expected base, grid, zip, name)")
+        key = unknown[0]
+        close = difflib.get_close_matches(key, known, n=1) if isinstance(key, str) else []
+        shown = key if isinstance(key, str) and key.isidentifier() else excerpt(key)
+        raise ProblemError(f"{source}: sweep.{shown}: unknown key ({f'did you mean {close[0]}? ' if close else ''}expected base, grid, zip, name)")
     if "base" not in spec:
         raise ProblemError(f"{source}: sweep.base: missing required key")
     base = spec["base"]
@@ -282,8 +293,9 @@ def _check_name(source, section, key, base: dict, value) -> None:
     as ``sweep.<section>.<key>``. (Each key alone: the first point as a whole
     may fail for another reason, such as a goal out of reach.)"""
     data = copy.deepcopy(base)
+    # Where the key cannot be set in the base (no such list, or not a mapping), no point can: said once, here.
+    set_dotted(data, key, value, source, f"sweep.{section}.{key}")
     try:
-        set_dotted(data, key, value, source)
         parse_problem(data, source="<probe>", default_name="probe")
     except ProblemError as error:
         said = f"<probe>: {key}: unknown key"
