@@ -606,18 +606,25 @@ def plot_accuracy(rows, path: Path):
         N = [r["intervals"] for r in mine]
         axes[0].loglog(N, [max(r["relative_error"], 1e-16) for r in mine], "o-", label=method)
         axes[1].loglog(N, [r["replay_error"] for r in mine], "o-", label=method)
+    meshes = sorted({r["intervals"] for r in rows if "target" not in r["method"]})
     for order, style in ((2, ":"), (4, "--"), (5, "-.")):
-        N = np.array([10, 160])
-        axes[0].loglog(N, 1e-1 * (N / 10.0) ** -order, style, color="0.6", lw=0.8, label=f"slope -{order}")
+        N = np.array([meshes[0], meshes[-1]], dtype=float)  # over the meshes measured (--quick: 10 to 40)
+        axes[0].loglog(N, 1e-1 * (N / meshes[0]) ** -order, style, color="0.6", lw=0.8, label=f"slope -{order}")
     axes[0].set_ylabel("relative cost error")
     axes[1].set_ylabel("replay error at goal [rad]")
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
     for ax in axes:
         ax.set_xlabel("intervals N")
+        ax.set_xticks(meshes)  # the meshes themselves, as plain numbers (not 2x10^1)
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
     fig.suptitle("Mesh refinement on the basic reach (reference: Radau degree 4, N = 160)", fontsize=10)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
+    return fig
 
 
 def run_batch_bench(out: Path) -> str:
