@@ -225,17 +225,14 @@ def _report(folder):
     print("  report: " + (str(pages[-1]) + more if more else ", ".join(map(str, pages))))
 
 
-def _sample_checked(problems, code: int, args) -> tuple[list, int]:
-    """The problems whose ``--sample-rate`` samples are within bounds (checked
-    before anything is solved); the others reported, with exit code 2."""
-    if args.sample_rate is None:
-        return problems, code
-    from .problem import check_sample_size
-
+def _passing(problems, code: int, *checks) -> tuple[list, int]:
+    """The problems that pass every check (each raises an ArmoptError, one line),
+    checked before anything is solved; the others reported, with exit code 2."""
     kept = []
     for problem in problems:
         try:
-            check_sample_size(problem, args.sample_rate)
+            for check in checks:
+                check(problem)
             kept.append(problem)
         except ArmoptError as error:
             print(f"armopt: error: {error}", file=sys.stderr)
@@ -243,10 +240,17 @@ def _sample_checked(problems, code: int, args) -> tuple[list, int]:
     return kept, code
 
 
+def _sample_check(args):
+    """``--sample-rate``'s bound on a problem's samples (none without it)."""
+    from .problem import check_sample_size
+
+    return (lambda problem: check_sample_size(problem, args.sample_rate)) if args.sample_rate is not None else (lambda problem: None)
+
+
 def _cmd_solve(args) -> int:
     from .report import describe_plan
 
-    problems, code = _sample_checked(*_load_all(args.files), args)
+    problems, code = _passing(*_load_all(args.files), _sample_check(args))
     for problem in problems:
         plan, folder = _plan_and_write(problem, args)
         if args.animate:
@@ -271,15 +275,8 @@ def _cmd_track(args) -> int:
         if not available():
             print(f"armopt: error: --engine {args.engine}: mujoco is not installed: {INSTALL_HINT}", file=sys.stderr)
             return EXIT_INPUT
-    problems, code = _sample_checked(*_load_all(args.files), args)
-    checked = []
-    for problem in problems:  # a run too long to simulate is refused before anything is solved
-        try:
-            check_tracking_size(problem, args.rate)
-            checked.append(problem)
-        except ArmoptError as error:
-            print(f"armopt: error: {error}", file=sys.stderr)
-            code = EXIT_INPUT
+    # too many samples, or a run too long to simulate: refused before anything is solved
+    checked, code = _passing(*_load_all(args.files), _sample_check(args), lambda problem: check_tracking_size(problem, args.rate))
     for problem in checked:
         plan, folder = _plan_and_write(problem, args)
         print(describe_plan(plan, folder))
