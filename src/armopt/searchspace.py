@@ -121,7 +121,9 @@ class SearchDefaults:
     #: spread of the random bumps [rad]
     random_spread: float = 2.0
     #: basin-hopping: the best few distinct coarse optima, each perturbed this
-    #: many times (seeded) and screened again
+    #: many times (seeded) and screened again. Measured at 6a2b807 over
+    #: bench/global's seeds 0 to 5: 8 hops a parent reached the best known in 82
+    #: of 96 searches against 86 with 6, in 5% more time
     hop_from: int = 10
     hops: int = 6
     #: ... then rounds around the incumbents: the best few distinct coarse
