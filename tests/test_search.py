@@ -553,6 +553,9 @@ def test_the_global_bench_counts_the_searches_within_the_issues_bounds_in_bare_s
     failed = [dict(run, local_success=run["seed"] != 2) for run in runs] + [dict(runs[0], seed=3, wall_s=2.0, bare_solves=2.0 / unit)]
     table = _table([dict(row, runs=failed)], {"before_s": 0.010, "after_s": 0.012, "unit_s": unit})
     assert "Within 30 times one local solve: 3 of the 3 searches whose local solve succeeded (1 more against a local solve that failed)." in table
+    # The row's own ratio to a failed local solve is left out of the rows' median too.
+    rows = [dict(row, name="a", ratio=10.0), dict(row, name="b", ratio=1.5, local_success=False, local_status="inaccurate"), dict(row, name="c", ratio=20.0)]
+    assert "x one local solve median 15.0, max 20.0 (of the 2 whose local solve succeeded)." in _table(rows)
     assert "median 295 solves" in table  # (182 + 409) / 2, not the upper 409
 
 

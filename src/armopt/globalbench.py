@@ -170,14 +170,17 @@ def _table(rows: list[dict], bare: dict | None = None) -> str:
         )
     hits = sum(r["hit"] for r in rows)
     walls = sorted(r["wall_s"] for r in rows)
-    ratios = sorted(r["ratio"] for r in rows)
+    # the ratios to a local solve that succeeded (to a failed one's time a ratio says little)
+    ratios = sorted(r["ratio"] for r in rows if r.get("local_success", True))
     median = statistics.median
     if rows:
         lines.append("")
+        failed = len(rows) - len(ratios)
         lines.append(
             f"Reached the best known (reference.json's best_known_cost: the brute-force best, or a cheaper accurate plan found since; within {HIT:g} relative, or better) on {hits} of {len(rows)}; "
-            f"wall time median {median(walls):.2f} s, max {walls[-1]:.2f} s; "
-            f"x one local solve median {median(ratios):.1f}, max {ratios[-1]:.1f}."
+            f"wall time median {median(walls):.2f} s, max {walls[-1]:.2f} s"
+            + (f"; x one local solve median {median(ratios):.1f}, max {ratios[-1]:.1f}" if ratios else "")
+            + (f" (of the {len(ratios)} whose local solve succeeded)." if failed and ratios else ".")
         )
     if several:
         runs = [run for r in rows for run in r["runs"]]
