@@ -392,11 +392,13 @@ class Problem:
 
 
 # ---------------------------------------------------------------------- parsing helpers
-def _closest(word: str, words: list[str]) -> str | None:
-    """The one of ``words`` that ``word`` looks like a misspelling of, or None."""
+def _closest(word: str, words: list[str], cutoff: float = 0.75) -> str | None:
+    """The one of ``words`` that ``word`` looks like a misspelling of, or None
+    (``cutoff``: difflib's similarity ratio at least; a two-letter key with one
+    letter wrong has 0.5)."""
     import difflib  # only for a bad file: 1 ms of import a process would pay for nothing
 
-    close = difflib.get_close_matches(word, words, n=1, cutoff=0.75)
+    close = difflib.get_close_matches(word, words, n=1, cutoff=cutoff)
     return close[0] if close else None
 
 

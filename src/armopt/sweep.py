@@ -24,7 +24,6 @@ one at a time (:func:`iter_points`), so a large sweep never sits in memory.
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import math
@@ -33,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import ProblemError, UnreachableError
-from .problem import MAX_NAME_BYTES, Problem, display_path, excerpt, parse_problem, read_yaml
+from .problem import MAX_NAME_BYTES, Problem, _closest, display_path, excerpt, parse_problem, read_yaml
 
 #: The most points one sweep (and, by default, one batch) may have (docs/limits.md).
 MAX_POINTS = 100_000
@@ -166,8 +165,8 @@ def set_dotted(data: dict, key: str, value, source: str = "<sweep>", where: str 
             seq = node.get(name)
             if not isinstance(seq, list) or int(index) >= len(seq):
                 path = ".".join(parts[:depth] + [name])
-                close = difflib.get_close_matches(name, [k for k in node if isinstance(k, str) and isinstance(node[k], list)], n=1, cutoff=0.5)
-                hint = f" (did you mean {'.'.join(parts[:depth] + [close[0]])}?)" if name not in node and close else ""
+                close = _closest(name, [k for k in node if isinstance(k, str) and isinstance(node[k], list)], cutoff=0.5)
+                hint = f" (did you mean {'.'.join(parts[:depth] + [close])}?)" if name not in node and close else ""
                 raise ProblemError(f"{source}: {where}: the base problem has no {path}[{index}]{hint}")
             if last:
                 seq[int(index)] = value
@@ -221,9 +220,9 @@ def parse_sweep(path, data: dict, max_points: int = MAX_POINTS) -> Sweep:
     unknown = [k for k in spec if k not in known]
     if unknown:
         key = unknown[0]
-        close = difflib.get_close_matches(key, known, n=1) if isinstance(key, str) else []
+        close = _closest(key, known, cutoff=0.6) if isinstance(key, str) else None
         shown = key if isinstance(key, str) and key.isidentifier() else excerpt(key)
-        raise ProblemError(f"{source}: sweep.{shown}: unknown key ({f'did you mean {close[0]}? ' if close else ''}expected base, grid, zip, name)")
+        raise ProblemError(f"{source}: sweep.{shown}: unknown key ({f'did you mean {close}? ' if close else ''}expected base, grid, zip, name)")
     if "base" not in spec:
         raise ProblemError(f"{source}: sweep.base: missing required key")
     base = spec["base"]
