@@ -227,20 +227,12 @@ PLAN_OUTPUTS = (
 )
 
 
-def clear_plan_outputs(folder: Path, keep: tuple = ()) -> list[Path]:
+def clear_plan_outputs(folder: Path, keep: tuple = ()) -> None:
     """Remove the files of :data:`PLAN_OUTPUTS` but ``keep`` from ``folder``
-    (armopt's own names only: anything else in it stays); returns those removed."""
-    removed = []
+    (armopt's own names only: anything else in it stays)."""
     for name in PLAN_OUTPUTS:
-        if name in keep:
-            continue
-        path = Path(folder) / name
-        try:
-            path.unlink()
-        except FileNotFoundError:
-            continue
-        removed.append(path)
-    return removed
+        if name not in keep:
+            (Path(folder) / name).unlink(missing_ok=True)
 
 
 def write_plan(plan: Plan, folder: Path, extra: dict | None = None) -> dict:
