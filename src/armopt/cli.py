@@ -240,17 +240,11 @@ def _passing(problems, code: int, *checks) -> tuple[list, int]:
     return kept, code
 
 
-def _sample_check(args):
-    """``--sample-rate``'s bound on a problem's samples (none without it)."""
-    from .problem import check_sample_size
-
-    return (lambda problem: check_sample_size(problem, args.sample_rate)) if args.sample_rate is not None else (lambda problem: None)
-
-
 def _cmd_solve(args) -> int:
+    from .problem import check_sample_size
     from .report import describe_plan
 
-    problems, code = _passing(*_load_all(args.files), _sample_check(args))
+    problems, code = _passing(*_load_all(args.files), lambda problem: check_sample_size(problem, args.sample_rate))
     for problem in problems:
         plan, folder = _plan_and_write(problem, args)
         if args.animate:
@@ -264,7 +258,7 @@ def _cmd_solve(args) -> int:
 
 
 def _cmd_track(args) -> int:
-    from .problem import check_tracking_size
+    from .problem import check_sample_size, check_tracking_size
     from .report import describe_plan, describe_tracking
     from .results import write_json, write_tracking_arrays
     from .tracking import track
@@ -276,7 +270,8 @@ def _cmd_track(args) -> int:
             print(f"armopt: error: --engine {args.engine}: mujoco is not installed: {INSTALL_HINT}", file=sys.stderr)
             return EXIT_INPUT
     # too many samples, or a run too long to simulate: refused before anything is solved
-    checked, code = _passing(*_load_all(args.files), _sample_check(args), lambda problem: check_tracking_size(problem, args.rate))
+    checked, code = _passing(*_load_all(args.files), lambda problem: check_sample_size(problem, args.sample_rate),
+                             lambda problem: check_tracking_size(problem, args.rate))
     for problem in checked:
         plan, folder = _plan_and_write(problem, args)
         print(describe_plan(plan, folder))

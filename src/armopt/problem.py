@@ -929,6 +929,11 @@ def folder_name(text: str) -> str:
     return "".join(c if c.isprintable() else "_" for c in unicodedata.normalize("NFC", text))
 
 
+def _longest(problem: Problem) -> float:
+    """The longest duration [s] the plan can take: the fixed one, or a free one's max."""
+    return problem.duration.max if problem.duration.free else problem.duration.value
+
+
 def check_tracking_size(problem: Problem, rate_hz: float | None = None, key: str | None = None) -> None:
     """Refuse a tracked run of more than MAX_TICKS control ticks: (the longest
     duration + settle) * rate. ``rate_hz`` (e.g. ``--rate``) overrides the problem's."""
@@ -937,7 +942,7 @@ def check_tracking_size(problem: Problem, rate_hz: float | None = None, key: str
     key = key or ("tracking.rate_hz" if rate_hz is None else "--rate")
     if not (isinstance(rate, (int, float)) and math.isfinite(rate) and RATE_RANGE[0] <= rate <= RATE_RANGE[1]):
         raise ProblemError(f"{problem.source}: {key}: must lie in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] Hz, got {excerpt(rate)}")
-    longest = problem.duration.max if problem.duration.free else problem.duration.value
+    longest = _longest(problem)
     ticks = math.ceil((longest + spec.settle) * rate)
     if ticks > MAX_TICKS:
         raise ProblemError(
@@ -946,10 +951,12 @@ def check_tracking_size(problem: Problem, rate_hz: float | None = None, key: str
         )
 
 
-def check_sample_size(problem: Problem, rate_hz: float) -> None:
+def check_sample_size(problem: Problem, rate_hz: float | None) -> None:
     """Refuse ``--sample-rate`` samples of more than MAX_TICKS rows: the longest
-    duration x ``rate_hz`` (checked before anything is solved)."""
-    longest = problem.duration.max if problem.duration.free else problem.duration.value
+    duration x ``rate_hz`` (checked before anything is solved; None: no samples)."""
+    if rate_hz is None:
+        return
+    longest = _longest(problem)
     rows = math.floor(longest * rate_hz) + 2
     if rows > MAX_TICKS:
         raise ProblemError(f"{problem.source}: --sample-rate: duration {longest:g} s x {rate_hz:g} Hz = {rows:,} samples is over the limit of {MAX_TICKS:,}")
