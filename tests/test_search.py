@@ -550,8 +550,10 @@ def test_the_global_bench_counts_the_searches_within_the_issues_bounds_in_bare_s
     assert "in 10.0 ms before the run and 12.0 ms after (7 ms on the brief's machine); a bare solve is their mean." in table
     assert "are 428.6 of its solves, 4.71 s here: 2 of 3 searches within that; median 409 solves, max 455." in table
     # A ratio to a local solve that failed is counted apart; an even count's median is the mean of the middle two.
-    failed = [dict(run, local_success=run["seed"] != 2) for run in runs] + [dict(runs[0], seed=3, wall_s=2.0, bare_solves=2.0 / unit)]
-    table = _table([dict(row, runs=failed)], {"before_s": 0.010, "after_s": 0.012, "unit_s": unit})
+    # (one local solve a problem: here q's failed, and its one search is counted apart)
+    ok = [run for run in runs if run["seed"] != 2] + [dict(runs[0], seed=3, wall_s=2.0, bare_solves=2.0 / unit)]
+    failed = [dict(row, runs=ok), dict(row, name="q", local_success=False, local_status="inaccurate", runs=[runs[2]])]
+    table = _table(failed, {"before_s": 0.010, "after_s": 0.012, "unit_s": unit})
     assert "Within 30 times one local solve: 3 of the 3 searches whose local solve succeeded (1 more against a local solve that failed)." in table
     # The row's own ratio to a failed local solve is left out of the rows' median too.
     rows = [dict(row, name="a", ratio=10.0), dict(row, name="b", ratio=1.5, local_success=False, local_status="inaccurate"), dict(row, name="c", ratio=20.0)]

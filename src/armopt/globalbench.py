@@ -94,7 +94,7 @@ def run_global(folder: Path = Path("bench/global"), out: Path | None = None, nam
             # A plan that is not a success (inaccurate, violating a limit) reaches nothing, whatever its cost.
             runs.append({"seed": plan.search.seed if seed is None else seed, "plan": plan, "cost": plan.cost, "gap": gap,
                          "hit": plan.success and gap <= HIT, "brute_force_hit": plan.success and _gap(plan.cost, brute) <= HIT,
-                         "wall_s": wall, "ratio": wall / local_wall, "local_success": local.success})
+                         "wall_s": wall, "ratio": wall / local_wall})
         plan, gap, wall, hit = runs[0]["plan"], runs[0]["gap"], runs[0]["wall_s"], runs[0]["hit"]
         report = plan.search
         row = {
@@ -199,7 +199,7 @@ def _table(rows: list[dict], bare: dict | None = None) -> str:
         )
     if runs and all("ratio" in run for run in runs):
         # Against a local solve that failed (inaccurate, violating a limit) the ratio says little: counted apart.
-        fair = [run for run in runs if run.get("local_success", True)]
+        fair = [run for r in rows if r.get("local_success", True) for run in r.get("runs", [])]
         lines.append(
             f"Within {BOUND_LOCAL:g} times one local solve: {sum(run['ratio'] <= BOUND_LOCAL for run in fair)} of the {len(fair)} searches "
             f"whose local solve succeeded" + (f" ({len(runs) - len(fair)} more against a local solve that failed)." if len(fair) < len(runs) else ".")
