@@ -327,9 +327,9 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     # among them moved there (the same order as by default).
     if starts is None:
         late = [g for g in late_all if not any(_same_motion(g, other) for other in guesses)]
-    else:
-        late = [g for g in guesses if any(_same_motion(g, other) for other in late_all)]
-        guesses = [g for g in guesses if not any(g is other for other in late)]
+    else:  # _global_starts put them right after the structured ones: cut out what of them the K took
+        cut = min(len(guesses), len(structured) + len(late_all))
+        late, guesses = guesses[len(structured):cut], guesses[:len(structured)] + guesses[cut:]
     outcomes = coarse.solve_guesses(guesses, workers, deadline)
     if rescue is not None:
         # fatrop is less sure-footed than IPOPT from a plain quintic: the basic
