@@ -55,6 +55,21 @@ def test_fatrop_failure_falls_back_to_ipopt():
     assert plan.cost == pytest.approx(reference.cost, rel=1e-9)
 
 
+def test_fatrop_stopped_at_its_iteration_limit_says_so():
+    # fatrop's code 1 (MaxIterExceeded) reaches CasADi as SOLVER_RET_UNKNOWN: it
+    # is the iteration limit, not an error.
+    from armopt.localsolve import LocalSolve
+    from armopt.searchspace import candidate_guesses
+
+    problem = make_problem()
+    guess = candidate_guesses(problem, 1)
+    capped = LocalSolve(problem, structure_of(problem, "fatrop", (("max_iter", 2),))).solve_guesses(guess, 1)[0]
+    assert capped.status == "max-iterations", capped.message
+    assert "return code 1" in capped.message
+    free = LocalSolve(problem, structure_of(problem, "fatrop")).solve_guesses(guess, 1)[0]
+    assert free.status == "optimal" and free.iterations > capped.iterations
+
+
 def test_a_solver_that_throws_says_why_not_where():
     # CasADi's error names its call chain first and the cause last: the cause is the message.
     plan = solve(make_problem(), solver="fatrop", solver_options={"kappa_mu": 0.1}, mode="local")

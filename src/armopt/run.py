@@ -43,6 +43,11 @@ UNIFIED_STATUS = {
     "SOLVER_RET_INFEASIBLE": "infeasible",
     "SOLVER_RET_NAN": "invalid-number",
 }
+#: fatrop's own return codes (its ``IpSolverReturnFlag``) that CasADi's unified
+#: status leaves ``SOLVER_RET_UNKNOWN``: 1 is ``MaxIterExceeded`` (measured:
+#: ``max_iter`` 3 on heavy_torque_free returns code 1 after 4 iterations; it
+#: was reported ``error``, 165 of a bench batch's 711 screening starts)
+FATROP_STATUS = {"1": "max-iterations"}
 SUCCESS = ("optimal", "acceptable")
 
 
@@ -66,6 +71,8 @@ def status_of(solver_name: str, stats: dict) -> tuple[str, str]:
         status = IPOPT_STATUS.get(raw, "error")
     else:
         status = UNIFIED_STATUS.get(str(stats.get("unified_return_status", "")), "error")
+        if status == "error":
+            status = FATROP_STATUS.get(raw, status)
         if status == "error" and stats.get("success"):
             status = "optimal"
     if solver_name != "ipopt":  # fatrop's own code is a bare integer: say it in words too
