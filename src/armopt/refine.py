@@ -138,8 +138,8 @@ def resolve(problem: Problem, previous: Plan, mesh: np.ndarray, elbow_margin=Non
     p = built.pack(data, winding, duration, margins)
     x0 = built.initial_vector(previous.trajectory.motion, duration, mesh, problem)
     outcome = run(built, p, lbx, ubx, x0)
-    # A cap given here bound it (fatrop says so as an unknown return after
-    # max_iter + 1; the wall-time bound as a time limit): no second solver.
+    # A cap given here bound it (fatrop's max-iterations comes after max_iter
+    # + 1; the wall-time bound as a time limit): no second solver.
     stopped_by_cap = outcome.status not in SUCCESS and (
         (max_iter is not None and outcome.iterations >= max_iter) or (max_wall_time is not None and outcome.status == "time-limit"))
     if outcome.status not in SUCCESS and structure.solver == "fatrop" and not stopped_by_cap:
