@@ -55,9 +55,10 @@ def test_fatrop_failure_falls_back_to_ipopt():
     assert plan.cost == pytest.approx(reference.cost, rel=1e-9)
 
 
-def test_fatrop_stopped_at_its_iteration_limit_says_so():
-    # fatrop's code 1 (MaxIterExceeded) reaches CasADi as SOLVER_RET_UNKNOWN: it
-    # is the iteration limit, not an error.
+def test_fatrop_says_why_it_stopped():
+    # fatrop's return code (and CasADi's unified status) only says success or
+    # not: the reason is its return flag. The iteration limit is not an error,
+    # and a torque limit too weak to hold the arm is not the iteration limit.
     from armopt.localsolve import LocalSolve
     from armopt.searchspace import candidate_guesses
 
@@ -65,9 +66,13 @@ def test_fatrop_stopped_at_its_iteration_limit_says_so():
     guess = candidate_guesses(problem, 1)
     capped = LocalSolve(problem, structure_of(problem, "fatrop", (("max_iter", 2),))).solve_guesses(guess, 1)[0]
     assert capped.status == "max-iterations", capped.message
-    assert "return code 1" in capped.message
+    assert "MaxIterExceeded" in capped.message
     free = LocalSolve(problem, structure_of(problem, "fatrop")).solve_guesses(guess, 1)[0]
     assert free.status == "optimal" and free.iterations > capped.iterations
+    weak = make_problem(limits={"torque": [1.0, 1.0]})
+    stuck = LocalSolve(weak, structure_of(weak, "fatrop")).solve_guesses(candidate_guesses(weak, 1), 1)[0]
+    assert stuck.status not in ("max-iterations", "optimal", "acceptable"), stuck.message
+    assert stuck.iterations < 500  # it stopped by itself, before the structure's limit
 
 
 def test_a_solver_that_throws_says_why_not_where():

@@ -43,11 +43,22 @@ UNIFIED_STATUS = {
     "SOLVER_RET_INFEASIBLE": "infeasible",
     "SOLVER_RET_NAN": "invalid-number",
 }
-#: fatrop's own return codes (its ``IpSolverReturnFlag``) that CasADi's unified
-#: status leaves ``SOLVER_RET_UNKNOWN``: 1 is ``MaxIterExceeded`` (measured:
-#: ``max_iter`` 3 on heavy_torque_free returns code 1 after 4 iterations; it
-#: was reported ``error``, 165 of a bench batch's 711 screening starts)
-FATROP_STATUS = {"1": "max-iterations"}
+#: fatrop's own outcome, ``stats["fatrop"]["return_flag"]`` (its
+#: ``IpSolverReturnFlag``, casadi/include/fatrop/ip_algorithm/ip_algorithm.hpp):
+#: its return code, and CasADi's unified status, say only success (0, and
+#: ``SOLVER_RET_SUCCESS``) or not (1, ``SOLVER_RET_UNKNOWN``). Measured: the
+#: iteration limit is flag 1 (``max_iter`` 3 on heavy_torque_free), an
+#: infeasible torque limit flag 4. An acceptable point (flag 2) meets fatrop's
+#: acceptable tolerance, as IPOPT's ``Solved_To_Acceptable_Level`` does IPOPT's.
+FATROP_FLAGS = {
+    0: ("Success", "optimal"),
+    1: ("MaxIterExceeded", "max-iterations"),
+    2: ("StopAtAcceptablePoint", "acceptable"),
+    3: ("LocalInfeasibility", "infeasible"),
+    4: ("LineSearchFailed", "line-search-failed"),
+    5: ("ErrorInStepComputation", "step-failed"),
+    6: ("Unknown", "error"),
+}
 SUCCESS = ("optimal", "acceptable")
 
 
@@ -69,15 +80,15 @@ def status_of(solver_name: str, stats: dict) -> tuple[str, str]:
     raw = str(stats.get("return_status", ""))
     if solver_name == "ipopt":
         status = IPOPT_STATUS.get(raw, "error")
-    else:
-        status = UNIFIED_STATUS.get(str(stats.get("unified_return_status", "")), "error")
-        if status == "error":
-            status = FATROP_STATUS.get(raw, status)
-        if status == "error" and stats.get("success"):
-            status = "optimal"
-    if solver_name != "ipopt":  # fatrop's own code is a bare integer: say it in words too
-        raw = f"{stats.get('unified_return_status', '')} (return code {raw})"
-    return status, f"{solver_name}: {raw}"
+        return status, f"{solver_name}: {raw}"
+    flag = (stats.get("fatrop") or {}).get("return_flag")
+    if flag in FATROP_FLAGS:
+        name, status = FATROP_FLAGS[flag]
+        return status, f"{solver_name}: {name} (return flag {flag})"
+    status = UNIFIED_STATUS.get(str(stats.get("unified_return_status", "")), "error")
+    if status == "error" and stats.get("success"):
+        status = "optimal"
+    return status, f"{solver_name}: {stats.get('unified_return_status', '')} (return code {raw})"
 
 
 #: Run each fatrop solve in a forked process killed at its wall-time limit
