@@ -48,12 +48,15 @@ UNIFIED_STATUS = {
 #: its return code, and CasADi's unified status, say only success (0, and
 #: ``SOLVER_RET_SUCCESS``) or not (1, ``SOLVER_RET_UNKNOWN``). Measured: the
 #: iteration limit is flag 1 (``max_iter`` 3 on heavy_torque_free), an
-#: infeasible torque limit flag 4. An acceptable point (flag 2) meets fatrop's
-#: acceptable tolerance, as IPOPT's ``Solved_To_Acceptable_Level`` does IPOPT's.
+#: infeasible torque limit flag 4. An acceptable point (flag 2) meets only
+#: fatrop's acceptable tolerance and is not counted as converged: the planner
+#: then solves again with IPOPT, which reaches the tolerance asked for (measured:
+#: tests/test_collision.py's Radau case at N = 16 stops at a dual infeasibility
+#: of 6e-7, its cost 7e-8 off IPOPT's).
 FATROP_FLAGS = {
     0: ("Success", "optimal"),
     1: ("MaxIterExceeded", "max-iterations"),
-    2: ("StopAtAcceptablePoint", "acceptable"),
+    2: ("StopAtAcceptablePoint", "acceptable-point"),
     3: ("LocalInfeasibility", "infeasible"),
     4: ("LineSearchFailed", "line-search-failed"),
     5: ("ErrorInStepComputation", "step-failed"),
