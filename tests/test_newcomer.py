@@ -273,3 +273,15 @@ def test_the_readmes_python_runs(monkeypatch):
     for block in blocks:
         exec(compile(block, "README.md", "exec"), namespace)
     assert namespace["plan"].success and len(namespace["results"]) == 4
+
+
+def test_every_solver_status_word_is_documented():
+    # summary.json's solver_status and each start's status are armopt's words
+    # for how the solver ended: docs/accuracy.md lists them all.
+    from armopt import run
+
+    words = set(run.IPOPT_STATUS.values()) | set(run.UNIFIED_STATUS.values()) | {s for _, s in run.FATROP_FLAGS.values()}
+    words |= {"error", "time-limit", "invalid-number"}  # a solver that throws, a stopped start, a non-finite iterate
+    text = (ROOT / "docs" / "accuracy.md").read_text()
+    listed = set(re.findall(r"`([a-z-]+)`", text))
+    assert words <= listed, sorted(words - listed)
