@@ -182,8 +182,8 @@ def _table(rows: list[dict], bare: dict | None = None) -> str:
             + (f"; x one local solve median {median(ratios):.1f}, max {ratios[-1]:.1f}" if ratios else "")
             + (f" (of the {len(ratios)} whose local solve succeeded)." if failed and ratios else ".")
         )
+    runs = [run for r in rows for run in r.get("runs", [])]
     if several:
-        runs = [run for r in rows for run in r["runs"]]
         seeds = sorted({run["seed"] for run in runs})
         per_seed = ", ".join(f"{sum(run['hit'] for run in runs if run['seed'] == s)} at seed {s}" for s in seeds)
         every = sorted(run["wall_s"] for run in runs)
@@ -191,7 +191,6 @@ def _table(rows: list[dict], bare: dict | None = None) -> str:
             f"Over seeds {', '.join(map(str, seeds))}: {sum(run['hit'] for run in runs)} of {len(runs)} searches reached it ({per_seed}); "
             f"wall time median {median(every):.2f} s, max {every[-1]:.2f} s, {sum(w > BOUND_S for w in every)} over {BOUND_S:g} s."
         )
-    runs = [run for r in rows for run in r.get("runs", [])]
     if runs and all("brute_force_hit" in run for run in runs):
         lines.append(
             f"Against the brute-force best alone (reference.json's best_cost, the issue's reference): {sum(run['brute_force_hit'] for run in runs)} of "
