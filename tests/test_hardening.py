@@ -695,7 +695,7 @@ def test_low_bad_arguments_are_one_line_and_exit_code_2(tmp_path, args, message)
     assert not (tmp_path / "out").exists()
 
 
-def test_low_samples_past_the_bound_are_refused_before_anything_is_solved(tmp_path):
+def test_samples_past_the_bound_are_refused_before_anything_is_solved(tmp_path):
     """--sample-rate 1e5 Hz on a 10 s reach: a million rows, refused as an input
     error before the solve (it was checked only after the plan had been solved
     and written), and the other problem of the command still solved."""
