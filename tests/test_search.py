@@ -15,6 +15,7 @@ import armopt
 from armopt import search, searchspace
 from armopt.audit import audit
 from armopt.planner import solve
+from armopt.run import SUCCESS
 
 from conftest import ROOT, children, kill_and_find_orphans, make_problem
 
@@ -250,6 +251,27 @@ def test_starts_k_runs_exactly_k_starts(horizontal, count):
         assert any("random" in label for label in labels)
 
 
+def test_k_beyond_the_defaults_count_runs_the_default_first_and_loses_none_of_its_optima(horizontal, horizontal_global):
+    """K at least the default schedule's most: that schedule runs first, start
+    for start, then the rest of the K; what the default refined is refined
+    again, so each of its optima is among the K's (--starts 500 used to lose
+    free_duration_example's best, crowded out of the refined set)."""
+    structured, late = searchspace.structured_and_late(horizontal)
+    k = search.default_most(structured, late) + 40
+    plan = solve(horizontal, starts=k, seed=horizontal_global.search.seed)
+    default = [g.label for g, _ in horizontal_global.search.outcomes]
+    labels = [g.label for g, _ in plan.search.outcomes]
+    assert plan.search.starts_run == k == len(labels) == len(set(labels))
+    assert plan.search.core_starts == len(default) and labels[: len(default)] == default
+    extra = labels[len(default):]
+    assert any("beyond the default" in name for name in extra) and any(" hop " in name for name in extra)
+    found = [o for o in plan.search.optima if o.status in SUCCESS]
+    for o in horizontal_global.search.optima:
+        if o.status in SUCCESS:
+            assert any(f.winding == o.winding and abs(f.cost - o.cost) <= 1e-6 * max(1.0, abs(o.cost)) for f in found), o
+    assert plan.cost <= horizontal_global.cost * (1 + 1e-9)
+
+
 def test_k_starts_on_a_free_window_run_exactly_k_and_the_late_ones_after_the_first_hops():
     """With --starts K on a free window, K starts run, the late ones among them
     moved to the first round's hops (as by default), none twice."""
@@ -268,9 +290,10 @@ def test_k_starts_on_a_free_window_run_exactly_k_and_the_late_ones_after_the_fir
     k = next(k for k in range(8, 1000) if k - search.hop_count(k) >= len(structured) + len(late) + 2)  # some random ones too
     fine = structure_of(problem, choose_solver(problem, None, starts=1), searching=True)
     coarse = LocalSolve(problem, coarse_structure(problem, fine), hold_first=False, bounded=True)
-    ran, exhausted = search._screen(problem, coarse, k, 2, time.monotonic() + 120, 0, searchspace.DEFAULTS)
+    ran, exhausted, core = search._screen(problem, coarse, k, 2, time.monotonic() + 120, 0, searchspace.DEFAULTS)
     labels = [g.label for g, _ in ran]
     assert len(ran) == k and not exhausted and len(set(labels)) == k
+    assert core is None  # K below the default's count: K replaces its schedule
     where = [labels.index(g.label) for g in late]
     first_round = [i for i, name in enumerate(labels) if " hop " in name and " of round " not in name]
     later = [i for i, name in enumerate(labels) if " of round " in name]

@@ -192,6 +192,9 @@ class SearchReport:
     #: whether the problem is mirror-symmetric and one class of each mirror pair
     #: was screened (each optimum's ``mirror_class`` names the other)
     mirrored: bool = False
+    #: with K starts beyond the default's: how many of ``outcomes``, from the
+    #: first, are the default schedule's (None otherwise); not serialised
+    core_starts: int | None = field(default=None, repr=False)
 
     @property
     def distinct(self) -> int:
@@ -310,22 +313,34 @@ def _class_text(problem: Problem, winding) -> str:
 
 
 
+def default_most(structured: list, late: list, defaults: SearchDefaults = DEFAULTS) -> int:
+    """The most starts the default schedule runs, given its structured and late
+    starts: the local solve's guess, the structured, random and late ones, and
+    every hop of the full rounds (fewer where a round has fewer parents)."""
+    return 1 + len(structured) + defaults.random_starts + len(late) + sum(_full_rounds(defaults))
+
+
 def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadline: float, seed: int, defaults: SearchDefaults,
             rescue: LocalSolver | None = None, direct: Guess | None = None):
     """The screen: every start on ``coarse`` (with the local solve's first guess,
     ``direct``, by default), then the hops around its best optima, until ``deadline``
     [time.monotonic()]. ``rescue``: the same mesh on another solver, for the
-    plain quintics that ``coarse`` did not converge. Returns the (guess,
-    outcome) pairs that ran and whether the deadline cut some off."""
-    rounds = hop_rounds(starts, defaults)
+    plain quintics that ``coarse`` did not converge. ``starts`` K at least
+    :func:`default_most`: the default schedule, then the rest of the K
+    (:func:`beyond_default`). Returns the (guess, outcome) pairs that ran,
+    whether the deadline cut some off, and how many of the pairs, from the
+    first, are the default schedule's (None if K replaced it)."""
     structured, late_all = structured_and_late(problem, defaults)
-    guesses = _global_starts(problem, None if starts is None else int(starts) - sum(rounds), seed, defaults, structured, late_all)
-    if starts is None and direct is not None and not any(_same_motion(g, direct) for g in guesses):
+    beyond = starts is not None and int(starts) >= default_most(structured, late_all, defaults)
+    own = None if beyond else starts  # the count this schedule is cut to (None: the default's)
+    rounds = hop_rounds(own, defaults)
+    guesses = _global_starts(problem, None if own is None else int(own) - sum(rounds), seed, defaults, structured, late_all)
+    if own is None and direct is not None and not any(_same_motion(g, direct) for g in guesses):
         guesses.insert(0, direct)
     # The late starts (late_guesses) run with the first round's hops, once that
     # round's parents are chosen: by default added there; of K starts, those
     # among them moved there (the same order as by default).
-    if starts is None:
+    if own is None:
         late = [g for g in late_all if not any(_same_motion(g, other) for other in guesses)]
     else:  # _global_starts put them right after the structured ones: cut out what of them the K took
         cut = min(len(guesses), len(structured) + len(late_all))
@@ -350,14 +365,27 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     # the best of each of the cheapest classes (hop_guesses).
     hopped = 0
     for round_no, count in enumerate(rounds, start=1):
-        batch = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=starts is not None, round_no=round_no)
+        batch = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=own is not None, round_no=round_no)
         if round_no == 1:
             batch += late
         hopped += len(batch)
         if batch and time.monotonic() < deadline:
             batch_outcomes = coarse.solve_guesses(batch, workers, deadline)
             ran += [(g, o) for g, o in zip(batch, batch_outcomes) if o is not None]
-    return ran, len(ran) < len(guesses) + hopped
+    planned = len(guesses) + hopped
+    if not beyond:
+        return ran, len(ran) < planned, None
+    core = len(ran)
+    # The rest of the K: random starts, then a round around the incumbents of all.
+    more = int(starts) - core
+    hops = more // 4
+    for batch in (lambda: random_guesses(problem, more - hops, (seed, 4), defaults, tag=" beyond the default"),
+                  lambda: hop_guesses(problem, coarse, ran, seed, hops, defaults, exact=True, round_no=2 + defaults.rehop_rounds)):
+        batch = batch()
+        planned += len(batch)
+        if batch and time.monotonic() < deadline:
+            ran += [(g, o) for g, o in zip(batch, coarse.solve_guesses(batch, workers, deadline)) if o is not None]
+    return ran, len(ran) < planned, core
 
 
 def global_search(
@@ -382,17 +410,17 @@ def global_search(
     k0 = np.array(base_winding(problem))
     direct = candidate_guesses(problem, 1)[0]
     if screened is not None:
-        ran, exhausted = list(screened.outcomes), screened.budget_exhausted
+        ran, exhausted, core = list(screened.outcomes), screened.budget_exhausted, screened.core_starts
     else:
-        ran, exhausted = _screen(problem, coarse, starts, workers, time.monotonic() + budget_s, seed, defaults, rescue, direct)
+        ran, exhausted, core = _screen(problem, coarse, starts, workers, time.monotonic() + budget_s, seed, defaults, rescue, direct)
     converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
-    # The cheapest of each class and cost, then the best few (and any close one).
-    pool = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
-    chosen = []
-    if pool:
-        best = pool[0][1].f
-        chosen = [go for i, go in enumerate(pool) if i < defaults.refine or go[1].f <= best * (1 + defaults.refine_within) + 1e-12]
-        chosen = chosen[: 2 * defaults.refine]
+    chosen = _to_refine(converged, defaults)
+    if core is not None:
+        # K beyond the default's: what the default would refine is refined too,
+        # so that more starts lose none of its optima (the extra ones' cheap
+        # coarse optima would crowd it: --starts 500 lost free_duration_example's best)
+        own = _to_refine([(g, o) for g, o in ran[:core] if o.status in SUCCESS and math.isfinite(o.f)], defaults)
+        chosen += [go for go in own if not any(go[1] is other[1] for other in chosen)]
     # The local solve's own first guess too (about one local solve more): the
     # search is never worse than a local solve. Measured on the goal map
     # without it: 50 of 634 goals costlier than the local solve. It is
@@ -421,7 +449,7 @@ def global_search(
             )
         )
     good = [o for o in optima if o.status in SUCCESS and math.isfinite(o.cost)]
-    rest = [o for o in optima if o not in good]
+    rest = [o for o in optima if not any(o is g for g in good)]  # by identity: an Optimum holds arrays
     good = _distinct(good, key_cost=lambda o: o.cost, key_class=lambda o: o.winding, rel=defaults.distinct_rel)
     m = _mirror_used(problem, defaults)
     if m is not None:  # each optimum's mirror image, in classes relative to the base k0 as its own
@@ -439,4 +467,17 @@ def global_search(
         seed=seed,
         outcomes=ran,
         mirrored=m is not None,
+        core_starts=core,
     )
+
+
+def _to_refine(converged: list, defaults: SearchDefaults) -> list:
+    """The converged (guess, outcome) pairs to refine: the cheapest of each class
+    and cost, the best ``defaults.refine`` and any within ``defaults.refine_within``
+    of the best, at most twice ``defaults.refine``."""
+    pool = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=1e-4)
+    if not pool:
+        return []
+    best = pool[0][1].f
+    chosen = [go for i, go in enumerate(pool) if i < defaults.refine or go[1].f <= best * (1 + defaults.refine_within) + 1e-12]
+    return chosen[: 2 * defaults.refine]
