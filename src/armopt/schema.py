@@ -308,7 +308,7 @@ KEYS: tuple[Key, ...] = (
         "Also `--global` / `--local`. With `via` or `goals` always local (docs/phases.md).", "local",
         choices=SEARCH_MODES),
     Key("search.starts", "integer", "", "the search's own count", "Starts actually run, hops included (with `mode: "
-        "local`, the guesses tried). Also `--starts`.", 8, minimum=1, maximum=MAX_STARTS),
+        "local`, the guesses tried). A count of at least the most the default runs adds to its starts: docs/search.md. Also `--starts`.", 8, minimum=1, maximum=MAX_STARTS),
     Key("search.seed", "integer", "", "0", "Seed of the random starts. Also `--seed`.", 2, minimum=0, maximum=MAX_SEED),
     Key("search.budget_s", "number", "s", "30", "Wall-time budget of the screen; starts not begun by then do not run, "
         "and the report says so.", 10.0, minimum=0, exclusive=True, maximum=MAX_BUDGET_S),
