@@ -270,6 +270,10 @@ def test_k_beyond_the_defaults_count_runs_the_default_first_and_loses_none_of_it
         if o.status in SUCCESS:
             assert any(f.winding == o.winding and abs(f.cost - o.cost) <= 1e-6 * max(1.0, abs(o.cost)) for f in found), o
     assert plan.cost <= horizontal_global.cost * (1 + 1e-9)
+    from armopt.report import describe_plan
+
+    assert plan.search.to_dict()["default_starts"] == len(default) and horizontal_global.search.to_dict()["default_starts"] is None
+    assert f"{k} starts ran (the default's {len(default)}, then {k - len(default)} more)" in describe_plan(plan)
 
 
 def test_k_starts_on_a_free_window_run_exactly_k_and_the_late_ones_after_the_first_hops():

@@ -193,7 +193,7 @@ class SearchReport:
     #: was screened (each optimum's ``mirror_class`` names the other)
     mirrored: bool = False
     #: with K starts beyond the default's: how many of ``outcomes``, from the
-    #: first, are the default schedule's (None otherwise); not serialised
+    #: first, are the default schedule's (None otherwise)
     core_starts: int | None = field(default=None, repr=False)
 
     @property
@@ -208,6 +208,7 @@ class SearchReport:
             "reason": self.reason,
             "seed": self.seed,
             "starts": self.starts_run,
+            "default_starts": self.core_starts,
             "converged": self.converged,
             "distinct": self.distinct,
             "coarse_intervals": self.coarse_intervals,
