@@ -327,8 +327,8 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     ``direct``, by default), then the hops around its best optima, until ``deadline``
     [time.monotonic()]. ``rescue``: the same mesh on another solver, for the
     plain quintics that ``coarse`` did not converge. ``starts`` K at least
-    :func:`default_most`: the default schedule, then the rest of the K
-    (:func:`beyond_default`). Returns the (guess, outcome) pairs that ran,
+    :func:`default_most`: the default schedule, then the rest of the K (random
+    starts, then a round of hops around the incumbents). Returns the (guess, outcome) pairs that ran,
     whether the deadline cut some off, and how many of the pairs, from the
     first, are the default schedule's (None if K replaced it)."""
     structured, late_all = structured_and_late(problem, defaults)
@@ -377,7 +377,8 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     if not beyond:
         return ran, len(ran) < planned, None
     core = len(ran)
-    # The rest of the K: random starts, then a round around the incumbents of all.
+    # The rest of the K: random starts, then a round around the incumbents of all
+    # (each batch made once the one before it has run: the hops see the random finds).
     more = int(starts) - core
     hops = more // 4
     for batch in (lambda: random_guesses(problem, more - hops, (seed, 4), defaults, tag=" beyond the default"),
