@@ -276,6 +276,29 @@ def test_k_beyond_the_defaults_count_runs_the_default_first_and_loses_none_of_it
     assert f"{k} starts ran (the default's {len(default)}, then {k - len(default)} more)" in describe_plan(plan)
 
 
+def test_the_default_schedules_hop_rounds_are_not_exact_with_the_ipopt_rescue_too(horizontal, monkeypatch):
+    """The default's rounds take at most so many hops a parent (exact=False) and the
+    rounds past it, under a K beyond the default's, exactly their count; also where
+    fatrop's screen has its IPOPT rescue (a local name of the rescue once shadowed
+    the schedule's K and made the default's rounds exact)."""
+    calls = []
+    real = search.hop_guesses
+
+    def spy(*args, exact=True, round_no=1, **kwargs):
+        calls.append((round_no, exact))
+        return real(*args, exact=exact, round_no=round_no, **kwargs)
+
+    monkeypatch.setattr(search, "hop_guesses", spy)
+    d = searchspace.DEFAULTS
+    plan = solve(horizontal, seed=1)
+    assert plan.search.coarse_intervals and search.screen_solver(horizontal) == "fatrop"  # screened with the rescue
+    assert calls == [(r, False) for r in range(1, 2 + d.rehop_rounds)]
+    calls.clear()
+    structured, late = searchspace.structured_and_late(horizontal)
+    solve(horizontal, seed=1, starts=search.default_most(structured, late) + 8)
+    assert calls == [(r, False) for r in range(1, 2 + d.rehop_rounds)] + [(2 + d.rehop_rounds, True)]
+
+
 def test_k_starts_on_a_free_window_run_exactly_k_and_the_late_ones_after_the_first_hops():
     """With --starts K on a free window, K starts run, the late ones among them
     moved to the first round's hops (as by default), none twice."""

@@ -333,15 +333,15 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     first, are the default schedule's (None if K replaced it)."""
     structured, late_all = structured_and_late(problem, defaults)
     beyond = starts is not None and int(starts) >= default_most(structured, late_all, defaults)
-    own = None if beyond else starts  # the count this schedule is cut to (None: the default's)
-    rounds = hop_rounds(own, defaults)
-    guesses = _global_starts(problem, None if own is None else int(own) - sum(rounds), seed, defaults, structured, late_all)
-    if own is None and direct is not None and not any(_same_motion(g, direct) for g in guesses):
+    schedule_k = None if beyond else starts  # the count this schedule is cut to (None: the default's)
+    rounds = hop_rounds(schedule_k, defaults)
+    guesses = _global_starts(problem, None if schedule_k is None else int(schedule_k) - sum(rounds), seed, defaults, structured, late_all)
+    if schedule_k is None and direct is not None and not any(_same_motion(g, direct) for g in guesses):
         guesses.insert(0, direct)
     # The late starts (late_guesses) run with the first round's hops, once that
     # round's parents are chosen: by default added there; of K starts, those
     # among them moved there (the same order as by default).
-    if own is None:
+    if schedule_k is None:
         late = [g for g in late_all if not any(_same_motion(g, other) for other in guesses)]
     else:  # _global_starts put them right after the structured ones: cut out what of them the K took
         cut = min(len(guesses), len(structured) + len(late_all))
@@ -354,9 +354,9 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
         # class at the problem's duration (a free one's guess) that fatrop did
         # not converge get a second try (at every screened duration it cost
         # free_duration_example 0.44 s, 12% of its search).
-        own = _durations(problem, 1)[0]
+        own_duration = _durations(problem, 1)[0]
         again = [i for i, (g, o) in enumerate(zip(guesses, outcomes))
-                 if o is not None and o.status not in SUCCESS and _plain(g) and g.duration == own]
+                 if o is not None and o.status not in SUCCESS and _plain(g) and g.duration == own_duration]
         for i, o in zip(again, rescue.solve_guesses([guesses[i] for i in again], workers, deadline)):
             if o is not None and o.status in SUCCESS:
                 outcomes[i] = coarse.adopt(rescue, o, guesses[i])
@@ -366,7 +366,7 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     # the best of each of the cheapest classes (hop_guesses).
     hopped = 0
     for round_no, count in enumerate(rounds, start=1):
-        batch = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=own is not None, round_no=round_no)
+        batch = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=schedule_k is not None, round_no=round_no)
         if round_no == 1:
             batch += late
         hopped += len(batch)
