@@ -278,7 +278,7 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
         return []
     later = round_no > 1
     n_parents, per_parent = (defaults.rehop_from, defaults.rehops) if later else (defaults.hop_from, defaults.hops)
-    converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
+    converged = _converged(ran)
     by_class = defaults.class_round and defaults.rehop_rounds >= 2 and round_no == 1 + defaults.rehop_rounds
     # the cheapest of each class and cost; in the class round of each class (rel inf: every cost is within the cheapest's)
     parents = _distinct(converged, key_cost=lambda go: go[1].f, key_class=lambda go: go[0].turns, rel=math.inf if by_class else 1e-4)[:n_parents]
@@ -328,9 +328,10 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     [time.monotonic()]. ``rescue``: the same mesh on another solver, for the
     plain quintics that ``coarse`` did not converge. ``starts`` K at least
     :func:`default_most`: the default schedule, then the rest of the K (random
-    starts, then a round of hops around the incumbents). Returns the (guess, outcome) pairs that ran,
-    whether the deadline cut some off, and how many of the pairs, from the
-    first, are the default schedule's (None if K replaced it)."""
+    starts, then a round of hops around the incumbents). Returns the (guess,
+    outcome) pairs that ran, whether the deadline cut some off, and how many
+    of the pairs, from the first, are the default schedule's (None if K
+    replaced it)."""
     structured, late_all = structured_and_late(problem, defaults)
     beyond = starts is not None and int(starts) >= default_most(structured, late_all, defaults)
     schedule_k = None if beyond else starts  # the count this schedule is cut to (None: the default's)
@@ -361,32 +362,30 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
             if o is not None and o.status in SUCCESS:
                 outcomes[i] = coarse.adopt(rescue, o, guesses[i])
     ran = [(g, o) for g, o in zip(guesses, outcomes) if o is not None]
+
+    def screen(batch) -> int:
+        """Run ``batch`` while the budget lasts, its finished starts added to ``ran``; its size."""
+        if batch and time.monotonic() < deadline:
+            ran.extend((g, o) for g, o in zip(batch, coarse.solve_guesses(batch, workers, deadline)) if o is not None)
+        return len(batch)
+
     # Basin-hopping: perturb the best distinct coarse optima and screen again,
     # then the best few of all (the incumbents, hops' finds among them), then
     # the best of each of the cheapest classes (hop_guesses).
     hopped = 0
     for round_no, count in enumerate(rounds, start=1):
         batch = hop_guesses(problem, coarse, ran, seed, count, defaults, exact=schedule_k is not None, round_no=round_no)
-        if round_no == 1:
-            batch += late
-        hopped += len(batch)
-        if batch and time.monotonic() < deadline:
-            batch_outcomes = coarse.solve_guesses(batch, workers, deadline)
-            ran += [(g, o) for g, o in zip(batch, batch_outcomes) if o is not None]
+        hopped += screen(batch + late if round_no == 1 else batch)
     planned = len(guesses) + hopped
     if not beyond:
         return ran, len(ran) < planned, None
     core = len(ran)
     # The rest of the K: random starts, then a round around the incumbents of all
-    # (each batch made once the one before it has run: the hops see the random finds).
+    # (made once the random ones have run: the hops see their finds).
     more = int(starts) - core
     hops = more // 4
-    for batch in (lambda: random_guesses(problem, more - hops, (seed, 4), defaults, tag=" beyond the default"),
-                  lambda: hop_guesses(problem, coarse, ran, seed, hops, defaults, exact=True, round_no=2 + defaults.rehop_rounds)):
-        batch = batch()
-        planned += len(batch)
-        if batch and time.monotonic() < deadline:
-            ran += [(g, o) for g, o in zip(batch, coarse.solve_guesses(batch, workers, deadline)) if o is not None]
+    planned += screen(random_guesses(problem, more - hops, (seed, 4), defaults, tag=" beyond the default"))
+    planned += screen(hop_guesses(problem, coarse, ran, seed, hops, defaults, exact=True, round_no=2 + defaults.rehop_rounds))
     return ran, len(ran) < planned, core
 
 
@@ -415,14 +414,14 @@ def global_search(
         ran, exhausted, core = list(screened.outcomes), screened.budget_exhausted, screened.core_starts
     else:
         ran, exhausted, core = _screen(problem, coarse, starts, workers, time.monotonic() + budget_s, seed, defaults, rescue, direct)
-    converged = [(g, o) for g, o in ran if o.status in SUCCESS and math.isfinite(o.f)]
+    converged = _converged(ran)
     chosen = _to_refine(converged, defaults)
     if core is not None:
         # K beyond the default's: what the default would refine is refined too,
         # so that more starts lose none of its optima (the extra ones' cheap
         # coarse optima would crowd it: --starts 500 lost free_duration_example's best)
-        own = _to_refine([(g, o) for g, o in ran[:core] if o.status in SUCCESS and math.isfinite(o.f)], defaults)
-        chosen += [go for go in own if not any(go[1] is other[1] for other in chosen)]
+        default_chosen = _to_refine(_converged(ran[:core]), defaults)
+        chosen += [go for go in default_chosen if not any(go is other for other in chosen)]
     # The local solve's own first guess too (about one local solve more): the
     # search is never worse than a local solve. Measured on the goal map
     # without it: 50 of 634 goals costlier than the local solve. It is
@@ -471,6 +470,11 @@ def global_search(
         mirrored=m is not None,
         core_starts=core,
     )
+
+
+def _converged(pairs: list) -> list:
+    """The (guess, outcome) pairs (the same tuples) whose coarse solve converged to a finite cost."""
+    return [go for go in pairs if go[1].status in SUCCESS and math.isfinite(go[1].f)]
 
 
 def _to_refine(converged: list, defaults: SearchDefaults) -> list:
