@@ -204,6 +204,38 @@ def test_the_elbow_range_excludes_classes_and_holds_densely():
     assert theta.min() >= 0.1 - 1e-6 and theta.max() <= 3.0 + 1e-6
 
 
+def test_guess_costs_are_the_effort_of_following_each_guess_by_inverse_dynamics_batched_or_not():
+    """A start's cost to follow (searchspace.guess_costs, which ranks and prunes
+    the starts) is the weighted effort of the torques that drive the arm along
+    it, plus the time price of a free duration: checked against the inverse
+    dynamics of armopt.dynamics.inverse_dynamics (mass matrix, bias and gravity
+    assembled apart) on a fine grid. Batched, each guess's cost is the same
+    number as alone, so the order of the starts does not depend on the batch."""
+    import scipy.integrate
+
+    from armopt import dynamics
+    from armopt.searchspace import guess_costs, guess_motion
+
+    problem = make_problem(duration={"free": True, "guess": 1.0, "min": 0.3, "max": 4.0}, cost={"time": 5.0})
+    structured, late = searchspace.structured_and_late(problem)
+    guesses = structured[:4] + late[:2] + searchspace.random_guesses(problem, 3, 7)
+    costs = guess_costs(problem, guesses)
+    assert costs == [guess_costs(problem, [g])[0] for g in guesses]  # bit for bit
+    assert costs == [guess_costs(problem, guesses[::-1])[::-1][i] for i in range(len(guesses))]
+    arm = problem.arm
+    fine = guess_costs(problem, guesses, samples=1001)
+    for guess, cost, exact in zip(guesses, costs, fine):
+        t = np.linspace(0.0, guess.duration, 1001)
+        q, qd, qdd = guess_motion(problem, guess, t)
+        u = np.array([np.asarray(dynamics.inverse_dynamics(a, b, c, arm.parameters)).ravel() for a, b, c in zip(q, qd, qdd)])
+        tau = np.linalg.solve(arm.actuation_matrix, u.T).T
+        effort = scipy.integrate.simpson(np.sum(tau**2, axis=1), x=t)
+        expected = problem.cost.effort * effort + problem.cost.time * guess.duration
+        assert exact == pytest.approx(expected, rel=1e-9)  # the same rule on the same fine grid
+        assert cost == pytest.approx(expected, rel=1e-3)  # the 41 samples the search takes
+    assert len(set(costs)) == len(costs)  # distinct starts, distinct costs: no column mixed up
+
+
 def test_a_class_pruned_by_its_guess_cost_keeps_its_straight_start_and_can_hold_the_best_plan():
     # A goal of the goal map where the cost to follow the guesses misranks the
     # classes: class (-1, -2)'s straight guess follows at over 10 times the

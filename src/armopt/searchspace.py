@@ -165,7 +165,9 @@ MODES = ("global", "local")
 
 # ---------------------------------------------------------------------- guesses
 def _winding(winding) -> np.ndarray:
-    return np.broadcast_to(np.asarray(winding, dtype=float), (2,))
+    """A class's whole turns per joint, (a, b), as floats (an int: the same for both)."""
+    w = np.asarray(winding, dtype=float)
+    return np.array([w, w]) if w.ndim == 0 else np.array(w).reshape(2)
 
 
 def goal_state(problem: Problem, winding) -> np.ndarray:
@@ -434,15 +436,29 @@ def guess_motion(problem: Problem, guess: Guess, t: np.ndarray):
 def guess_cost(problem: Problem, guess: Guess, samples: int = 41) -> float:
     """The cost of following the guess exactly (torques by inverse dynamics,
     Simpson's rule): an upper bound on its class's optimum where it meets the limits."""
-    t = np.linspace(0.0, guess.duration, samples)
-    q, qd, qdd = guess_motion(problem, guess, t)
+    return guess_costs(problem, [guess], samples)[0]
+
+
+def guess_costs(problem: Problem, guesses: list[Guess], samples: int = 41) -> list[float]:
+    """:func:`guess_cost` of each guess, the inverse dynamics of all in one call
+    (each column on its own: the same numbers as one call a guess). A call a
+    guess cost 0.24 ms, most of the time the parent spent making a search's
+    starts while the workers waited: heavy_torque_free 243 -> 131 ms, the 16
+    problems of bench/global 2.24 -> 1.21 s, the same starts in the same order."""
+    if not guesses:
+        return []
     arm = problem.arm
+    motions = [guess_motion(problem, guess, np.linspace(0.0, guess.duration, samples)) for guess in guesses]
+    q, qd, qdd = (np.concatenate([motion[i] for motion in motions]) for i in range(3))
     u = np.asarray(dynamics.generalized_forces(q.T, qd.T, qdd.T, arm.parameters)).T
-    tau = np.linalg.solve(arm.actuation_matrix, u.T).T
     weights = np.ones(samples)
     weights[1:-1:2], weights[2:-1:2] = 4, 2
-    effort = float(np.sum(weights * np.sum(tau**2, axis=1)) * guess.duration / (3 * (samples - 1)))
-    return problem.cost.effort * effort + (problem.cost.time * guess.duration if problem.duration.free else 0.0)
+    costs = []
+    for i, guess in enumerate(guesses):
+        tau = np.linalg.solve(arm.actuation_matrix, u[i * samples : (i + 1) * samples].T).T
+        effort = float(np.sum(weights * np.sum(tau**2, axis=1)) * guess.duration / (3 * (samples - 1)))
+        costs.append(problem.cost.effort * effort + (problem.cost.time * guess.duration if problem.duration.free else 0.0))
+    return costs
 
 
 def _ee_path(problem: Problem, guess: Guess, samples: int = 60) -> np.ndarray:
@@ -594,19 +610,26 @@ def _class_shapes(problem: Problem, duration: float, winding, shape: str, defaul
     return guesses
 
 
-def _classes_worth_trying(problem: Problem, classes, durations, defaults: SearchDefaults) -> list:
+def _classes_worth_trying(problem: Problem, classes, durations, defaults: SearchDefaults, costs: dict | None = None) -> list:
     """The classes whose cheapest start (any shape, any screened duration) costs
     at most ``defaults.class_prune`` times the cheapest class's to follow (guess
     costs bound their optima from above at 2x to 7x, measured). Over every
     duration: on the issue's example the best class costs 14x the cheapest to
-    follow at the guessed 1 s, and is the cheapest at 3.9 s."""
+    follow at the guessed 1 s, and is the cheapest at 3.9 s. ``costs``: guess
+    costs already known (:func:`_costs_of`), added to."""
     m = _mirror_used(problem, defaults)
-    cost = {
-        w: min(guess_cost(problem, g) for shape in SHAPES for d in durations for g in _class_shapes(problem, d, w, shape, defaults, m))
-        for w in classes
-    }
+    starts = {w: [g for shape in SHAPES for d in durations for g in _class_shapes(problem, d, w, shape, defaults, m)] for w in classes}
+    costs = _costs_of(problem, [g for gs in starts.values() for g in gs], {} if costs is None else costs)
+    cost = {w: min(costs[g] for g in gs) for w, gs in starts.items()}
     best = min(cost.values())
     return [w for w in classes if cost[w] <= defaults.class_prune * best]
+
+
+def _costs_of(problem: Problem, guesses: list[Guess], costs: dict) -> dict:
+    """``costs`` (guess -> :func:`guess_cost`) with those of ``guesses`` added, in one call."""
+    missing = list(dict.fromkeys(g for g in guesses if g not in costs))
+    costs.update(zip(missing, guess_costs(problem, missing)))
+    return costs
 
 
 def structured_guesses(problem: Problem, defaults: SearchDefaults = DEFAULTS) -> list[Guess]:
@@ -634,7 +657,8 @@ def structured_and_late(problem: Problem, defaults: SearchDefaults = DEFAULTS) -
     took 0.39 s, most of it making the structured ones again."""
     durations = _durations(problem, defaults.durations, defaults.short_end)
     screened = screened_classes(problem, defaults)
-    classes = _classes_worth_trying(problem, screened, durations, defaults)
+    costs: dict = {}  # guess -> its cost to follow, each computed once
+    classes = _classes_worth_trying(problem, screened, durations, defaults, costs)
     m = _mirror_used(problem, defaults)
     guesses: list[Guess] = []
     for shape in SHAPES:
@@ -655,7 +679,8 @@ def structured_and_late(problem: Problem, defaults: SearchDefaults = DEFAULTS) -
                         if not any(_same_motion(guess, other) for other in guesses):
                             guesses.append(guess)
     head = [g for g in guesses if g.label.endswith("straight")]
-    rest = sorted((g for g in guesses if not g.label.endswith("straight")), key=lambda g: guess_cost(problem, g))
+    rest = [g for g in guesses if not g.label.endswith("straight")]
+    rest = sorted(rest, key=_costs_of(problem, rest, costs).__getitem__)
     # A class pruned by its guesses' cost keeps its straight start, last: the
     # cost to follow a guess ranks classes loosely, and a class that no start
     # tries is left to the random ones. Measured on the goal map, goal (-1, 1.2)
@@ -668,7 +693,7 @@ def structured_and_late(problem: Problem, defaults: SearchDefaults = DEFAULTS) -
     late = [g for shape in defaults.late_shapes for duration in durations[1:] for winding in classes
             for g in _class_shapes(problem, duration, winding, shape, defaults, m)]
     late = [g for g in late if not any(_same_motion(g, other) for other in structured)]
-    return structured, sorted(late, key=lambda g: guess_cost(problem, g))
+    return structured, sorted(late, key=_costs_of(problem, late, costs).__getitem__)
 
 
 def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: SearchDefaults = DEFAULTS, tag: str = "") -> list[Guess]:
