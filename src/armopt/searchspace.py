@@ -167,7 +167,9 @@ MODES = ("global", "local")
 def _winding(winding) -> np.ndarray:
     """A class's whole turns per joint, (a, b), as floats (an int: the same for both)."""
     w = np.asarray(winding, dtype=float)
-    return np.array([w, w]) if w.ndim == 0 else np.array(w).reshape(2)
+    if w.ndim == 0:
+        return np.array([w, w])
+    return w.copy() if w.shape == (2,) else np.broadcast_to(w, (2,)).copy()  # np.broadcast_to alone: 16 us a call
 
 
 def goal_state(problem: Problem, winding) -> np.ndarray:
