@@ -141,7 +141,10 @@ class SearchDefaults:
     #: 96 against 84 (serial_free_velocity's best is in class (-1, -2), behind
     #: incumbents of (-1, -1) at two seeds), in the same time
     class_round: bool = True
-    #: spread of a hop's bump and wave [rad], and of its log-duration
+    #: spread of a hop's bump and wave [rad], and of its log-duration.
+    #: Measured at 78e9a39 on bench/global, seeds 0 to 2: 1.0 reached the best
+    #: known in 39 of 48 searches against 42 (the brute-force best in 46 against
+    #: 48) in 11% less time (median 4.60 s against 5.19 s); 2.0 in 38, in 7% more
     hop_spread: float = 1.5
     hop_duration_spread: float = 0.25
     #: wall-time budget of a search [s] when the problem gives none
