@@ -145,7 +145,7 @@ class SearchDefaults:
     #: Measured at 78e9a39 on bench/global, seeds 0 to 2: 1.0 reached the best
     #: known in 39 of 48 searches against 42 (the brute-force best in 46 against
     #: 48) in 11% less time (median 4.60 s against 5.19 s); 2.0 in 38, in 7% more.
-    #: A log-duration spread of 0.15 reached 41, 0.4 reached 39 (the same hour)
+    #: A log-duration spread of 0.15 reached 40 (and a refined-mesh artefact), 0.4 reached 39
     hop_spread: float = 1.5
     hop_duration_spread: float = 0.25
     #: wall-time budget of a search [s] when the problem gives none
