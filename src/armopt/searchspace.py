@@ -118,7 +118,10 @@ class SearchDefaults:
     pruned_straight: bool = True
     #: seeded random starts added to the structured ones
     random_starts: int = 16
-    #: spread of the random bumps [rad]
+    #: spread of the random bumps [rad]. Measured at 60116db on bench/global: 1.0
+    #: reached the best known in 42 of 48 searches at seeds 0 to 2 (as 2.0 does;
+    #: swingup_serial_free's 16.90 at seed 1 among them) but 36 at seeds 3 to 5
+    #: against 40, and the brute-force best in 88 of 96 against 94; 3.0, 39 at seeds 0 to 2
     random_spread: float = 2.0
     #: basin-hopping: the best few distinct coarse optima, each perturbed this
     #: many times (seeded) and screened again. Measured at 6a2b807 over
