@@ -47,7 +47,7 @@ from .searchspace import (
     _winding,
     base_winding,
     candidate_guesses,
-    guess_cost,
+    guess_costs,
     random_guesses,
     screened_classes,
     structured_and_late,
@@ -111,16 +111,15 @@ def has_alternatives(problem: Problem) -> str | None:
         # follows at over 8 times the direct reach's cost, yet its optimum is
         # 105.07 against 110.99; only the search finds it.
         return "the elbow may wind (a class with a net elbow turn)"
-    direct = guess_cost(problem, Guess("direct", duration, k0))
     # A mirror twin's guesses are its class's mirror images, at the same cost: judged there.
     m = _mirror_used(problem, DEFAULTS)
-    for winding in screened_classes(problem):
-        for shape in SHAPES:
-            for guess in _class_shapes(problem, duration, winding, shape, DEFAULTS, m):
-                if winding == k0 and _plain(guess):
-                    continue  # the direct reach itself
-                if guess_cost(problem, guess) < COMPETITIVE * direct:
-                    return f"class {winding[0] - k0[0]:+d},{winding[1] - k0[1]:+d} {shape} is competitive"
+    rivals = [(winding, shape, guess) for winding in screened_classes(problem) for shape in SHAPES
+              for guess in _class_shapes(problem, duration, winding, shape, DEFAULTS, m)
+              if not (winding == k0 and _plain(guess))]  # not the direct reach itself
+    direct, *costs = guess_costs(problem, [Guess("direct", duration, k0)] + [guess for _, _, guess in rivals])
+    for (winding, shape, _), cost in zip(rivals, costs):
+        if cost < COMPETITIVE * direct:
+            return f"class {winding[0] - k0[0]:+d},{winding[1] - k0[1]:+d} {shape} is competitive"
     return None
 
 
