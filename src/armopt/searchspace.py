@@ -442,18 +442,14 @@ def guess_motion(problem: Problem, guess: Guess, t: np.ndarray):
     return q, qd, qdd
 
 
-def guess_cost(problem: Problem, guess: Guess, samples: int = 41) -> float:
-    """The cost of following the guess exactly (torques by inverse dynamics,
-    Simpson's rule): an upper bound on its class's optimum where it meets the limits."""
-    return guess_costs(problem, [guess], samples)[0]
-
-
 def guess_costs(problem: Problem, guesses: list[Guess], samples: int = 41) -> list[float]:
-    """:func:`guess_cost` of each guess, the inverse dynamics of all in one call
-    (each column on its own: the same numbers as one call a guess). A call a
-    guess cost 0.24 ms, most of the time the parent spent making a search's
-    starts while the workers waited: heavy_torque_free 243 -> 131 ms, the 16
-    problems of bench/global 2.24 -> 1.21 s, the same starts in the same order."""
+    """The cost of following each guess exactly (torques by inverse dynamics,
+    Simpson's rule): an upper bound on its class's optimum where it meets the
+    limits. The inverse dynamics of all in one call (each column on its own:
+    the same numbers as one call a guess). A call a guess cost 0.24 ms, most of
+    the time the parent spent making a search's starts while the workers
+    waited: heavy_torque_free 243 -> 131 ms, the 16 problems of bench/global
+    2.24 -> 1.21 s, the same starts in the same order."""
     if not guesses:
         return []
     arm = problem.arm
@@ -635,7 +631,7 @@ def _classes_worth_trying(problem: Problem, classes, durations, defaults: Search
 
 
 def _costs_of(problem: Problem, guesses: list[Guess], costs: dict) -> dict:
-    """``costs`` (guess -> :func:`guess_cost`) with those of ``guesses`` added, in one call."""
+    """``costs`` (guess -> its cost, :func:`guess_costs`) with those of ``guesses`` added, in one call."""
     missing = list(dict.fromkeys(g for g in guesses if g not in costs))
     costs.update(zip(missing, guess_costs(problem, missing)))
     return costs
