@@ -308,6 +308,26 @@ def test_k_beyond_the_defaults_count_runs_the_default_first_and_loses_none_of_it
     assert f"{k} starts ran (the default's {len(default)}, then {k - len(default)} more)" in describe_plan(plan)
 
 
+def test_k_of_the_count_the_default_ran_is_the_default_schedule_not_a_cut_of_it(horizontal, horizontal_global):
+    """The count a default search reports (163 on problems/horizontal.yaml: its
+    local solve's guess is one of the structured starts) is the threshold at
+    which a K keeps the default's schedule: --starts 163 runs those 163 starts,
+    and 162 cuts the schedule (fewer hops, the K's own order)."""
+    structured, late = searchspace.structured_and_late(horizontal)
+    direct = searchspace.candidate_guesses(horizontal, 1)[0]
+    ran = horizontal_global.search.starts_run
+    assert search.default_most(structured, late, direct=direct) == ran == search.default_most(structured, late) - 1
+    default = [g.label for g, _ in horizontal_global.search.outcomes]
+    same = solve(horizontal, starts=ran, seed=horizontal_global.search.seed)
+    assert same.search.core_starts == ran and [g.label for g, _ in same.search.outcomes] == default
+    assert abs(same.cost - horizontal_global.cost) <= 1e-9 * horizontal_global.cost
+    from armopt.report import describe_plan
+
+    assert f"{ran} starts ran (the default's schedule)" in describe_plan(same)
+    cut = solve(horizontal, starts=ran - 1, seed=horizontal_global.search.seed)
+    assert cut.search.core_starts is None and cut.search.starts_run == ran - 1
+
+
 def test_the_default_schedules_hop_rounds_are_not_exact_with_the_ipopt_rescue_too(horizontal, monkeypatch):
     """The default's rounds take at most so many hops a parent (exact=False) and the
     rounds past it, under a K beyond the default's, exactly their count; also where

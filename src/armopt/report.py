@@ -62,7 +62,9 @@ def describe_plan(plan, folder=None) -> str:
     if report is not None and report.mode == "global" and report.optima:
         lines.append(
             f"  global search: {report.starts_run} starts ran"
-            + (f" (the default's {report.core_starts}, then {report.starts_run - report.core_starts} more)" if report.core_starts is not None else "")
+            + (f" (the default's {report.core_starts}, then {report.starts_run - report.core_starts} more)"
+               if report.core_starts is not None and report.starts_run > report.core_starts else
+               " (the default's schedule)" if report.core_starts is not None else "")
             + f" on a {report.coarse_intervals}-interval mesh, {report.converged} converged, "
             f"{report.distinct} distinct optima refined"
             + (f" ({len(report.optima) - report.distinct} refinements failed)" if len(report.optima) > report.distinct else "")

@@ -313,11 +313,21 @@ def _class_text(problem: Problem, winding) -> str:
 
 
 
-def default_most(structured: list, late: list, defaults: SearchDefaults = DEFAULTS) -> int:
+def default_most(structured: list, late: list, defaults: SearchDefaults = DEFAULTS, direct: Guess | None = None) -> int:
     """The most starts the default schedule runs, given its structured and late
     starts: the local solve's guess, the structured, random and late ones, and
-    every hop of the full rounds (fewer where a round has fewer parents)."""
-    return 1 + len(structured) + defaults.random_starts + len(late) + sum(_full_rounds(defaults))
+    every hop of the full rounds (fewer where a round has fewer parents).
+    ``direct``: the local solve's guess, if known; it and the late starts that
+    are the same motion as one before them run once (problems/horizontal.yaml:
+    163, not 164), so a K of the count the report gives adds to the default's."""
+    first = list(structured)
+    if direct is not None and any(_same_motion(g, direct) for g in structured):
+        n_direct = 0
+    else:
+        n_direct = 1
+        first += [] if direct is None else [direct]
+    n_late = sum(not any(_same_motion(g, other) for other in first) for g in late)
+    return n_direct + len(structured) + defaults.random_starts + n_late + sum(_full_rounds(defaults))
 
 
 def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadline: float, seed: int, defaults: SearchDefaults,
@@ -332,7 +342,7 @@ def _screen(problem: Problem, coarse: LocalSolver, starts, workers: int, deadlin
     of the pairs, from the first, are the default schedule's (None if K
     replaced it)."""
     structured, late_all = structured_and_late(problem, defaults)
-    beyond = starts is not None and int(starts) >= default_most(structured, late_all, defaults)
+    beyond = starts is not None and int(starts) >= default_most(structured, late_all, defaults, direct)
     schedule_k = None if beyond else starts  # the count this schedule is cut to (None: the default's)
     rounds = hop_rounds(schedule_k, defaults)
     guesses = _global_starts(problem, None if schedule_k is None else int(schedule_k) - sum(rounds), seed, defaults, structured, late_all)
