@@ -472,7 +472,8 @@ def _cmd_init(args) -> int:
 def _add_search_options(parser, batch: bool = False):
     parser.add_argument(
         "--starts", type=_whole(1, MAX_STARTS), metavar="K",
-        help="starts the search runs (exactly K; default: its own count, see docs/search.md); "
+        help="starts the search runs (exactly K; default: its own count, see docs/search.md; a K at least the "
+        "count a default search reports runs the default's starts first, then more); "
         "with --local, the guesses to try, in turn: the base class, one turn of both joints the other way, "
         "other durations of a free window, obstacle bumps (default 1; 6 with a free duration or obstacles)",
     )
@@ -529,7 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--payload", type=_within(0.0, MASS_RANGE[1]), nargs=2, default=[0.0, 0.0], metavar=("MASS", "INERTIA"),
                        help="a load at the tip: [kg], [kg m^2 about its centre] (default none)")
     model.add_argument("--point", type=_within(-1e4, 1e4, " m"), nargs=2, default=[1.2, -0.6], metavar=("X", "Y"), help="the end-effector point [m] (default 1.2 -0.6)")
-    model.add_argument("--elbow", choices=["positive", "negative"], default="positive", help="IK branch, the sign of q2 - q1 (default positive)")
+    model.add_argument("--elbow", choices=["positive", "negative"], default="positive", help="IK branch: the sign of sin(q2 - q1), the elbow angle (default positive)")
     model.set_defaults(func=_cmd_model)
 
     solve = commands.add_parser("solve", help="plan each problem and write summary.json, trajectory.csv, figures")

@@ -124,7 +124,9 @@ KEYS: tuple[Key, ...] = (
                 "instead of `xy`.", [0.3, 1.2], context=((f"{which}.xy", None), (f"{which}.elbow", None)),
                 minimum=-MAX_ENDPOINT_ANGLE, maximum=MAX_ENDPOINT_ANGLE),
             Key(f"{which}.elbow", "choice", "", "positive",
-                "IK branch, the sign of q2 - q1 (with `xy` only).", "negative", choices=ELBOWS),
+                "IK branch: `positive` puts the elbow angle q2 - q1 in [0, pi], `negative` in [-pi, 0], modulo 2 pi "
+                "(the plan may end whole turns away, its winding class: the sign of sin(q2 - q1) holds). With `xy` only.",
+                "negative", choices=ELBOWS),
             Key(f"{which}.velocity", "pair", "rad/s", "[0, 0]", "Absolute angular velocities (qd1, qd2).", [0.1, 0.0],
                 minimum=-MAX_SPEED, maximum=MAX_SPEED),
             Key(f"{which}.hold", "boolean", "", "false", "At rest with zero acceleration here, so the torque is the "
@@ -183,7 +185,7 @@ KEYS: tuple[Key, ...] = (
         context=SEQUENCE),
     Key("goals[].xy", "pair", "m", None, "The goal point (x, y), solved by inverse kinematics.", [0.8, 0.9],
         context=SEQUENCE),
-    Key("goals[].elbow", "choice", "", "positive", "IK branch, the sign of q2 - q1.", "negative", choices=ELBOWS,
+    Key("goals[].elbow", "choice", "", "positive", "IK branch, as `goal.elbow`: the sign of sin(q2 - q1).", "negative", choices=ELBOWS,
         context=SEQUENCE),
     Key("goals[].hold", "boolean", "", "false (true with a dwell)", "Arrive with zero acceleration: the torque is the "
         "holding torque G(q) on both sides; the ramp to it is steep unless `limits.torque_rate` bounds it (docs/accuracy.md).", True, context=SEQUENCE),
@@ -308,10 +310,11 @@ KEYS: tuple[Key, ...] = (
         "Also `--global` / `--local`. With `via` or `goals` always local (docs/phases.md).", "local",
         choices=SEARCH_MODES),
     Key("search.starts", "integer", "", "the search's own count", "Starts actually run, hops included (with `mode: "
-        "local`, the guesses tried). A count of at least the most the default runs adds to its starts: docs/search.md. Also `--starts`.", 8, minimum=1, maximum=MAX_STARTS),
+        "local`, the guesses tried). A count of at least the count a default search reports adds to the default's starts instead of cutting them: docs/search.md. Also `--starts`.", 8, minimum=1, maximum=MAX_STARTS),
     Key("search.seed", "integer", "", "0", "Seed of the random starts. Also `--seed`.", 2, minimum=0, maximum=MAX_SEED),
     Key("search.budget_s", "number", "s", "30", "Wall-time budget of the screen; starts not begun by then do not run, "
-        "and the report says so.", 10.0, minimum=0, exclusive=True, maximum=MAX_BUDGET_S),
+        "and the report says so. The polish and the mesh refinement of its best optima come after it, so a search "
+        "can take longer.", 10.0, minimum=0, exclusive=True, maximum=MAX_BUDGET_S),
 )
 
 BY_PATH = {key.path: key for key in KEYS}
@@ -522,7 +525,7 @@ arm:
   # payload: {{mass: 0.5, inertia: 0.0}}  # a load at the tip [kg], [kg m^2 about its centre]
 start:
   xy: [1.2, -0.6]          # end-effector point [m], solved by inverse kinematics ...
-  elbow: positive          # positive | negative: the sign of q2 - q1
+  elbow: positive          # positive | negative: the sign of sin(q2 - q1), the IK branch
   # q: [-1.3, 0.37]        # ... or the absolute link angles [rad] instead of xy and elbow
   # velocity: [0.0, 0.0]   # [rad/s]; default: at rest
 goal:
@@ -552,7 +555,7 @@ transcription:
   intervals: 50            # mesh intervals N
 # search:                  # how hard to look for the best local optimum
 #   mode: global           # global (default) | local
-#   budget_s: 30           # wall-time budget [s]
+#   budget_s: 30           # the screen's wall-time budget [s]; the refinement comes after it
 tracking:                  # used by `armopt track`
   rate_hz: 1000            # control loop rate [Hz]
   # engine: builtin        # builtin | mujoco (pip install 'armopt[mujoco]')
