@@ -246,6 +246,22 @@ def test_an_elbow_cut_between_the_collocation_points_is_a_violation():
     assert any(w.startswith("elbow limit violated between the nodes") for w in plan.warnings)
     # ... but not at the nodes, where the NLP bounds it.
     assert (plan.q[:, 1] - plan.q[:, 0]).max() <= 2.0 + 1e-8
+    # The report line names the limit over its threshold, not "held".
+    from armopt.report import describe_plan
+
+    line = next(l for l in describe_plan(plan).splitlines() if "worst excess over a limit" in l)
+    assert f"over the threshold: elbow (threshold {plan.audit.thresholds['elbow']:.3g} rad)" in line and "held" not in line
+
+
+def test_an_excess_within_its_threshold_is_reported_as_held():
+    """The dense check finds a velocity limit's round-off excess (below the
+    solver's tolerance, 1e-6 of the limit): reported, and said to hold."""
+    plan = solve(make_problem(limits={"velocity": [6.0, 5.0]}))
+    assert plan.success and plan.audit.violations["velocity"] <= plan.audit.thresholds["velocity"]
+    from armopt.report import describe_plan
+
+    line = next(l for l in describe_plan(plan).splitlines() if "worst excess over a limit" in l)
+    assert line.endswith("(each within its threshold: held)") and "velocity" in line
 
 
 def test_refinement_keeps_the_elbow_within_its_limit_between_the_points():

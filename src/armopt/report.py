@@ -95,11 +95,14 @@ def describe_plan(plan, folder=None) -> str:
         from .audit import UNITS
 
         worst = ", ".join(f"{k} {_g(v, 3)} {UNITS[k]}" for k, v in audit.violations.items()) or "no limits"
+        if audit.violations:  # an excess within its threshold (audit.thresholds: the solver's tolerance) is held
+            worst += (" (each within its threshold: held)" if not audit.violated
+                      else "; over the threshold: " + ", ".join(f"{k} (threshold {_g(audit.thresholds[k], 3)} {UNITS[k]})" for k in audit.violated))
         verdict = "meets" if audit.accurate else "MISSES"
         lines.append(
             f"  audit: local error {_g(audit.local_error, 3)} rad {verdict} the tolerance {_g(audit.tolerance, 3)} rad; "
             f"open-loop replay error at goal {_g(audit.replay_error, 3)} rad; "
-            f"violation between the nodes (0 = none): {worst}"
+            f"worst excess over a limit between the nodes: {worst}"
         )
         if audit.contact is not None:
             lines.append(f"  smallest clearance from the obstacles: {audit.contact.describe()}")
