@@ -242,7 +242,7 @@ KEYS: tuple[Key, ...] = (
         context=(("transcription.method", "hermite-simpson"),)),
     Key("transcription.jit", "boolean-or-auto", "", "auto", "Compile the NLP's derivatives to C with `$CC` (default "
         "gcc), solves about 20% faster: once per machine, 0.2 to 0.3 s for each kind of stage, kept in the cache folder (`$ARMOPT_CACHE_DIR`, "
-        "default `~/.cache/armopt`; `off` turns it off). `auto`: where there is a compiler and a cache folder it can write; "
+        "else `$XDG_CACHE_HOME/armopt`, else `~/.cache/armopt`; `off` turns it off). `auto`: where there is a compiler and a cache folder it can write; "
         "`true`: always (an error without a compiler; also `--jit`); `false`: never.", False),
     Key("transcription.tolerance", "number", "rad", "1e-5", "Local state error allowed per interval: the plan's "
         "own torques integrated over each interval against its polynomial (docs/accuracy.md). The mesh is refined "
