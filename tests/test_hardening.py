@@ -869,3 +869,16 @@ def test_low_a_300_character_name_is_refused_before_the_solve(tmp_path):
 def test_low_a_run_batch_with_bad_jobs_says_so(tmp_path):
     with pytest.raises(BatchError, match="jobs: expected a whole number >= 1, got 0"):
         run_batch([tmp_path], tmp_path / "out", jobs=0, progress=False)
+
+
+@pytest.mark.parametrize("duration, start, ok", [(1.0, 1.49, True), (1.0, 1.5, False), ({"free": True, "min": 0.5, "max": 2.0}, 2.4, True),
+                                                 ({"free": True, "min": 0.5, "max": 2.0}, 2.5, False)])
+def test_a_push_after_every_replay_has_ended_is_an_input_error(duration, start, ok):
+    """A disturbance that starts at or after the replay's end (the longest
+    duration + settle, 0.5 s) would never be applied: one line naming the key."""
+    data = {**BASE, "duration": duration, "tracking": {"disturbance": {"force": [1.0, 0.0], "start": start, "duration": 0.1}}}
+    if ok:
+        assert parse_problem(data, source="p").tracking.disturbance.start == start
+        return
+    with pytest.raises(ProblemError, match=r"^p: tracking.disturbance.start: .* is at or after the replay's end .*never be applied$"):
+        parse_problem(data, source="p")

@@ -916,7 +916,24 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     _check_phases(problem)
     if tracking is not None:
         check_tracking_size(problem)
+        _check_disturbance(problem)
     return problem
+
+
+def _check_disturbance(problem: Problem) -> None:
+    """Refuse a push that would start after every replay has ended (the longest
+    duration + settle): it would never be applied, and the run would not say so."""
+    spec = problem.tracking
+    push = spec.disturbance if spec is not None else None
+    if push is None:
+        return
+    end = _longest(problem) + spec.settle
+    if push.start >= end:
+        longest = "the window's longest duration" if problem.duration.free else "duration"
+        raise ProblemError(
+            f"{problem.source}: tracking.disturbance.start: {push.start:g} s is at or after the replay's end "
+            f"({longest} {_longest(problem):g} s + settle {spec.settle:g} s = {end:g} s): the push would never be applied"
+        )
 
 
 def folder_name(text: str) -> str:

@@ -292,7 +292,7 @@ KEYS: tuple[Key, ...] = (
     Key("tracking.disturbance", "mapping", description="An end-effector force pulse."),
     Key("tracking.disturbance.force", "pair", "N", None, "Force (Fx, Fy) during the pulse.", [5.0, 0.0],
         minimum=-MAX_FORCE, maximum=MAX_FORCE),
-    Key("tracking.disturbance.start", "number", "s", None, "When the pulse starts.", 0.4, minimum=0, maximum=MAX_TRACKED),
+    Key("tracking.disturbance.start", "number", "s", None, "When the pulse starts: before the replay ends (the duration, a free window's longest, plus `tracking.settle`), else an error.", 0.4, minimum=0, maximum=MAX_TRACKED),
     Key("tracking.disturbance.duration", "number", "s", None, "How long it lasts.", 0.05, minimum=0, exclusive=True, maximum=MAX_TRACKED),
     Key("tracking.settle", "number", "s", "0.5", "Time simulated after the plan ends, holding the goal.", 1.0,
         minimum=0, maximum=MAX_SETTLE),
