@@ -223,9 +223,54 @@ def test_the_magnified_view_shows_each_controllers_error_scaled(outputs):
     scale = float(title.split("x")[1].split(":")[0])
     assert scale > 10  # millimetre errors on a 2 m workspace
     for i, r in enumerate(results):
-        line = [l for l in fig.axes[1].get_lines() if l.get_label().startswith("max ")][i]
+        line = [l for l in fig.axes[1].get_lines() if l.get_label().startswith(f"{r.label}: max ")][0]
         deviation = np.hypot(*(line.get_xydata() - r.desired_xy[np.isfinite(r.actual_xy).all(axis=1)]).T)
         assert deviation.max() == pytest.approx(scale * r.max_error_m, rel=1e-9)
+
+
+def test_the_paths_legends_sit_below_the_panels_and_one_panel_when_nothing_is_magnified(outputs, monkeypatch):
+    """The legends cover no path (below each panel); where the magnification is x1
+    the right panel would repeat the left, so there is one (given two axes, the
+    second is switched off with a note)."""
+    from matplotlib.figure import Figure
+
+    from armopt import plots
+
+    plan, results = _plan_and_tracking(outputs)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = plots.plot_tracking_paths(plan, results)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()  # the constrained layout places the legends
+    renderer = canvas.get_renderer()
+    assert len(fig.axes) == 2
+    for ax in fig.axes:
+        assert ax.get_legend().get_window_extent(renderer).y1 <= ax.get_window_extent(renderer).y0
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert all(any(label.startswith(r.label + ": ") for label in labels) for r in results)  # each named
+    monkeypatch.setattr(plots, "_magnification", lambda results, reach: 1.0)
+    assert len(plots.plot_tracking_paths(plan, results).axes) == 1
+    given = Figure().subplots(1, 2)
+    plots.plot_tracking_paths(plan, results, axes=given)
+    assert given[0].get_lines() and not given[1].axison and "see the paths on the left" in given[1].texts[0].get_text()
+
+
+def test_the_alternatives_shown_are_the_best_of_each_class_before_a_second_of_one():
+    from types import SimpleNamespace as O
+
+    from armopt.plots import alternatives_shown
+
+    optima = [O(winding=w, cost=c) for w, c in [((-1, -1), 40.9), ((-1, -1), 41.3), ((-1, -1), 41.9), ((0, 0), 45.0), ((0, 1), 60.0)]]
+    assert alternatives_shown(optima, 4) == [optima[0], optima[1], optima[3], optima[4]]
+    assert alternatives_shown(optima, 2) == [optima[0], optima[3]]
+    assert alternatives_shown(optima[:3], 4) == optima[:3]
+
+
+def test_figures_keep_their_trailing_zeros_and_never_an_exponent_for_large_values():
+    from armopt.plots import _figures
+
+    assert [_figures(v) for v in (110.99, 105.07, 6.2956, 1234.4, 20.0)] == ["111.0", "105.1", "6.296", "1234", "20.00"]
+    assert [_figures(v, 3) for v in (1040.2, 999.6, 0.18, 59.14)] == ["1040", "1000", "0.180", "59.1"]
 
 
 def _rows(points):

@@ -38,6 +38,16 @@ def save(fig: Figure, path: Path, dpi: int = 110) -> Path:
 _save = save
 
 
+def _figures(value: float, digits: int = 4) -> str:
+    """``value`` to ``digits`` significant figures, trailing zeros kept (110.99 ->
+    ``111.0``, beside ``105.1``), whole numbers from 10**digits up (1040, not 1.04e+03)."""
+    if not math.isfinite(value):
+        return str(value)
+    if abs(float(f"{value:.{digits}g}")) >= 10**digits:  # 999.6 to 3 figures is 1000: no exponent
+        return f"{value:.0f}"
+    return f"{value:#.{digits}g}".rstrip(".")
+
+
 def _axes(ax, rows: int = 1, cols: int = 1, figsize=(6.5, 6.5), **options):
     """``(figure, axes)``: the given axes and their figure, or new ones."""
     if ax is not None:
@@ -296,13 +306,31 @@ def plot_workspace(plan: Plan, ax=None, snapshots: int = 6) -> Figure:
     return fig
 
 
+def alternatives_shown(optima: list, count: int) -> list:
+    """Which of ``optima`` (best first) ``alternatives.png`` draws: the first, then the
+    cheapest of each other class, then the next cheapest, ``count`` in all, in
+    the order of ``optima``."""
+    chosen, classes = [], set()
+    for o in optima:  # the best of each class
+        if len(chosen) < count and tuple(o.winding) not in classes:
+            chosen.append(o)
+            classes.add(tuple(o.winding))
+    for o in optima:  # then the rest, cheapest first
+        if len(chosen) < count and not any(o is c for c in chosen):
+            chosen.append(o)
+    return sorted(chosen, key=lambda o: next(i for i, other in enumerate(optima) if other is o))
+
+
 def draw_alternatives(plan: Plan, axes=None, count: int = 4, snapshots: int = 5) -> Figure:
     """The best ``count`` distinct optima of the global search side by side:
     each one's end-effector path, the arm at a few instants, its class,
-    duration and cost (the chosen plan first). Draws into ``axes`` (a sequence
-    of at least ``count`` axes) if given; returns the figure."""
+    duration and cost (the chosen plan first, then by cost). The cheapest of each
+    class come before a second optimum of a class already shown, whose motion
+    is often nearly the same (:func:`alternatives_shown`). Draws into ``axes``
+    (a sequence of at least ``count`` axes) if given; returns the figure."""
     problem = plan.problem
-    optima = [o for o in (plan.search.optima if plan.search is not None else []) if getattr(o, "trajectory", None) is not None][:count]
+    optima = alternatives_shown([o for o in (plan.search.optima if plan.search is not None else [])
+                                 if getattr(o, "trajectory", None) is not None], count)
     if axes is None:
         fig = Figure(figsize=(3.4 * max(1, len(optima)), 3.8))
         axes = np.atleast_1d(fig.subplots(1, max(1, len(optima))))
@@ -324,7 +352,7 @@ def draw_alternatives(plan: Plan, axes=None, count: int = 4, snapshots: int = 5)
         extra = "  (chosen)" if optimum is optima[0] else f"  (+{(optimum.cost / best - 1) * 100:.0f}%)"
         twin = optimum.mirror_class
         mirrored = f"; mirror {twin[0]:+d},{twin[1]:+d}" if twin is not None else ""
-        ax.set_title(f"class {a:+d},{b:+d}, T = {optimum.duration:.2f} s\ncost {optimum.cost:.4g}{extra}{mirrored}", fontsize=9)
+        ax.set_title(f"class {a:+d},{b:+d}, T = {optimum.duration:.2f} s\ncost {_figures(optimum.cost)}{extra}{mirrored}", fontsize=9)
         ax.tick_params(labelsize=7)
         if ax is not axes[0]:
             ax.set_ylabel("")
@@ -366,12 +394,22 @@ def _magnification(results, reach: float) -> float:
 def plot_tracking_paths(plan: Plan, results, axes=None) -> Figure:
     """Left: the paths at workspace scale. Right: each controller's deviation from the
     plan magnified (plan point + M x error), so that millimetre errors show; a
-    controller whose magnified error would leave the workspace is left out there."""
-    fig, axes = _axes(axes, 1, 2, figsize=(12.0, 6.0), layout="constrained")
+    controller whose magnified error would leave the workspace is left out there.
+    Where no magnification helps (the median controller's error is already large)
+    the right panel would repeat the left: one panel (given two axes, the second
+    says so). The legends sit below the panels, off the paths."""
     problem = plan.problem
     reach = sum(problem.arm.lengths)
-    desired = results[0].desired_xy
     scale = _magnification(results, reach)
+    fig, axes = _axes(axes, 1, 2 if scale > 1 else 1, figsize=(12.0, 6.6) if scale > 1 else (6.5, 7.0), layout="constrained")
+    axes = list(np.atleast_1d(axes))
+    if scale <= 1 and len(axes) > 1:
+        for spare in axes[1:]:
+            spare.set_axis_off()
+            spare.text(0.5, 0.5, "errors already at workspace scale:\nsee the paths on the left", ha="center", va="center",
+                       transform=spare.transAxes, fontsize=9, color="0.3")
+        axes = axes[:1]
+    desired = results[0].desired_xy
     left_out = []
     for ax, magnified in zip(axes, (False, True)):
         draw_workspace(ax, problem)
@@ -380,23 +418,21 @@ def plot_tracking_paths(plan: Plan, results, axes=None) -> Figure:
             colour = COLOURS[i % len(COLOURS)]
             ok = np.isfinite(r.actual_xy).all(axis=1)
             if magnified:
-                # (at x1 the panel is the left one: nothing to leave out)
-                if not math.isfinite(r.max_error_m) or (scale > 1 and scale * r.max_error_m > 0.3 * reach):
+                if not math.isfinite(r.max_error_m) or scale * r.max_error_m > 0.3 * reach:
                     left_out.append((colour, r))
+                    ax.plot([], [], color=colour, lw=1.4, label=f"{r.label}: not shown, max {_figures(r.max_error_m * 1e3, 3)} mm is too large at x{scale:g}")
                     continue
                 shown = r.desired_xy + scale * (r.actual_xy - r.desired_xy)
-                label = f"max {r.max_error_m * 1e3:.3g} mm"
+                label = f"{r.label}: max {_figures(r.max_error_m * 1e3, 3)} mm"
             else:
-                shown, label = r.actual_xy, f"{r.label}: rms {r.rms_error_m * 1e3:.3g} mm"
+                shown, label = r.actual_xy, f"{r.label}: rms {_figures(r.rms_error_m * 1e3, 3)} mm"
             ax.plot(shown[ok, 0], shown[ok, 1], color=colour, lw=1.4, alpha=0.85, label=label)
         ax.plot(*requested_point(problem, "goal"), "*", color="tab:red", ms=12, zorder=6)
-    for colour, r in left_out:
-        axes[1].plot([], [], color=colour, lw=1.4, label=f"not shown: max {r.max_error_m * 1e3:.3g} mm, too large at x{scale:g}")
-    for ax in axes:
-        ax.legend(loc="best", fontsize=7)  # the least in the way of the paths
+    for ax in axes:  # below the panel, in the controllers' order: nothing covers a path
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08), fontsize=7, frameon=False)
     axes[0].set_title(f"{problem.name}: end-effector paths in closed loop (to scale)", fontsize=10)
-    axes[1].set_title(f"errors magnified x{scale:g}: plan + {scale:g} x (actual - plan)" if scale > 1 else
-                      "errors to scale (x1: the median controller's error is already large)", fontsize=10)
+    if len(axes) > 1:
+        axes[1].set_title(f"errors magnified x{scale:g}: plan + {scale:g} x (actual - plan)", fontsize=10)
     return fig
 
 
