@@ -465,7 +465,7 @@ def _cmd_init(args) -> int:
         print(f"armopt: error: {path}: already exists; not overwritten", file=sys.stderr)
         return EXIT_INPUT
     path.write_text(template(name, str(path)))
-    print(f"wrote {path}: check it with `armopt check {path}`, solve it with `armopt solve {path} --report`")
+    print(f"wrote {path}: check it with `armopt check {path}`, solve it with `armopt solve {path} --out out --report`")
     return EXIT_OK
 
 

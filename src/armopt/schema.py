@@ -513,7 +513,7 @@ if __name__ == "__main__":
 # ---------------------------------------------------------------------- `armopt init`
 TEMPLATE = """\
 # {name}: a problem file for armopt (every key: docs/problem-format.md).
-# Check it with `armopt check {file}`, solve it with `armopt solve {file} --report`.
+# Check it with `armopt check {file}`, solve it with `armopt solve {file} --out out --report`.
 # Units: m, kg, s, rad, N, N m. Angles are absolute: from the +x axis, anticlockwise.
 name: {name}
 arm:
