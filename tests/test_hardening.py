@@ -882,3 +882,25 @@ def test_a_push_after_every_replay_has_ended_is_an_input_error(duration, start, 
         return
     with pytest.raises(ProblemError, match=r"^p: tracking.disturbance.start: .* is at or after the replay's end .*never be applied$"):
         parse_problem(data, source="p")
+
+
+@pytest.mark.parametrize("text, value", [("1e-06", 1e-06), ("1.0e9", 1.0e9), ("3e2", 300.0), ("-2", -2), ("0x1F", 31), (".5", 0.5),
+                                         ("1_000", 1000), ("010", 10.0), ("1:30", "1:30"), ("12abc", "12abc")])
+def test_numbers_are_read_as_yaml_1_2_reads_them(text, value):
+    """PyYAML's YAML 1.1 read 1e-06 (docs/problem-format.md's own tolerance) as a
+    string, 1:30 as 90 (base 60) and 010 as 8 (octal)."""
+    from armopt.problem import parse_yaml
+
+    got = parse_yaml(f"a: {text}", "p")["a"]
+    assert got == value and type(got) is type(value)
+
+
+def test_the_docs_tolerance_spelling_is_a_number_to_the_loader():
+    from armopt.problem import parse_yaml
+
+    data = parse_yaml("name: t\narm: {lengths: [1.0, 1.0], masses: [1.0, 1.0]}\nstart: {xy: [1.2, -0.6]}\ngoal: {xy: [-0.4, 1.3]}\n"
+                      "duration: 1.0\ntranscription: {intervals: 8, tolerance: 1e-06}\n", "p")
+    assert parse_problem(data, source="p").transcription.tolerance == 1e-06
+    with pytest.raises(ProblemError, match=r"^p: duration: expected a number, got a string '1:30'$"):
+        parse_problem(parse_yaml("name: t\narm: {lengths: [1.0, 1.0], masses: [1.0, 1.0]}\nstart: {xy: [1.2, -0.6]}\n"
+                                 "goal: {xy: [-0.4, 1.3]}\nduration: 1:30\n", "p"), source="p")

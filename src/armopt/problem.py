@@ -10,6 +10,7 @@ wrote; absent optional keys take the documented defaults.
 from __future__ import annotations
 
 import math
+import re
 import stat
 import unicodedata
 from dataclasses import dataclass, field, replace
@@ -107,6 +108,20 @@ class _StrictLoader(_FAST or yaml.SafeLoader):
                 if duplicate:
                     raise yaml.constructor.ConstructorError(None, None, f"duplicate key {excerpt(key)}", key_node.start_mark)
         return super().construct_mapping(node, deep)
+
+
+# Numbers as YAML 1.2 reads them, not PyYAML's YAML 1.1: ``1e-06`` and ``1.0e9`` are
+# numbers (1.1 wants a dot and a signed exponent, and made them strings: the
+# docs' own ``tolerance: 1e-06`` failed), ``1:30`` is not 90 (base 60) and ``010``
+# is not 8 (octal): both are strings, so the loader names them.
+_INT = re.compile(r"^(?:[-+]?(?:0|[1-9][0-9_]*)|0x[0-9a-fA-F_]+)$")
+_FLOAT = re.compile(r"^(?:[-+]?(?:\.[0-9]+|[0-9][0-9_]*(?:\.[0-9_]*)?)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$")
+_StrictLoader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag not in ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")]
+    for first, resolvers in _StrictLoader.yaml_implicit_resolvers.items()
+}
+_StrictLoader.add_implicit_resolver("tag:yaml.org,2002:int", _INT, list("-+0123456789"))
+_StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+.0123456789"))
 
 
 def _alias_message(event) -> str:
