@@ -436,7 +436,7 @@ DEEP = "a: " + "[" * 5000 + "]" * 5000 + "\n"
 @pytest.mark.parametrize(
     "text, message",
     [
-        (GOOD_TEXT.replace("duration: 1.0", "duration: 1e308"), "duration: expected a number, got a string '1e308'"),  # YAML 1.1
+        (GOOD_TEXT.replace("duration: 1.0", "duration: 1e308"), "duration: must be <= 600, got 1e+308"),  # a number, as YAML 1.2 reads it
         (GOOD_TEXT.replace("duration: 1.0", "duration: 1.0e+308"), "duration: must be <= 600"),
         (GOOD_TEXT.replace("duration: 1.0", "duration: " + "9" * 400), "duration: expected a number of sensible size, got an integer of 400 digits"),
         (GOOD_TEXT.replace("start: {xy: [1.2, -0.6]}", "start: {q: [" + "9" * 400 + ", 0]}"), "start.q[0]: expected a number of sensible size"),

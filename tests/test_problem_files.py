@@ -57,7 +57,7 @@ BAD = [
     (GOOD.replace("lengths: [1.0, 1.0]", "lengths: [1.0, -1.0]"), "arm.lengths[1]: must be > 0"),
     (GOOD.replace("masses: [1.0, 1.0]", "masses: [1.0, .nan]"), "arm.masses[1]: expected a finite number"),
     (GOOD.replace("masses: [1.0, 1.0]", "masses: [1.0, one]"), "arm.masses[1]: expected a number, got a string 'one'"),
-    (GOOD.replace("duration: 1.0", "duration: -1"), "duration: must be > 0"),
+    (GOOD.replace("duration: 1.0", "duration: -1"), "duration: must be >= 0.01"),
     (GOOD.replace("duration: 1.0", ""), "duration: missing required key"),
     # A misspelt required key is named as the file spells it, with the key it lacks.
     (GOOD.replace("duration: 1.0", "duraton: 1.0"), "duraton: unknown key (did you mean duration, which is required?)"),
@@ -76,7 +76,12 @@ BAD = [
     (GOOD + "obstacles: [{center: [1.2, -0.6], radius: 0.1}]\n", "start.xy: the end effector at (1.2, -0.6) lies inside obstacles[0]"),
     (GOOD + "obstacles: [{center: [0, 1]}]\n", "obstacles[0].radius: missing required key"),
     (GOOD + "cost: {time: 1.0}\n", "cost.time: a time weight needs a free duration"),
-    (GOOD.replace("duration: 1.0", "duration: {free: true, min: 2, max: 1}"), "duration.max: must be >= duration.min"),
+    (GOOD.replace("duration: 1.0", "duration: {free: true, min: 2, max: 1}"), "duration.max: must be > duration.min"),
+    # an empty window (the search drew from it and failed with numpy's "high - low < 0")
+    (GOOD.replace("duration: 1.0", "duration: {free: true, min: 1, max: 1}"), "duration.max: must be > duration.min (1), got 1"),
+    # a motion of 1e-308 s solved to velocities of 1e306 rad/s and NaN torques
+    (GOOD.replace("duration: 1.0", "duration: 1.0e-308"), "duration: must be >= 0.01, got 1e-308"),
+    (GOOD.replace("duration: 1.0", "duration: {free: true, min: 1.0e-300, max: 1.0e-299}"), "duration.min: must be >= 0.01, got 1e-300"),
     (GOOD + "tracking: {controllers: [{kind: pid}]}\n", "tracking.controllers[0].kind: expected one of virtual-spring"),
     (GOOD + "tracking: {controllers: [{kind: joint-pd, stiffness: 3}]}\n", "tracking.controllers[0].stiffness: unknown key"),
     ("arm: [1, 2]\n", "arm: expected a mapping, got a list"),

@@ -924,3 +924,18 @@ def test_the_mirrored_screen_covers_every_structured_start_or_its_mirror_image()
 
         missing = [g.label for g in full if not screened(g) and not screened(image(g))]
         assert not missing, (problem.goal.q, missing)
+
+
+def test_a_window_narrower_than_the_searchs_margins_is_searched_at_its_middle():
+    """The search draws its durations 3% inside a free window; a window narrower
+    than that (min 0.9999, max 1) made numpy's 'high - low < 0' an input error
+    naming nothing. Now its starts take the window's middle, and it solves."""
+    problem = make_problem(duration={"free": True, "min": 0.9999, "max": 1.0}, cost={"effort": 1.0, "time": 1.0},
+                           transcription={"intervals": 12, "refine": False}, search={"mode": "global"})
+    lo, hi = searchspace.inner_window(problem.duration)
+    assert lo == hi == pytest.approx(math.sqrt(0.9999))
+    assert searchspace.inner_window(make_problem(duration={"free": True, "min": 0.5, "max": 2.0}).duration) == (0.5 * 1.03, 2.0 * 0.97)
+    plan = solve(problem, seed=0)
+    # (the solver's bounds hold to its bound relaxation, IPOPT's 1e-8 relative)
+    assert plan.converged and plan.search.mode == "global" and 0.9999 * (1 - 2e-8) <= plan.duration <= 1.0 * (1 + 2e-8)
+    assert all(0.9999 <= g.duration <= 1.0 for g, _ in plan.search.outcomes)

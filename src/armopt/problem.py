@@ -45,6 +45,9 @@ MASS_RANGE = (1e-3, 1e6)  # [kg] link masses (and plant masses)
 MAX_GRAVITY = 100.0  # [m/s^2]
 MAX_PAYLOAD_INERTIA = 1e9  # [kg m^2] a payload's inertia about its centre (and plant's)
 MAX_DURATION = 600.0  # [s] a fixed duration, or a free one's min, max and guess
+#: [s] the shortest duration, window end, segment and gap between via points: a motion
+#: of 1e-308 s "solved" to velocities of 1e306 rad/s and NaN torques; ten control ticks at 1 kHz
+MIN_DURATION = 0.01
 MAX_OBSTACLES = 100
 MAX_CONTROLLERS = 16
 RATE_RANGE = (1.0, 1e5)  # [Hz] tracking.rate_hz and --rate
@@ -651,17 +654,17 @@ def _duration(source, data, key: str = "duration") -> Duration:
         r = _reader(source, key, data, ("free", "min", "max", "guess"))
         if r.raw("free", required=True) is not True:
             r.fail("expected true (write a number for a fixed duration)", f"{key}.free")
-        low = r.number("min", default=0.2, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
-        high = r.number("max", default=5.0, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
-        if high < low:
-            r.fail(f"must be >= {key}.min ({low:g}), got {high:g}", f"{key}.max")
-        guess = r.number("guess", default=math.sqrt(low * high), minimum=0.0, strict_min=True, maximum=MAX_DURATION)
+        low = r.number("min", default=0.2, minimum=MIN_DURATION, maximum=MAX_DURATION)
+        high = r.number("max", default=5.0, minimum=MIN_DURATION, maximum=MAX_DURATION)
+        if not high > low:
+            r.fail(f"must be > {key}.min ({low:g}), got {high:g} (a fixed duration is a number: {key}: {high:g})", f"{key}.max")
+        guess = r.number("guess", default=math.sqrt(low * high), minimum=MIN_DURATION, maximum=MAX_DURATION)
         if not low <= guess <= high:
             r.fail(f"must lie in [{key}.min, {key}.max] = [{low:g}, {high:g}], got {guess:g}", f"{key}.guess")
         r.done()
         return Duration(free=True, min=low, max=high, guess=guess)
     fake = _Reader(source, "", {key: data})
-    value = fake.number(key, required=True, minimum=0.0, strict_min=True, maximum=MAX_DURATION)
+    value = fake.number(key, required=True, minimum=MIN_DURATION, maximum=MAX_DURATION)
     return Duration(free=False, value=value)
 
 
@@ -1127,12 +1130,13 @@ def _via(source, data, arm: Arm, duration: Duration) -> tuple[Via, ...]:
             arm.ik(xy, elbow or "positive")
         except UnreachableError as error:
             r.fail(str(error), r.key("xy"))
-        time = r.number("time", minimum=0.0, strict_min=True)
-        if time is not None and not time < horizon:
+        time = r.number("time", minimum=MIN_DURATION)
+        if time is not None and not time <= horizon - MIN_DURATION:
             what = "the longest duration (duration.max)" if duration.free else "the duration"
-            r.fail(f"{time:g} s is not inside {what} (0, {horizon:g}) s", r.key("time"))
-        if time is not None and previous is not None and not time > previous[1]:
-            r.fail(f"{time:g} s is not after via[{previous[0]}].time = {previous[1]:g} s: via points are passed in order", r.key("time"))
+            r.fail(f"{time:g} s is not inside {what} (0, {horizon:g}) s by {MIN_DURATION:g} s at least", r.key("time"))
+        if time is not None and previous is not None and not time >= previous[1] + MIN_DURATION:
+            r.fail(f"{time:g} s is not after via[{previous[0]}].time = {previous[1]:g} s by {MIN_DURATION:g} s at least: "
+                   "via points are passed in order", r.key("time"))
         if time is not None:
             previous = (i, time)
         velocity = r.pair("velocity", minimum=-MAX_SPEED, maximum=MAX_SPEED)

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from .problem import (  # the loader's kinds and bounds: the docs state what it enforces
-    ACTUATIONS, COLLISIONS, CONTROLLER_KINDS, DYNAMICS, ELBOWS, ENGINES, FORMS, SEARCH_MODES, SOLVERS, LENGTH_RANGE, MASS_RANGE, MAX_ANGLE, MAX_BUDGET_S, MAX_DEGREE, MAX_DISTANCE, MAX_DURATION,
+    ACTUATIONS, COLLISIONS, CONTROLLER_KINDS, DYNAMICS, ELBOWS, ENGINES, FORMS, SEARCH_MODES, SOLVERS, LENGTH_RANGE, MASS_RANGE, MAX_ANGLE, MAX_BUDGET_S, MAX_DEGREE, MAX_DISTANCE, MAX_DURATION, MIN_DURATION,
     MAX_ENDPOINT_ANGLE, MAX_FORCE, MAX_GAIN, MAX_GRAVITY, MAX_INTERVALS, MAX_NOISE, MAX_PAYLOAD_INERTIA, MAX_RMS,
     MAX_SEED, MAX_SETTLE, MAX_SPEED, MAX_STARTS, MAX_TOLERANCE, MAX_TRACKED, MAX_WEIGHT, METHODS, RATE_RANGE, SHAPES,
     bound_text,
@@ -138,15 +138,15 @@ KEYS: tuple[Key, ...] = (
     # ------------------------------------------------------------------ duration
     Key("duration", "number-or-mapping", "s", "required unless `goals`",
         "A fixed duration (a number > 0), or a free one: `{free: true, min, max, guess}`. Not with `goals` "
-        "(each goal gives its segment's).", 1.5, minimum=0, exclusive=True, maximum=MAX_DURATION),
+        "(each goal gives its segment's).", 1.5, minimum=MIN_DURATION, maximum=MAX_DURATION),
     Key("duration.free", "boolean", "", None, "Must be `true`: the planner chooses the duration.", True,
         context=(("duration", FREE),)),
     Key("duration.min", "number", "s", "0.2", "Shortest duration allowed.", 0.3,
-        context=(("duration", FREE),), minimum=0, exclusive=True, maximum=MAX_DURATION),
+        context=(("duration", FREE),), minimum=MIN_DURATION, maximum=MAX_DURATION),
     Key("duration.max", "number", "s", "5.0", "Longest duration allowed.", 4.0,
-        context=(("duration", FREE),), minimum=0, exclusive=True, maximum=MAX_DURATION),
+        context=(("duration", FREE),), minimum=MIN_DURATION, maximum=MAX_DURATION),
     Key("duration.guess", "number", "s", "sqrt(min * max)", "Where the search for the duration starts.", 1.0,
-        minimum=0, exclusive=True, maximum=MAX_DURATION, context=(("duration", FREE),)),
+        minimum=MIN_DURATION, maximum=MAX_DURATION, context=(("duration", FREE),)),
     # ------------------------------------------------------------------ cost
     Key("cost", "mapping", description="The objective: `effort` * integral of tau^T tau dt + `time` * duration."),
     Key("cost.effort", "number", "1/(N^2 m^2 s)", "1.0", "Weight of the torque integral (motor torques).", 2.0,
@@ -173,7 +173,7 @@ KEYS: tuple[Key, ...] = (
         "at a given time or at one the planner chooses. Not with `goals`.", example=[{"xy": [1.0, 0.9], "time": 0.5}]),
     Key("via[].xy", "pair", "m", None, "The point (x, y); it must be reachable.", [1.0, 0.9]),
     Key("via[].time", "number", "s", "the planner's choice", "When it is passed, from the start: inside the "
-        "duration (for a free duration, below its max), after the via points before it.", 0.5, minimum=0, exclusive=True),
+        "duration (for a free duration, below its max), after the via points before it, each gap at least 0.01 s.", 0.5, minimum=MIN_DURATION),
     Key("via[].elbow", "choice", "", "either", "The elbow branch there, the sign of sin(q2 - q1).", "negative",
         choices=ELBOWS),
     Key("via[].velocity", "pair", "m/s", "any", "The end-effector velocity (vx, vy) there.", [-1.0, 0.0],
@@ -193,15 +193,15 @@ KEYS: tuple[Key, ...] = (
         "implies `hold`.", 0.3, context=SEQUENCE, minimum=0, maximum=MAX_DURATION),
     Key("goals[].duration", "number-or-mapping", "s", None, "The duration of the segment that ends at this goal: "
         "fixed (a number > 0) or free, `{free: true, min, max, guess}`.", FREE,
-        context=SEQUENCE, minimum=0, exclusive=True, maximum=MAX_DURATION),
+        context=SEQUENCE, minimum=MIN_DURATION, maximum=MAX_DURATION),
     Key("goals[].duration.free", "boolean", "", None, "Must be `true`: the planner chooses the segment's duration.",
         True, context=SEQUENCE),
     Key("goals[].duration.min", "number", "s", "0.2", "Shortest segment.", 0.3,
-        context=SEQUENCE, minimum=0, exclusive=True, maximum=MAX_DURATION),
+        context=SEQUENCE, minimum=MIN_DURATION, maximum=MAX_DURATION),
     Key("goals[].duration.max", "number", "s", "5.0", "Longest segment.", 4.0,
-        context=SEQUENCE, minimum=0, exclusive=True, maximum=MAX_DURATION),
+        context=SEQUENCE, minimum=MIN_DURATION, maximum=MAX_DURATION),
     Key("goals[].duration.guess", "number", "s", "sqrt(min * max)", "Where the search for the segment's duration "
-        "starts.", 1.0, minimum=0, exclusive=True, maximum=MAX_DURATION, context=SEQUENCE),
+        "starts.", 1.0, minimum=MIN_DURATION, maximum=MAX_DURATION, context=SEQUENCE),
     # ------------------------------------------------------------------ obstacles
     Key("obstacles", "list", default="[]", description="Convex keep-out shapes for the links (or the tip, "
         "see `collision`); docs/collision.md.", example=[{"center": [0.1, 0.5], "radius": 0.1}]),

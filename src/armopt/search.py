@@ -48,6 +48,7 @@ from .searchspace import (
     base_winding,
     candidate_guesses,
     guess_costs,
+    inner_window,
     random_guesses,
     screened_classes,
     structured_and_late,
@@ -297,7 +298,7 @@ def hop_guesses(problem: Problem, coarse: "LocalSolver", ran: list, seed: int, c
         guess, base = parents[rank][0], bases[rank]
         duration = base.duration
         if d.free:
-            duration = float(np.clip(duration * np.exp(rng.normal(0.0, defaults.hop_duration_spread)), d.min * 1.03, d.max * 0.97))
+            duration = float(np.clip(duration * np.exp(rng.normal(0.0, defaults.hop_duration_spread)), *inner_window(d)))
         bump = tuple(float(v) for v in rng.normal(0.0, defaults.hop_spread, 2))
         wave = tuple(float(v) for v in rng.normal(0.0, defaults.hop_spread, 2))
         hop = f"hop {i // len(parents)}" + (f" of round {round_no}" if later else "")

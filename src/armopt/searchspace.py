@@ -570,6 +570,15 @@ def candidate_guesses(problem: Problem, starts: int | None = None) -> list[Guess
 
 
 # ---------------------------------------------------------------------- the global search's starts
+def inner_window(duration) -> tuple[float, float]:
+    """A free window's ends pulled in by 3%, where the search's starts are drawn (not on
+    a bound); a window narrower than that, its geometric middle at both ends."""
+    lo, hi = duration.min * 1.03, duration.max * 0.97
+    if hi < lo:
+        lo = hi = math.sqrt(duration.min * duration.max)
+    return lo, hi
+
+
 def _durations(problem: Problem, count: int, short_end: bool = True) -> list[float]:
     """The user's guess, then ``count`` durations log-spaced across the whole window
     (``short_end`` False: but its lower end)."""
@@ -578,7 +587,7 @@ def _durations(problem: Problem, count: int, short_end: bool = True) -> list[flo
         return [float(d.value)]
     # Log-spaced across the whole window, its ends pulled in by 3% so the
     # start is not on a bound; the user's guess first.
-    lo, hi = d.min * 1.03, d.max * 0.97
+    lo, hi = inner_window(d)
     grid = [float(v) for v in np.geomspace(lo, hi, count)] if hi > lo else [float(d.guess)]
     if not short_end and len(grid) > 1:
         grid = grid[1:]
@@ -714,11 +723,12 @@ def random_guesses(problem: Problem, count: int, seed: int | tuple, defaults: Se
     cdf = weights.cumsum()
     cdf /= cdf[-1]
     d = problem.duration
+    window = inner_window(d) if d.free else None
     k0 = base_winding(problem)
     guesses = []
     for i in range(count):
         winding = classes[int(cdf.searchsorted(rng.random(), side="right"))]
-        duration = float(np.exp(rng.uniform(np.log(d.min * 1.03), np.log(d.max * 0.97)))) if d.free else float(d.value)
+        duration = float(np.exp(rng.uniform(np.log(window[0]), np.log(window[1])))) if d.free else float(d.value)
         bump = tuple(float(v) for v in rng.normal(0.0, defaults.random_spread, 2))
         wave = tuple(float(v) for v in rng.normal(0.0, defaults.random_spread, 2))
         guesses.append(Guess(_label(duration, winding, k0, f"random {i}{tag}"), duration, tuple(winding), bump, wave))
