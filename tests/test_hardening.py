@@ -8,6 +8,7 @@ cap (``resource.setrlimit``), so a regression fails the test instead of the mach
 import csv
 import errno
 import json
+import math
 import os
 import resource
 import signal
@@ -904,3 +905,21 @@ def test_the_docs_tolerance_spelling_is_a_number_to_the_loader():
     with pytest.raises(ProblemError, match=r"^p: duration: expected a number, got a string '1:30'$"):
         parse_problem(parse_yaml("name: t\narm: {lengths: [1.0, 1.0], masses: [1.0, 1.0]}\nstart: {xy: [1.2, -0.6]}\n"
                                  "goal: {xy: [-0.4, 1.3]}\nduration: 1:30\n", "p"), source="p")
+
+
+def test_more_clearance_constraints_than_the_limit_are_refused_before_anything_is_built():
+    """5000 intervals x 100 obstacles x 2 links ran out of memory in a traceback
+    (std::bad_alloc in the NLP's assembly) after 74 s; refused at load, naming the
+    key, and the finest mesh counts (the refinement's max_intervals)."""
+    from armopt.problem import MAX_CLEARANCE_ROWS
+
+    circles = [{"center": [1.5 * math.cos(a), 1.5 * math.sin(a)], "radius": 0.001} for a in np.linspace(0.3, 2.0, 30)]
+    data = {**BASE, "obstacles": circles, "transcription": {"intervals": 5000}}
+    with pytest.raises(ProblemError, match=r"^p: transcription.intervals: 5,000 intervals .* x 30 obstacles x 2 links = 300,000 clearance "
+                                           r"constraints is over the limit of 100,000"):
+        parse_problem(data, source="p")
+    tip = parse_problem({**data, "collision": "end-effector", "transcription": {"intervals": 3000}}, source="p")  # 90,000 rows
+    assert 3000 * 30 <= MAX_CLEARANCE_ROWS and tip.transcription.intervals == 3000
+    with pytest.raises(ProblemError, match=r"^p: transcription.max_intervals: 4,000 intervals"):
+        parse_problem({**data, "transcription": {"intervals": 100, "max_intervals": 4000}}, source="p")
+    assert parse_problem({**data, "transcription": {"intervals": 100}}, source="p").transcription.interval_cap == 400  # 24,000 rows

@@ -63,6 +63,10 @@ MAX_WEIGHT = 1e9  # cost.effort and cost.time
 MAX_DISTANCE = 1e4  # [m] obstacle centres and radii (ten times the longest arm)
 MAX_ANGLE = 1e3  # [rad] a box's turn
 MAX_COLLOCATION = 10_000  # intervals x degree for radau (5000 x 9 took 1.3 GB and 32 s)
+#: clearance rows: the most intervals a plan may reach (transcription.max_intervals) x
+#: obstacles x the bodies kept out (2 links, or the tip): 60,000 built in 0.8 GB and
+#: 22 s; 5000 x 100 x 2 ran out of memory (std::bad_alloc) in a traceback
+MAX_CLEARANCE_ROWS = 100_000
 MAX_INTEGER = 2**53  # whole numbers beyond this are not exact as floats
 MAX_TRACKED = MAX_DURATION + MAX_SETTLE  # [s] a disturbance's start and length
 MAX_NOISE = 1.0  # [rad] tracking.noise
@@ -932,6 +936,7 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     )
     _check_consistency(problem)
     _check_phases(problem)
+    _check_clearance_size(problem)
     if tracking is not None:
         check_tracking_size(problem)
         _check_disturbance(problem)
@@ -1053,6 +1058,23 @@ def _check_angle_ranges(problem: Problem):
                     f"{source}: {key}: no whole turns of the goal's angles lie in both limits.angles and limits.elbow "
                     f"[{low:g}, {high:g}]"
                 )
+
+
+def _check_clearance_size(problem: Problem) -> None:
+    """Refuse more than MAX_CLEARANCE_ROWS clearance constraints on the finest mesh the plan may reach."""
+    if not problem.obstacles:
+        return
+    tr = problem.transcription
+    cap = max(tr.intervals, tr.interval_cap)
+    bodies = 2 if problem.collision == "arm" else 1
+    rows = cap * len(problem.obstacles) * bodies
+    if rows > MAX_CLEARANCE_ROWS:
+        key = "transcription.max_intervals" if tr.max_intervals is not None and tr.max_intervals > tr.intervals else "transcription.intervals"
+        raise ProblemError(
+            f"{problem.source}: {key}: {cap:,} intervals (the finest mesh the plan may reach) x {len(problem.obstacles)} obstacles x "
+            f"{bodies} {'links' if bodies == 2 else 'tip'} = {rows:,} clearance constraints is over the limit of {MAX_CLEARANCE_ROWS:,}: "
+            "give fewer intervals (transcription.max_intervals) or fewer obstacles"
+        )
 
 
 def _check_consistency(problem: Problem):
