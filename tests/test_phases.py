@@ -336,7 +336,7 @@ BAD = [
     ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": 1}, {"xy": [3, 0], "duration": 1}]},
      "<test>: goals[1].xy: point (3, 0) is outside the reachable annulus"),
     ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": {"free": True, "min": 2, "max": 1}}, {"xy": [1, 1], "duration": 1}]},
-     "<test>: goals[0].duration.max: must be >= goals[0].duration.min (2), got 1"),
+     "<test>: goals[0].duration.max: must be > goals[0].duration.min (2), got 1"),
     ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": 1, "dwell": -1}, {"xy": [1, 1], "duration": 1}]},
      "<test>: goals[0].dwell: must be >= 0"),
     ({"goal": None, "duration": None, "goals": [{"xy": [0.8, 0.9], "duration": 1, "dwell": 0.2, "hold": False}, {"xy": [1, 1], "duration": 1}]},

@@ -450,6 +450,12 @@ class _Reader:
                 misspelt = self._spelt_like(name)
                 if misspelt is not None:  # name the key the file has, not only the one it lacks
                     self.fail(f"unknown key (did you mean {name}, which is required?)", self.key(misspelt))
+                strange = [k for k in self.data if k not in self.known] if self.known else []
+                if strange:  # too unlike to be sure (arn for arm), but likely the one meant
+                    key = strange[0]
+                    label = key if isinstance(key, str) and len(key) <= EXCERPT_CHARS and key.isprintable() else excerpt(key)
+                    self.fail(f"unknown key ({name}, which is required, is missing; expected one of: {', '.join(sorted(self.known))})",
+                              self.key(str(label)))
                 self.fail("missing required key", self.key(name))
             return None
         self.used.add(name)
