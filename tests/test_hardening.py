@@ -923,3 +923,21 @@ def test_more_clearance_constraints_than_the_limit_are_refused_before_anything_i
     with pytest.raises(ProblemError, match=r"^p: transcription.max_intervals: 4,000 intervals"):
         parse_problem({**data, "transcription": {"intervals": 100, "max_intervals": 4000}}, source="p")
     assert parse_problem({**data, "transcription": {"intervals": 100}}, source="p").transcription.interval_cap == 400  # 24,000 rows
+
+
+def test_an_output_path_that_cannot_be_written_names_its_option_and_a_broken_summary_its_file(tmp_path):
+    """--out onto a file, --mjcf onto a folder: the one line says which option; a
+    report of a folder whose summary.json is cut short names that file."""
+    problem = write_yaml(tmp_path / "p.yaml", BASE)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    result = run_capped("solve", problem, "--out", blocker, "--no-figures")
+    assert result.returncode == 2 and one_error_line(result) == f"armopt: error: --out {blocker}/p: Not a directory"
+    result = run_capped("export", problem, "--mjcf", tmp_path)
+    assert result.returncode == 2 and one_error_line(result) == f"armopt: error: --mjcf {tmp_path}: Is a directory"
+    broken = tmp_path / "plan"
+    broken.mkdir()
+    (broken / "summary.json").write_text('{"a":')
+    result = run_capped("report", broken)
+    line = one_error_line(result)
+    assert result.returncode == 2 and line.startswith(f"armopt: error: {broken}/summary.json: not a file armopt wrote (invalid JSON")

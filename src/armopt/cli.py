@@ -653,7 +653,13 @@ def main(argv=None) -> int:
         return EXIT_INPUT
     except OSError as error:  # e.g. an --out folder that cannot be written, a full disk
         where = error.filename or getattr(args, "out", None) or getattr(args, "folder", None) or "armopt"
-        print(f"armopt: error: {display_path(where)}: {error.strerror or error.__class__.__name__}", file=sys.stderr)
+        flag = ""  # the option that named the path, where one did
+        for name, option in (("out", "--out"), ("mjcf", "--mjcf")):
+            given = getattr(args, name, None)
+            if given is not None and str(where).startswith(str(given)):
+                flag = f"{option} "
+                break
+        print(f"armopt: error: {flag}{display_path(where)}: {error.strerror or error.__class__.__name__}", file=sys.stderr)
         return EXIT_INPUT
     except MemoryError:
         print("armopt: error: out of memory", file=sys.stderr)

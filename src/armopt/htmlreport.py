@@ -259,10 +259,19 @@ def _zoom_chart(folder: Path, entries, duration) -> tuple[str, str]:
     return body, ZOOM_SCRIPT
 
 
+def _json_file(path: Path):
+    """A JSON file that armopt wrote; one that is not (cut short, edited) is an input
+    error naming it."""
+    try:
+        return json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path}: not a file armopt wrote (invalid JSON: {error})") from None
+
+
 def problem_page(folder: Path) -> Path:
     """Write ``folder/report.html`` for the plan (and tracking) in ``folder``."""
     folder = Path(folder)
-    summary = json.loads((folder / "summary.json").read_text())
+    summary = _json_file(folder / "summary.json")
     held, verdict = audit_verdict(summary)
     status = summary.get("status")
     success = bool(summary.get("success"))
@@ -307,7 +316,7 @@ def problem_page(folder: Path) -> Path:
     scripts = ""
     tracking_path = folder / "tracking.json"
     if tracking_path.is_file():
-        entries = json.loads(tracking_path.read_text())
+        entries = _json_file(tracking_path)
         parts.append("<h2>Tracking</h2><p class=\"note\">End-effector position error against the plan after each "
                      "control tick; settle time: from the plan's end until the error stays below 1 mm.</p>")
         parts.append(_tracking_table(entries))
