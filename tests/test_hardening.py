@@ -941,3 +941,14 @@ def test_an_output_path_that_cannot_be_written_names_its_option_and_a_broken_sum
     result = run_capped("report", broken)
     line = one_error_line(result)
     assert result.returncode == 2 and line.startswith(f"armopt: error: {broken}/summary.json: not a file armopt wrote (invalid JSON")
+
+
+def test_an_empty_name_for_init_a_control_character_and_both_figure_flags_are_one_line(tmp_path):
+    result = run_capped("init", "", cwd=tmp_path)
+    assert result.returncode == 2 and "init: '' is not a name" in one_error_line(result) and not list(tmp_path.iterdir())
+    from armopt.problem import parse_yaml
+
+    with pytest.raises(ProblemError, match=r"^p: line 2: invalid YAML: character #x0000: control characters are not allowed$"):
+        parse_yaml('name: t\nx: "a\x00b"\n', "p")
+    result = run_capped("batch", "--figures", "--no-figures", tmp_path)
+    assert result.returncode == 2 and "--no-figures: not allowed with argument --figures" in result.stderr

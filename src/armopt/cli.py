@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import signal
 import sys
@@ -461,6 +462,9 @@ def _cmd_init(args) -> int:
 
     path = Path(args.name if args.name.endswith((".yaml", ".yml")) else f"{args.name}.yaml")
     name = path.stem
+    if not name or name.startswith("."):  # '' would write the hidden file .yaml
+        print(f"armopt: error: init: {args.name!r} is not a name for a problem (e.g. my_reach)", file=sys.stderr)
+        return EXIT_INPUT
     if path.exists():
         print(f"armopt: error: {path}: already exists; not overwritten", file=sys.stderr)
         return EXIT_INPUT
@@ -575,8 +579,9 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument("--jit", action="store_true", help=JIT_HELP)
     batch.add_argument("--track", action="store_true", help="also replay each plan under the controllers")
     batch.add_argument("--warm-start", action="store_true", help="start each problem from the previous solution of its worker")
-    batch.add_argument("--figures", action="store_true", help="write each problem's figures (default: only up to 20 problems)")
-    batch.add_argument("--no-figures", action="store_true", help="write no per-problem figures")
+    figures = batch.add_mutually_exclusive_group()
+    figures.add_argument("--figures", action="store_true", help="write each problem's figures (default: only up to 20 problems)")
+    figures.add_argument("--no-figures", action="store_true", help="write no per-problem figures")
     batch.add_argument("--dask", action="store_true", help="run on a local Dask cluster (needs armopt[dask])")
     batch.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask scheduler, e.g. tcp://host:8786")
     batch.add_argument("--no-progress", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
@@ -653,8 +658,9 @@ def main(argv=None) -> int:
         return EXIT_INPUT
     except OSError as error:  # e.g. an --out folder that cannot be written, a full disk
         where = error.filename or getattr(args, "out", None) or getattr(args, "folder", None) or "armopt"
-        flag = ""  # the option that named the path, where one did
-        for name, option in (("out", "--out"), ("mjcf", "--mjcf")):
+        flag = ""  # the option that named a path that cannot be one (not a full disk)
+        wrong_path = error.errno in (errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.EACCES, errno.EROFS, errno.EPERM)
+        for name, option in (("out", "--out"), ("mjcf", "--mjcf")) if wrong_path else ():
             given = getattr(args, name, None)
             if given is not None and str(where).startswith(str(given)):
                 flag = f"{option} "

@@ -164,9 +164,19 @@ def parse_yaml(text: str, source: str):
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(error, "problem", None) or "invalid YAML"
+        problem = getattr(error, "problem", None)
+        if problem is None and isinstance(error, yaml.reader.ReaderError):  # a control character, a bad byte
+            character = error.character if isinstance(error.character, int) else ord(error.character or "\0")
+            line = text.count("\n", 0, error.position) + 1
+            where = f"line {line}: "
+            problem = f"character #x{character:04x}: {error.reason}"
+        problem = problem or "invalid YAML"
         raise ProblemError(f"{source}: {where}invalid YAML: {excerpt(problem)[1:-1] if len(problem) > 200 else problem}") from None
-    except (ValueError, RecursionError, MemoryError) as error:  # e.g. an integer of 5000 digits
+    except ValueError as error:  # e.g. an integer of 5000 digits (Python's int refuses to read it)
+        digits = "digits" in str(error)
+        raise ProblemError(f"{source}: invalid YAML: " + ("a number with more digits than Python reads (4300)" if digits else
+                           f"{error.__class__.__name__}: {excerpt(str(error))}")) from None
+    except (RecursionError, MemoryError) as error:
         raise ProblemError(f"{source}: invalid YAML: {error.__class__.__name__}: {excerpt(str(error))}") from None
 
 
