@@ -77,6 +77,8 @@ BAD = [
     (GOOD + "obstacles: [{center: [0, 1]}]\n", "obstacles[0].radius: missing required key"),
     (GOOD + "cost: {time: 1.0}\n", "cost.time: a time weight needs a free duration"),
     (GOOD.replace("duration: 1.0", "duration: {free: true, min: 2, max: 1}"), "duration.max: must be > duration.min"),
+    # a key YAML reads as null is named as the file spells it, not as Python's None
+    (GOOD + "null: 3\n", "null: unknown key (expected one of: "),
     # a required key misspelt too far for difflib (arn: 0.67) is named, not only the one missing
     (GOOD.replace("arm:", "arn:"), "arn: unknown key (arm, which is required, is missing; expected one of: arm, "),
     # an empty window (the search drew from it and failed with numpy's "high - low < 0")

@@ -462,8 +462,7 @@ class _Reader:
                     self.fail(f"unknown key (did you mean {name}, which is required?)", self.key(misspelt))
                 strange = [k for k in self.data if k not in self.known] if self.known else []
                 if strange:  # too unlike to be sure (arn for arm), but likely the one meant
-                    key = strange[0]
-                    label = key if isinstance(key, str) and len(key) <= EXCERPT_CHARS and key.isprintable() else excerpt(key)
+                    label = _key_text(strange[0])
                     self.fail(f"unknown key ({name}, which is required, is missing; expected one of: {', '.join(sorted(self.known))})",
                               self.key(str(label)))
                 self.fail("missing required key", self.key(name))
@@ -529,12 +528,21 @@ class _Reader:
         unknown = [k for k in self.data if k not in self.used]
         if unknown:
             key = unknown[0]
-            label = key if isinstance(key, str) and len(key) <= EXCERPT_CHARS and key.isprintable() else excerpt(key)
+            label = _key_text(key)
             close = _closest(label, [str(k) for k in self.known])
             hint = f"did you mean {close}? " if close else ""
             self.fail(f"unknown key ({hint}expected one of: {', '.join(sorted(self.known))})", self.key(str(label)))
 
     known: tuple = ()
+
+
+def _key_text(key) -> str:
+    """A key as the file spells it: ``null``, ``true``, ``3`` for YAML's non-string keys."""
+    if key is None or isinstance(key, bool):
+        return {None: "null", True: "true", False: "false"}[key]
+    if isinstance(key, (int, float)):
+        return f"{key:g}" if isinstance(key, float) else str(key)
+    return key if isinstance(key, str) and len(key) <= EXCERPT_CHARS and key.isprintable() else excerpt(key)
 
 
 def _kind(value) -> str:
