@@ -94,15 +94,18 @@ def describe_plan(plan, folder=None) -> str:
     if audit:
         from .audit import UNITS
 
-        worst = ", ".join(f"{k} {_g(v, 3)} {UNITS[k]}" for k, v in audit.violations.items()) or "no limits"
+        worst = ", ".join(f"{k} {_g(v, 3)} {UNITS[k]}" for k, v in audit.violations.items())
         if audit.violations:  # an excess within its threshold (audit.thresholds: the solver's tolerance) is held
-            worst += (" (each within its threshold: held)" if not audit.violated
-                      else "; over the threshold: " + ", ".join(f"{k} (threshold {_g(audit.thresholds[k], 3)} {UNITS[k]})" for k in audit.violated))
+            worst = "worst excess over a limit between the nodes: " + worst + (
+                " (each within its threshold: held)" if not audit.violated
+                else "; over the threshold: " + ", ".join(f"{k} (threshold {_g(audit.thresholds[k], 3)} {UNITS[k]})" for k in audit.violated))
+        else:
+            worst = "no limits or obstacles to check between the nodes"
         verdict = "meets" if audit.accurate else "MISSES"
         lines.append(
             f"  audit: local error {_g(audit.local_error, 3)} rad {verdict} the tolerance {_g(audit.tolerance, 3)} rad; "
             f"open-loop replay error at goal {_g(audit.replay_error, 3)} rad; "
-            f"worst excess over a limit between the nodes: {worst}"
+            f"{worst}"
         )
         if audit.contact is not None:
             lines.append(f"  smallest clearance from the obstacles: {audit.contact.describe()}")
