@@ -302,3 +302,13 @@ def test_a_sweep_of_many_keys_checks_a_bounded_number_of_their_names(monkeypatch
     calls.clear()
     sweep.parse_sweep("s.yaml", spec)  # x0.y ...: not keys the probe can name (x0 is unknown): no sweep error
     assert len(calls) == sweep.MAX_NAME_CHECKS
+
+
+def test_an_empty_list_key_is_no_items_for_via_points_as_for_obstacles():
+    """A template's list with its items commented out leaves `via:` or `obstacles:`
+    empty (YAML's null): none, for both (via: was refused, obstacles: accepted)."""
+    from armopt.problem import parse_problem, parse_yaml
+
+    plain = parse_problem(parse_yaml(GOOD, "p"), source="p")
+    empty = parse_problem(parse_yaml(GOOD + "via:\nobstacles:\n", "p"), source="p")
+    assert empty.via == plain.via == () and empty.obstacles == plain.obstacles == ()

@@ -848,7 +848,9 @@ def parse_problem(data: Any, source: str = "<problem>", default_name: str = "pro
     else:
         duration = _duration(source, top.raw("duration", required=True))
     via = ()
-    if top.has("via"):
+    if top.has("via") and top.raw("via") is None:
+        pass  # an empty list, as an empty obstacles: is (a template's list with its items commented out)
+    elif top.has("via"):
         if sequence:
             top.fail("via points go with goal, not with goals (make a point a goal of the sequence instead)", "via")
         via = _via(source, top.raw("via"), arm, duration)
