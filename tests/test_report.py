@@ -358,3 +358,10 @@ def test_a_goal_label_that_would_leave_the_axes_goes_above_or_below():
     assert not _runs_out(ax, -1.0, long, 7.5, "left")
     assert not _runs_out(ax, 1.3, "via 1 at 0.40 s", 7.5, "left")
     assert _runs_out(ax, 1.9, "via 1 at 0.40 s", 7.5, "left")
+
+
+def test_the_summary_line_prints_an_infinite_error_as_inf_and_a_missing_one_as_a_dash():
+    """A local error that diverged printed as '-' ('local error - rad MISSES the tolerance')."""
+    from armopt.report import _g
+
+    assert (_g(float("inf")), _g(float("-inf")), _g(float("nan")), _g(None), _g(1.23456e-6, 3)) == ("inf", "-inf", "-", "-", "1.23e-06")

@@ -34,8 +34,12 @@ def describe_model(arm: Arm, point, elbow: str = "positive") -> str:
 
 
 def _g(value, digits=4) -> str:
-    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+    """``value`` to ``digits`` figures; ``-`` for none or NaN, ``inf`` for an
+    infinite one (a replay or a local error that diverged)."""
+    if value is None or (isinstance(value, float) and np.isnan(value)):
         return "-"
+    if isinstance(value, float) and np.isinf(value):
+        return "inf" if value > 0 else "-inf"
     return f"{value:.{digits}g}"
 
 
