@@ -365,3 +365,11 @@ def test_the_summary_line_prints_an_infinite_error_as_inf_and_a_missing_one_as_a
     from armopt.report import _g
 
     assert (_g(float("inf")), _g(float("-inf")), _g(float("nan")), _g(None), _g(1.23456e-6, 3)) == ("inf", "-inf", "-", "-", "1.23e-06")
+
+
+def test_a_batch_csv_whose_rows_do_not_fit_its_header_is_one_line_naming_it(tmp_path):
+    (tmp_path / "batch.csv").write_text("name,cost\na,1,2\n")
+    result = armopt("report", tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr.strip() == f"armopt: error: {tmp_path / 'batch.csv'}: not a file armopt wrote (line 2 has more columns than the header)"
+    assert not (tmp_path / "report.html").exists()

@@ -374,6 +374,10 @@ def batch_page(folder: Path, pages: set[str] = frozenset()) -> Path:
     folder = Path(folder)
     with (folder / "batch.csv").open() as stream:
         rows = list(csv.DictReader(stream))
+    for i, row in enumerate(rows, start=2):  # a row longer or shorter than the header: not armopt's
+        if None in row or None in row.values():
+            raise ValueError(f"{folder / 'batch.csv'}: not a file armopt wrote (line {i} has "
+                             f"{'more' if None in row else 'fewer'} columns than the header)")
     try:
         meta = json.loads((folder / "batch.json").read_text())
     except (OSError, ValueError):
