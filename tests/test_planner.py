@@ -242,3 +242,21 @@ def test_a_warm_start_crosses_hermite_simpsons_forms(basic):
     # another NLP (another mesh) is no warm start
     other = nlp.build(armopt.planner.structure_of(compressed.with_changes(transcription=replace(compressed.transcription, intervals=40))))
     assert _warm_vector(plan, other, compressed) is None
+
+
+def test_a_local_multi_start_begins_no_guess_after_its_budget_and_says_so(monkeypatch):
+    """A sequence of 20 goals has 41 guesses, each up to one solve's cap: the
+    multi-start begins none after LOCAL_BUDGET_S (the first runs whatever it is),
+    and the plan says how many it left out."""
+    from armopt import planner as planning
+
+    problem = make_problem(duration={"free": True, "min": 0.5, "max": 2.0}, cost={"effort": 1.0, "time": 1.0},
+                           transcription={"intervals": 12, "refine": False}, search={"mode": "local"})
+    full = planning.solve(problem, workers=1)
+    assert len(full.starts) > 1
+    monkeypatch.setattr(planning, "LOCAL_BUDGET_S", -1.0)  # spent before the first guess
+    for workers in (1, 2):
+        cut = planning.solve(problem, workers=workers)
+        assert len(cut.starts) == 1 and cut.starts[0].label == full.starts[0].label and cut.converged
+        assert f"{len(full.starts) - 1} of the local multi-start's {len(full.starts)} guesses not begun" in " ".join(cut.warnings)
+    assert not any("not begun" in w for w in full.warnings)

@@ -292,6 +292,22 @@ def _solve_global(problem, solver, starts, workers, options, warm_start, expand,
     return plan, rivals
 
 
+#: The wall time [s] after which a local multi-start begins no more of its guesses
+#: (one solve's cap, nlp.MAX_WALL_TIME_S): a sequence of 20 goals has 41 guesses, each
+#: up to that cap on 5000 intervals (a fuzzed file ran for more than 9 minutes).
+#: The first guess always runs; a guess begun runs to its own cap.
+LOCAL_BUDGET_S = 120.0
+
+
+def _budgeted_starts(built, problem, guesses, lbx, ubx, workers) -> list:
+    """:func:`armopt.run.solve_starts` within LOCAL_BUDGET_S (None for a guess not
+    begun), the first guess run whatever the budget."""
+    outcomes = solve_starts(built, problem, guesses, lbx, ubx, workers, deadline=time.monotonic() + LOCAL_BUDGET_S)
+    if outcomes and outcomes[0] is None:
+        outcomes[0] = solve_starts(built, problem, guesses[:1], lbx, ubx, 1)[0]
+    return outcomes
+
+
 def _solve_local(problem, solver, starts, workers, guess, options, warm_start, expand, reuse) -> Plan:
     """The local multi-start's few guesses (:func:`armopt.searchspace.candidate_guesses`), or one given guess, solved on the problem's mesh."""
     candidates = phases.candidate_guesses if phases.active(problem) else candidate_guesses
@@ -309,15 +325,17 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
             label = Guess("warm start", duration, k0)
             info = [StartOutcome(label.label, warm.status, warm.f, duration, warm.iterations, warm.solve_time_s)]
             return mark_collision(make_plan(built, problem, warm, label, build_time, warm.solve_time_s, info))
-    outcomes = solve_starts(built, problem, guesses, lbx, ubx, min(workers, len(guesses)))
+    outcomes = _budgeted_starts(built, problem, guesses, lbx, ubx, min(workers, len(guesses)))
 
     fallback = None
-    if built.structure.solver == "fatrop" and not any(o.status in SUCCESS for o in outcomes):
+    if built.structure.solver == "fatrop" and not any(o.status in SUCCESS for o in outcomes if o is not None):
         ipopt = LocalSolve(problem, structure_of(problem, "ipopt", expand=expand))
-        fallback = f"fatrop did not converge ({outcomes[0].message}); solved again with ipopt"
-        outcomes = solve_starts(ipopt.built, problem, guesses, ipopt.lbx, ipopt.ubx, min(workers, len(guesses)))
+        fallback = f"fatrop did not converge ({next(o for o in outcomes if o is not None).message}); solved again with ipopt"
+        outcomes = _budgeted_starts(ipopt.built, problem, guesses, ipopt.lbx, ipopt.ubx, min(workers, len(guesses)))
         built, lbx, ubx = ipopt.built, ipopt.lbx, ipopt.ubx
         build_time += ipopt.build_time_s
+    planned, skipped = len(guesses), sum(o is None for o in outcomes)
+    guesses, outcomes = [g for g, o in zip(guesses, outcomes) if o is not None], [o for o in outcomes if o is not None]
 
     starts_info = []
     for g, o in zip(guesses, outcomes):
@@ -333,6 +351,8 @@ def _solve_local(problem, solver, starts, workers, guess, options, warm_start, e
         solve_time += extra
     plan = make_plan(built, problem, outcome, chosen, build_time, solve_time, starts_info, fallback)
     plan.obstacle_margins = None if margins is None else margins.tolist()
+    if skipped:
+        plan.warnings.append(f"{skipped} of the local multi-start's {planned} guesses not begun: its {LOCAL_BUDGET_S:g} s budget ran out")
     return mark_collision(plan)
 
 
