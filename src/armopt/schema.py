@@ -310,7 +310,7 @@ KEYS: tuple[Key, ...] = (
         "Also `--global` / `--local`. With `via` or `goals` always local (docs/phases.md).", "local",
         choices=SEARCH_MODES),
     Key("search.starts", "integer", "", "the search's own count", "Starts actually run, hops included (with `mode: "
-        "local`, the guesses tried). A count of at least the count a default search reports adds to the default's starts instead of cutting them: docs/search.md. Also `--starts`.", 8, minimum=1, maximum=MAX_STARTS),
+        "local`, the guesses tried; it begins none after 120 s, and the plan's warnings say how many it left out). A count of at least the count a default search reports adds to the default's starts instead of cutting them: docs/search.md. Also `--starts`.", 8, minimum=1, maximum=MAX_STARTS),
     Key("search.seed", "integer", "", "0", "Seed of the random starts. Also `--seed`.", 2, minimum=0, maximum=MAX_SEED),
     Key("search.budget_s", "number", "s", "30", "Wall-time budget of the screen; starts not begun by then do not run, "
         "and the report says so. The polish and the mesh refinement of its best optima come after it, so a search "
