@@ -390,3 +390,28 @@ def test_fatrop_asked_for_with_phases_is_an_input_error_not_a_silent_switch(tmp_
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "solver fatrop" in lines[0] and "via_point.yaml" in lines[0], run.stderr
     assert not (tmp_path / "via_point" / "summary.json").exists()
+
+
+def test_each_round_of_a_sequences_refinement_is_bounded_in_wall_time(monkeypatch):
+    """Each round builds a new NLP, so each is capped at refine.REFINE_MAX_WALL_S, as a
+    new interval count is for one phase (a round was bounded only by a solve's 120 s);
+    the plan keeps the uncapped structure, its layout."""
+    from armopt import localsolve, phases
+    from armopt.problem import load_problem
+    from armopt.refine import REFINE_MAX_WALL_S
+
+    built = []
+    real = localsolve.built_for
+
+    def spy(structure, problem):
+        built.append(structure)
+        return real(structure, problem)
+
+    monkeypatch.setattr(localsolve, "built_for", spy)
+    problem = load_problem(ROOT / "problems" / "pick_and_place.yaml")
+    plan = planner.solve(problem, workers=1)
+    rounds = [s for s in built if s.intervals != problem.transcription.intervals]
+    assert plan.success and len(plan.refinement["meshes"]) > 1 and rounds
+    assert all(float(dict(s.options)["max_wall_time"]) <= REFINE_MAX_WALL_S for s in rounds)
+    assert float(dict(plan.structure.options).get("max_wall_time", nlp.MAX_WALL_TIME_S)) > REFINE_MAX_WALL_S
+    assert phases.active(problem)

@@ -456,10 +456,10 @@ def refine(problem: Problem, plan, rounds: int = 4):
     import time
 
     from .clearance import clear_densely
-    from .localsolve import built_for, structure_of
+    from .localsolve import built_for, capped_structure, structure_of
     from .plan import make_plan
     from .run import SUCCESS, run
-    from .refine import _turns, local_order, next_mesh
+    from .refine import REFINE_MAX_WALL_S, _turns, local_order, next_mesh
     from .searchspace import Guess
 
     if not plan.converged or plan.audit is None:
@@ -488,7 +488,9 @@ def refine(problem: Problem, plan, rounds: int = 4):
         meshed = problem.with_changes(transcription=meshed_tr)
         fresh = structure_of(meshed)
         structure = replace(current.structure, intervals=fresh.intervals, junctions=fresh.junctions)  # phases stays on
-        built, build_time = built_for(structure, problem)
+        # Each round builds, so each is bounded in wall time, as a new count is in
+        # refine.refine (a sequence's round was bounded only by a solve's 120 s).
+        built, build_time = built_for(capped_structure(structure, None, REFINE_MAX_WALL_S), problem)
         lbx, ubx = built.bounds(meshed)
         winding = _turns(current, problem)
         margins = None if current.obstacle_margins is None else np.array(current.obstacle_margins)
@@ -501,6 +503,7 @@ def refine(problem: Problem, plan, rounds: int = 4):
             solve_time += extra
         raw_starts = [replace(s, cost=s.cost - rest_cost(problem)) for s in current.starts]  # finish adds it again
         candidate = make_plan(built, meshed, outcome, guess, build_time, solve_time, raw_starts, current.fallback)
+        candidate.structure = structure  # not the cap's: the same layout, and what a warm start compares
         candidate.obstacle_margins = None if margins is None else np.asarray(margins).tolist()
         candidate.search = current.search
         history.append({"intervals": candidate.intervals, "local_error": candidate.audit.local_error if candidate.audit else None,
