@@ -662,7 +662,7 @@ def main(argv=None) -> int:
         wrong_path = error.errno in (errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.EACCES, errno.EROFS, errno.EPERM)
         for name, option in (("out", "--out"), ("mjcf", "--mjcf")) if wrong_path else ():
             given = getattr(args, name, None)
-            if given is not None and str(where).startswith(str(given)):
+            if given is not None and (Path(where) == Path(given) or Path(given) in Path(where).parents):
                 flag = f"{option} "
                 break
         print(f"armopt: error: {flag}{display_path(where)}: {error.strerror or error.__class__.__name__}", file=sys.stderr)

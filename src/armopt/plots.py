@@ -318,7 +318,7 @@ def alternatives_shown(optima: list, count: int) -> list:
     for o in optima:  # then the rest, cheapest first
         if len(chosen) < count and not any(o is c for c in chosen):
             chosen.append(o)
-    return sorted(chosen, key=lambda o: next(i for i, other in enumerate(optima) if other is o))
+    return [o for o in optima if any(o is c for c in chosen)]
 
 
 def draw_alternatives(plan: Plan, axes=None, count: int = 4, snapshots: int = 5) -> Figure:
@@ -410,7 +410,6 @@ def plot_tracking_paths(plan: Plan, results, axes=None) -> Figure:
                        transform=spare.transAxes, fontsize=9, color="0.3")
         axes = axes[:1]
     desired = results[0].desired_xy
-    left_out = []
     for ax, magnified in zip(axes, (False, True)):
         draw_workspace(ax, problem)
         ax.plot(desired[:, 0], desired[:, 1], color="k", lw=1.0, ls="--", label="plan", zorder=5)
@@ -419,7 +418,6 @@ def plot_tracking_paths(plan: Plan, results, axes=None) -> Figure:
             ok = np.isfinite(r.actual_xy).all(axis=1)
             if magnified:
                 if not math.isfinite(r.max_error_m) or scale * r.max_error_m > 0.3 * reach:
-                    left_out.append((colour, r))
                     ax.plot([], [], color=colour, lw=1.4, label=f"{r.label}: not shown, max {_figures(r.max_error_m * 1e3, 3)} mm is too large at x{scale:g}")
                     continue
                 shown = r.desired_xy + scale * (r.actual_xy - r.desired_xy)

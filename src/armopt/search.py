@@ -321,13 +321,10 @@ def default_most(structured: list, late: list, defaults: SearchDefaults = DEFAUL
     ``direct``: the local solve's guess, if known; it and the late starts that
     are the same motion as one before them run once (problems/horizontal.yaml:
     163, not 164), so a K of the count the report gives adds to the default's."""
-    first = list(structured)
-    if direct is not None and any(_same_motion(g, direct) for g in structured):
-        n_direct = 0
-    else:
-        n_direct = 1
-        first += [] if direct is None else [direct]
+    repeated = direct is not None and any(_same_motion(g, direct) for g in structured)
+    first = list(structured) + ([direct] if direct is not None and not repeated else [])
     n_late = sum(not any(_same_motion(g, other) for other in first) for g in late)
+    n_direct = 0 if repeated else 1
     return n_direct + len(structured) + defaults.random_starts + n_late + sum(_full_rounds(defaults))
 
 
