@@ -137,7 +137,7 @@ KEYS: tuple[Key, ...] = (
     ),
     # ------------------------------------------------------------------ duration
     Key("duration", "number-or-mapping", "s", "required unless `goals`",
-        "A fixed duration (a number > 0), or a free one: `{free: true, min, max, guess}`. Not with `goals` "
+        "A fixed duration (a number, at least 0.01 s), or a free one: `{free: true, min, max, guess}`. Not with `goals` "
         "(each goal gives its segment's).", 1.5, minimum=MIN_DURATION, maximum=MAX_DURATION),
     Key("duration.free", "boolean", "", None, "Must be `true`: the planner chooses the duration.", True,
         context=(("duration", FREE),)),
@@ -192,7 +192,7 @@ KEYS: tuple[Key, ...] = (
     Key("goals[].dwell", "number", "s", "0", "How long the arm rests at the goal before the next segment; a dwell "
         "implies `hold`.", 0.3, context=SEQUENCE, minimum=0, maximum=MAX_DURATION),
     Key("goals[].duration", "number-or-mapping", "s", None, "The duration of the segment that ends at this goal: "
-        "fixed (a number > 0) or free, `{free: true, min, max, guess}`.", FREE,
+        "fixed (a number, at least 0.01 s) or free, `{free: true, min, max, guess}`.", FREE,
         context=SEQUENCE, minimum=MIN_DURATION, maximum=MAX_DURATION),
     Key("goals[].duration.free", "boolean", "", None, "Must be `true`: the planner chooses the segment's duration.",
         True, context=SEQUENCE),
